@@ -1,0 +1,34 @@
+cmake_minimum_required(VERSION 3.22)
+project(ilvs VERSION 0.1.0 LANGUAGES C CXX)
+
+# Host builds get the tools, tests and benchmarks; a cross build of the firmware turns this off.
+option(ILVS_BUILD_HOST "Build host tools, hostsim, tests and benchmarks" ON)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+
+# Python interpreter that sees Debian's python3-* packages (canmatrix, numpy, sklearn).
+set(ILVS_DEBIAN_PYTHON /usr/bin/python3 CACHE FILEPATH "Python with Debian's python3-* packages")
+
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+
+add_compile_options(-Wall -Wextra -Wpedantic)
+
+if(ILVS_BUILD_HOST)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  find_package(benchmark REQUIRED)
+endif()
+
+add_subdirectory(firmware)
+
+if(ILVS_BUILD_HOST)
+  add_subdirectory(hostsim)
+  add_subdirectory(tests)
+endif()
