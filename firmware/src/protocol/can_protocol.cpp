@@ -1,0 +1,371 @@
+// The ilvs CAN protocol: encoders, field decoders and the two receivers (see can_protocol.hpp).
+#include "ilvs/protocol/can_protocol.hpp"
+
+#include <cassert>
+
+namespace ilvs::can {
+namespace {
+
+constexpr std::uint8_t kAllCorners = (1u << kCorners) - 1u;
+constexpr std::uint8_t kLinearHalf = 1u << 0;
+constexpr std::uint8_t kAngularHalf = 1u << 1;
+
+CanFrame emptyFrame(std::uint32_t id) {
+  CanFrame frame{};
+  frame.id = id;
+  frame.dlc = kDlc;
+  return frame;
+}
+
+void putU16(CanFrame& frame, int at, std::uint16_t value) {
+  frame.data[at] = static_cast<std::uint8_t>(value & 0xFFu);
+  frame.data[at + 1] = static_cast<std::uint8_t>(value >> 8);
+}
+void putI16(CanFrame& frame, int at, std::int16_t value) { putU16(frame, at, static_cast<std::uint16_t>(value)); }
+
+std::uint16_t getU16(const CanFrame& frame, int at) {
+  return static_cast<std::uint16_t>(frame.data[at] | (frame.data[at + 1] << 8));
+}
+std::int16_t getI16(const CanFrame& frame, int at) { return static_cast<std::int16_t>(getU16(frame, at)); }
+
+// High nibble of byte 1 (bits 12–15): the 4-bit field beside the alive counter.
+std::uint8_t highNibble(const CanFrame& frame) { return static_cast<std::uint8_t>(frame.data[1] >> 4); }
+
+bool zeroBytes(const CanFrame& frame, int first, int end) {
+  for (int i = first; i < end; ++i) {
+    if (frame.data[i] != 0) return false;
+  }
+  return true;
+}
+
+// ---- Field decoders: step 5 of the receive order (field ranges and reserved bits). ----
+
+FrameCheck decodeHostCommand(const CanFrame& frame, HostCommand& out) {
+  const std::uint8_t request = highNibble(frame);
+  const std::uint8_t mode = frame.data[2];
+  bool valid = true;
+  valid = valid && (request < kHostRequestCount);    // bits 12–15: HostRequest 0..3
+  valid = valid && (mode < kCompensationModeCount);  // bits 16–23: CompensationMode 0..2
+  valid = valid && zeroBytes(frame, 3, 8);           // bytes 3..7: reserved, 0
+  out.request = static_cast<HostRequest>(request);
+  out.mode = static_cast<CompensationMode>(mode);
+  return valid ? FrameCheck::kOk : FrameCheck::kOutOfRange;
+}
+
+struct Corner {
+  std::uint16_t camera_time_ms;
+  std::uint8_t sequence;
+  std::uint16_t u_raw;
+  std::uint16_t v_raw;
+};
+
+FrameCheck decodeCorner(const CanFrame& frame, std::uint32_t u_limit_raw, std::uint32_t v_limit_raw, Corner& out) {
+  out.camera_time_ms = static_cast<std::uint16_t>(highNibble(frame) | (frame.data[2] << 4));  // bits 12–23
+  out.sequence = frame.data[3];                                                             // bits 24–31
+  out.u_raw = getU16(frame, 4);                                                             // bits 32–47
+  out.v_raw = getU16(frame, 6);                                                             // bits 48–63
+  bool valid = true;
+  valid = valid && (out.u_raw < u_limit_raw);  // u inside the image: u < width
+  valid = valid && (out.v_raw < v_limit_raw);  // v inside the image: v < height
+  return valid ? FrameCheck::kOk : FrameCheck::kOutOfRange;
+}
+
+struct TwistHalf {
+  std::uint8_t pair_sequence;
+  std::int16_t raw[3];
+};
+
+FrameCheck decodeTwistHalf(const CanFrame& frame, TwistHalf& out) {
+  out.pair_sequence = highNibble(frame);  // bits 12–15, any value 0..15
+  bool valid = true;
+  for (int k = 0; k < 3; ++k) {
+    out.raw[k] = getI16(frame, 2 + 2 * k);              // bytes 2–3, 4–5, 6–7
+    valid = valid && (out.raw[k] != kTwistRawInvalid);  // −32768 is reserved invalid
+  }
+  return valid ? FrameCheck::kOk : FrameCheck::kOutOfRange;
+}
+
+FrameCheck decodeStatus(const CanFrame& frame, ControllerStatus& out) {
+  const std::uint8_t state = highNibble(frame);
+  const std::uint8_t reason = frame.data[2];
+  const std::uint8_t faults = frame.data[3];
+  const std::uint8_t mode = frame.data[4] & 0x03u;
+  bool valid = true;
+  valid = valid && (state < kControllerStateCount);    // bits 12–15: ControllerState 0..3
+  valid = valid && (reason < kStopReasonCount);        // byte 2: StopReason 0..8
+  valid = valid && ((faults & ~kFaultBitsMask) == 0);  // byte 3: fault bits 0–6, bit 7 reserved 0
+  valid = valid && (mode < kCompensationModeCount);    // bits 32–33: CompensationMode 0..2
+  valid = valid && ((frame.data[4] & 0xF8u) == 0);     // bits 35–39: reserved, 0
+  out.state = static_cast<ControllerState>(state);
+  out.reason = static_cast<StopReason>(reason);
+  out.fault_bits = faults;
+  out.mode = static_cast<CompensationMode>(mode);
+  out.enabled = (frame.data[4] & 0x04u) != 0;  // bit 34
+  out.rejected_frames = getU16(frame, 5);      // bytes 5–6, wraps
+  out.overruns = frame.data[7];                // byte 7, wraps
+  return valid ? FrameCheck::kOk : FrameCheck::kOutOfRange;
+}
+
+FrameCheck decodeRejectCounters(const CanFrame& frame, BusRejectCounters& out) {
+  out.wrong_dlc = frame.data[2];
+  out.bad_crc = frame.data[3];
+  out.bad_counter = frame.data[4];
+  out.broken_set = frame.data[5];
+  out.stale_set = frame.data[6];
+  out.out_of_range = frame.data[7];
+  const bool valid = (highNibble(frame) == 0);  // bits 12–15: reserved, 0
+  return valid ? FrameCheck::kOk : FrameCheck::kOutOfRange;
+}
+
+// ---- Steps 2–4 of the receive order, shared by both receivers. ----
+
+// DLC, CRC and alive counter. A jumped counter resynchronises `state` here; an accepted one is
+// committed by the caller only once the fields are valid too.
+FrameCheck checkE2e(const CanFrame& frame, CounterState& state) {
+  // 2. Every ilvs message is exactly 8 bytes.
+  if (frame.dlc != kDlc) return FrameCheck::kWrongDlc;
+  // 3. CRC over data ID and bytes 1..7: a corrupted frame, or one sent under another ID.
+  if (frame.data[0] != crcOf(frame)) return FrameCheck::kBadCrc;
+  // 4. Alive counter, judged only on frames whose CRC is good.
+  switch (checkCounter(state, counterOf(frame))) {
+    case CounterVerdict::kAccept:
+      return FrameCheck::kOk;
+    case CounterVerdict::kRepeated:  // the same frame again
+      return FrameCheck::kBadCounter;
+    case CounterVerdict::kJumped:  // lost too many: resync so the next consecutive frame is accepted
+      state.seen = true;
+      state.last = counterOf(frame);
+      return FrameCheck::kBadCounter;
+    case CounterVerdict::kInvalid:  // 15 is never sent
+      return FrameCheck::kOutOfRange;
+  }
+  return FrameCheck::kBadCounter;
+}
+
+void commitCounter(CounterState& state, std::uint8_t counter) {
+  state.seen = true;
+  state.last = counter;
+}
+
+FrameCheck countReject(FrameCheck check, RejectCounters& rejects) {
+  switch (check) {
+    case FrameCheck::kWrongDlc: ++rejects.wrong_dlc; break;
+    case FrameCheck::kBadCrc: ++rejects.bad_crc; break;
+    case FrameCheck::kBadCounter: ++rejects.bad_counter; break;
+    case FrameCheck::kOutOfRange: ++rejects.out_of_range; break;
+    case FrameCheck::kOk:
+    case FrameCheck::kNotOurs: break;
+  }
+  return check;
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------------
+// Sender
+
+std::uint8_t E2eSender::next(std::uint32_t id) {
+  const int index = messageIndex(id);
+  assert(index >= 0 && "E2eSender: not an ilvs CAN ID");
+  if (index < 0) return 0;
+  const std::uint8_t counter = next_[index];
+  next_[index] = static_cast<std::uint8_t>((counter + 1u) % kCounterModulo);
+  return counter;
+}
+
+std::array<CanFrame, kCorners> encodeFeatureSet(const FeatureSet& set, E2eSender& tx) {
+  std::array<CanFrame, kCorners> frames{};
+  const std::uint16_t time_ms = static_cast<std::uint16_t>(set.camera_time_ms % kCameraTimeModulo_ms);
+  for (int i = 0; i < kCorners; ++i) {
+    CanFrame& frame = frames[static_cast<std::size_t>(i)];
+    frame = emptyFrame(featureCornerId(i));
+    frame.data[1] = static_cast<std::uint8_t>((time_ms & 0x0Fu) << 4);  // camera time bits 0–3
+    frame.data[2] = static_cast<std::uint8_t>(time_ms >> 4);            // camera time bits 4–11
+    frame.data[3] = set.sequence;
+    putU16(frame, 4, quantizePx(set.corners_px[2 * i]));
+    putU16(frame, 6, quantizePx(set.corners_px[2 * i + 1]));
+    protect(frame, tx.next(frame.id));
+  }
+  return frames;
+}
+
+std::array<CanFrame, 2> encodeTwist(const float (&twist)[kTwistDim], std::uint8_t pair_sequence, E2eSender& tx) {
+  std::array<CanFrame, 2> frames{};
+  for (int half = 0; half < 2; ++half) {
+    CanFrame& frame = frames[static_cast<std::size_t>(half)];
+    frame = emptyFrame(half == 0 ? kIdTwistLinear : kIdTwistAngular);
+    frame.data[1] = static_cast<std::uint8_t>((pair_sequence & 0x0Fu) << 4);
+    for (int k = 0; k < 3; ++k) putI16(frame, 2 + 2 * k, quantizeTwist(twist[3 * half + k]));
+    protect(frame, tx.next(frame.id));
+  }
+  return frames;
+}
+
+CanFrame encodeStatus(const ControllerStatus& status, E2eSender& tx) {
+  CanFrame frame = emptyFrame(kIdStatus);
+  frame.data[1] = static_cast<std::uint8_t>((static_cast<std::uint8_t>(status.state) & 0x0Fu) << 4);
+  frame.data[2] = static_cast<std::uint8_t>(status.reason);
+  frame.data[3] = static_cast<std::uint8_t>(status.fault_bits & kFaultBitsMask);
+  frame.data[4] = static_cast<std::uint8_t>((static_cast<std::uint8_t>(status.mode) & 0x03u) |
+                                            (status.enabled ? 0x04u : 0x00u));
+  putU16(frame, 5, static_cast<std::uint16_t>(status.rejected_frames & 0xFFFFu));
+  frame.data[7] = static_cast<std::uint8_t>(status.overruns & 0xFFu);
+  protect(frame, tx.next(frame.id));
+  return frame;
+}
+
+CanFrame encodeRejectCounters(const RejectCounters& counters, E2eSender& tx) {
+  CanFrame frame = emptyFrame(kIdRejectCounters);
+  frame.data[2] = static_cast<std::uint8_t>(counters.wrong_dlc & 0xFFu);
+  frame.data[3] = static_cast<std::uint8_t>(counters.bad_crc & 0xFFu);
+  frame.data[4] = static_cast<std::uint8_t>(counters.bad_counter & 0xFFu);
+  frame.data[5] = static_cast<std::uint8_t>((counters.incomplete_set + counters.mixed_set) & 0xFFu);
+  frame.data[6] = static_cast<std::uint8_t>(counters.stale_set & 0xFFu);
+  frame.data[7] = static_cast<std::uint8_t>(counters.out_of_range & 0xFFu);
+  protect(frame, tx.next(frame.id));
+  return frame;
+}
+
+CanFrame encodeHostCommand(const HostCommand& command, E2eSender& tx) {
+  CanFrame frame = emptyFrame(kIdHostCommand);
+  frame.data[1] = static_cast<std::uint8_t>((static_cast<std::uint8_t>(command.request) & 0x0Fu) << 4);
+  frame.data[2] = static_cast<std::uint8_t>(command.mode);
+  protect(frame, tx.next(frame.id));
+  return frame;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Firmware-side receiver
+
+ControllerRx::ControllerRx(std::uint16_t image_width_px, std::uint16_t image_height_px)
+    : u_limit_raw_(static_cast<std::uint32_t>(image_width_px) * 32u),
+      v_limit_raw_(static_cast<std::uint32_t>(image_height_px) * 32u) {}
+
+FrameCheck ControllerRx::accept(const CanFrame& frame, RxEvent& out) {
+  out = RxEvent{};
+  const bool is_command = frame.id == kIdHostCommand;
+  const bool is_corner = frame.id >= kIdFeatureCorner0 && frame.id < featureCornerId(kCorners);
+  // 1. Not one of ours: other traffic on the bus is normal, ignore it and count nothing.
+  if (!is_command && !is_corner) return FrameCheck::kNotOurs;
+  CounterState& counter = counters_[messageIndex(frame.id)];
+  // 2.–4. DLC, CRC, alive counter.
+  FrameCheck check = checkE2e(frame, counter);
+  // 5. Field ranges and reserved bits.
+  HostCommand command{};
+  Corner corner{};
+  if (check == FrameCheck::kOk) {
+    check = is_command ? decodeHostCommand(frame, command) : decodeCorner(frame, u_limit_raw_, v_limit_raw_, corner);
+  }
+  if (check != FrameCheck::kOk) return countReject(check, rejects_);
+  // The frame is accepted as a frame: only now does its counter move.
+  commitCounter(counter, counterOf(frame));
+  // 6. Content rules.
+  if (is_command) {
+    out.has_command = true;
+    out.command = command;
+  } else {
+    assembleCorner(static_cast<int>(frame.id - kIdFeatureCorner0), corner.sequence, corner.camera_time_ms,
+                   corner.u_raw, corner.v_raw, out);
+  }
+  return FrameCheck::kOk;
+}
+
+void ControllerRx::assembleCorner(int corner, std::uint8_t sequence, std::uint16_t camera_time_ms,
+                                  std::uint16_t u_raw, std::uint16_t v_raw, RxEvent& out) {
+  const std::uint8_t bit = static_cast<std::uint8_t>(1u << corner);
+  if (pending_.active && sequence == pending_.sequence) {
+    // The rest of a poisoned sequence is dropped silently (its mixed_set was counted once).
+    if (pending_.poisoned) return;
+    // Another camera time within one sequence, or a corner twice: the set is mixed; poison it.
+    if (camera_time_ms != pending_.camera_time_ms || (pending_.mask & bit) != 0) {
+      ++rejects_.mixed_set;
+      pending_ = PendingSet{};
+      pending_.active = true;
+      pending_.poisoned = true;
+      pending_.sequence = sequence;
+      return;
+    }
+  } else {
+    // A new sequence while a set is partially filled: that set can no longer complete.
+    if (pending_.active && !pending_.poisoned) ++rejects_.incomplete_set;
+    pending_ = PendingSet{};
+    pending_.active = true;
+    pending_.sequence = sequence;
+    pending_.camera_time_ms = camera_time_ms;
+  }
+  pending_.mask = static_cast<std::uint8_t>(pending_.mask | bit);
+  pending_.raw_px[2 * corner] = u_raw;
+  pending_.raw_px[2 * corner + 1] = v_raw;
+  if (pending_.mask != kAllCorners) return;
+
+  // Complete. It leaves nothing pending, and is emitted only if newer than the last emitted set.
+  const PendingSet set = pending_;
+  pending_ = PendingSet{};
+  const std::uint8_t delta = static_cast<std::uint8_t>(set.sequence - last_emitted_sequence_);
+  const bool newer = !emitted_any_ || (delta >= 1 && delta <= kSequenceNewerWindow);
+  if (!newer) {
+    ++rejects_.stale_set;
+    return;
+  }
+  emitted_any_ = true;
+  last_emitted_sequence_ = set.sequence;
+  out.has_features = true;
+  out.features.sequence = set.sequence;
+  out.features.camera_time_ms = set.camera_time_ms;
+  for (int i = 0; i < kFeatureDim; ++i) out.features.corners_px[i] = pxFromRaw(set.raw_px[i]);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Host-side receiver
+
+FrameCheck HostRx::accept(const CanFrame& frame, HostRxEvent& out) {
+  out = HostRxEvent{};
+  const bool is_twist = frame.id == kIdTwistLinear || frame.id == kIdTwistAngular;
+  const bool is_status = frame.id == kIdStatus;
+  const bool is_rejects = frame.id == kIdRejectCounters;
+  // 1. Not one of ours: other traffic on the bus is normal, ignore it and count nothing.
+  if (!is_twist && !is_status && !is_rejects) return FrameCheck::kNotOurs;
+  CounterState& counter = counters_[messageIndex(frame.id)];
+  // 2.–4. DLC, CRC, alive counter.
+  FrameCheck check = checkE2e(frame, counter);
+  // 5. Field ranges and reserved bits.
+  TwistHalf half{};
+  ControllerStatus status{};
+  BusRejectCounters controller_rejects{};
+  if (check == FrameCheck::kOk) {
+    check = is_twist    ? decodeTwistHalf(frame, half)
+            : is_status ? decodeStatus(frame, status)
+                        : decodeRejectCounters(frame, controller_rejects);
+  }
+  if (check != FrameCheck::kOk) return countReject(check, rejects_);
+  // The frame is accepted as a frame: only now does its counter move.
+  commitCounter(counter, counterOf(frame));
+  // 6. Content rules.
+  if (is_status) {
+    out.has_status = true;
+    out.status = status;
+  } else if (is_rejects) {
+    out.has_controller_rejects = true;
+    out.controller_rejects = controller_rejects;
+  } else {
+    const std::uint8_t bit = frame.id == kIdTwistLinear ? kLinearHalf : kAngularHalf;
+    const int first = frame.id == kIdTwistLinear ? 0 : 3;
+    // A half that cannot complete the pending pair (other sequence, or that half again) abandons it.
+    if (pending_halves_ != 0 && (half.pair_sequence != pending_sequence_ || (pending_halves_ & bit) != 0)) {
+      ++rejects_.incomplete_set;
+      pending_halves_ = 0;
+    }
+    pending_sequence_ = half.pair_sequence;
+    pending_halves_ = static_cast<std::uint8_t>(pending_halves_ | bit);
+    for (int k = 0; k < 3; ++k) pending_raw_[first + k] = half.raw[k];
+    if (pending_halves_ == (kLinearHalf | kAngularHalf)) {
+      pending_halves_ = 0;
+      out.has_twist = true;
+      out.twist_pair_sequence = pending_sequence_;
+      for (int i = 0; i < kTwistDim; ++i) out.twist[i] = twistFromRaw(pending_raw_[i]);
+    }
+  }
+  return FrameCheck::kOk;
+}
+
+}  // namespace ilvs::can
