@@ -1,0 +1,143 @@
+#include "ilvs/controller.hpp"
+
+#include <cassert>
+#include <cmath>
+
+namespace ilvs {
+
+namespace {
+bool configValid(const ControllerConfig& c) {
+  const bool limits_positive = (c.limits.max_velocity.array() > 0).all() && (c.limits.max_acceleration.array() > 0).all() &&
+                               (c.limits.max_jerk.array() > 0).all();
+  return c.rate_hz > 0 && std::isfinite(c.rate_hz) && c.integral_gain > 0 && (c.integral_limit.array() > 0).all() &&
+         limits_positive && c.limits.max_velocity.allFinite() && c.limits.max_acceleration.allFinite() &&
+         c.limits.max_jerk.allFinite() && c.feature_timeout_us > 0 &&
+         static_cast<std::uint8_t>(c.mode) < kCompensationModeCount;
+}
+}  // namespace
+
+ModelCheck Controller::init(const ModelView& model, const ControllerConfig& config) {
+  model_ = model;
+  config_ = config;
+  const ModelCheck check = validateModel(model);
+  model_ok_ = check == ModelCheck::kOk;
+  config_ok_ = configValid(config);
+  dt_s_ = config_ok_ ? Scalar(1) / config.rate_hz : Scalar(0.002);
+  law_config_.mode = config.mode;
+  law_config_.lambda = (config.lambda > 0 || !model_ok_) ? config.lambda : model.geometry->lambda;
+  law_config_.integral_gain = config.integral_gain;
+  law_config_.integral_limit = config.integral_limit;
+  enabled_ = config.start_enabled;
+  supervisor_ = SupervisorState{};
+  law_state_ = LawState{};
+  output_ = OutputState{};
+  output_limited_ = false;
+  have_features_ = false;
+  last_overruns_ = 0;
+  initialized_ = true;
+  return check;
+}
+
+bool Controller::featuresValid(const FeatureSet& features) const {
+  const CameraIntrinsics& camera = model_.geometry->camera;
+  for (int i = 0; i < kCorners; ++i) {
+    const float u = features.corners_px[2 * i];
+    const float v = features.corners_px[2 * i + 1];
+    // Written so that NaN fails every comparison and is rejected.
+    if (!(u >= 0.0f && u < float(camera.width_px) && v >= 0.0f && v < float(camera.height_px))) return false;
+  }
+  return true;
+}
+
+bool Controller::modeAvailable() const {
+  return law_config_.mode != CompensationMode::kGmr || !model_.gmr.empty();
+}
+
+void Controller::applyCommand(const HostCommand& command) {
+  switch (command.request) {
+    case HostRequest::kKeepAlive: break;
+    case HostRequest::kEnable: enabled_ = true; break;
+    case HostRequest::kStop: enabled_ = false; break;
+    case HostRequest::kSetMode:
+      // A mode change while servoing would be a step in the command: honoured only at rest.
+      if (supervisor_.state != ControllerState::kServoing &&
+          static_cast<std::uint8_t>(command.mode) < kCompensationModeCount) {
+        law_config_.mode = command.mode;
+      }
+      break;
+  }
+}
+
+ControllerOutputs Controller::step(std::uint64_t now_us, const ControllerInputs& inputs) {
+  assert(initialized_ && "Controller::step() before init()");
+  ControllerOutputs out;
+  if (!initialized_) {  // misuse in a release build: report a latched fault, command nothing
+    out.status.state = ControllerState::kSafeStop;
+    out.status.reason = StopReason::kBadConfig;
+    return out;
+  }
+  const int commands = inputs.command_count < kMaxCommandsPerStep ? inputs.command_count : kMaxCommandsPerStep;
+  for (int i = 0; i < commands; ++i) applyCommand(inputs.commands[i]);
+
+  SupervisorInputs seen;
+  seen.model_ok = model_ok_;
+  seen.config_ok = config_ok_;
+  seen.enabled = enabled_;
+  seen.mode_available = modeAvailable();
+  seen.output_at_rest = isAtRest(output_);
+  if (inputs.features != nullptr && model_ok_) {
+    if (featuresValid(*inputs.features)) {
+      for (int i = 0; i < kFeatureDim; ++i) last_features_px_(i) = Scalar(inputs.features->corners_px[i]);
+      last_features_us_ = now_us;
+      have_features_ = true;
+      seen.fresh_valid_features = true;
+    } else {
+      seen.invalid_features = true;
+    }
+  }
+  const std::uint64_t age_us = have_features_ ? now_us - last_features_us_ : UINT64_MAX;
+  out.feature_age_us = age_us > UINT32_MAX ? UINT32_MAX : static_cast<std::uint32_t>(age_us);
+  seen.features_stale = age_us > config_.feature_timeout_us;
+
+  SupervisorState next = nextSupervisorState(supervisor_, seen);
+  Twist desired = Twist::Zero();
+  if (next.state == ControllerState::kServoing) {
+    if (supervisor_.state != ControllerState::kServoing) law_state_ = LawState{};  // fresh integral
+    out.law = computeLaw(last_features_px_, *model_.geometry, model_.gmr, law_config_, law_state_, dt_s_,
+                         output_limited_);
+    out.law_evaluated = true;
+    if (out.law.gmr_status == GmrStatus::kOk && out.law.velocity.allFinite()) {
+      desired = out.law.velocity;
+    } else {
+      seen.non_finite_command = true;
+      next = nextSupervisorState(next, seen);
+    }
+  }
+  supervisor_ = next;
+
+  LimitReport limit_report;
+  output_ = limitOutput(desired, output_, config_.limits, dt_s_, &limit_report);
+  output_limited_ = limit_report.limited;
+  out.velocity = output_.velocity;
+
+  std::uint8_t faults = 0;
+  if (seen.features_stale && enabled_) faults |= fault_bits::kStaleFeatures;
+  if (seen.invalid_features) faults |= fault_bits::kInvalidFeatures;
+  if (seen.non_finite_command) faults |= fault_bits::kNonFiniteCommand;
+  if (!model_ok_) faults |= fault_bits::kModelIntegrity;
+  if (!seen.mode_available) faults |= fault_bits::kModelUnavailable;
+  if (limit_report.limited) faults |= fault_bits::kOutputSaturated;
+  if (inputs.overruns != last_overruns_) faults |= fault_bits::kOverrun;
+  last_overruns_ = inputs.overruns;
+
+  out.status.state = supervisor_.state;
+  out.status.reason = supervisor_.reason;
+  out.status.mode = law_config_.mode;
+  out.status.enabled = enabled_;
+  out.status.fault_bits = faults;
+  out.status.rejected_frames = inputs.rejected_frames;
+  out.status.overruns = inputs.overruns;
+  return out;
+}
+
+}  // namespace ilvs

@@ -1,0 +1,52 @@
+// Host-side generation of the firmware's compiled-in model tables (C++ source).
+//
+// The data is held in double; the generated tables are the firmware's Scalar, written with
+// 9 significant digits so every value is the float the CRC was computed over.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "ilvs/model.hpp"
+
+namespace ilvs::codegen {
+
+struct ModelData {
+  std::uint32_t model_version = 1;
+  GeometryTablesT<double> geometry{};
+  GmrScalingT<double> gmr_scaling{};
+  std::vector<GmrComponentT<double>> gmr_components;  // empty: no GMR compiled in
+  std::vector<std::string> provenance;                // comment lines put at the top of the file
+};
+
+// A full-covariance GMM over the joint vector (ε, ρ) (ε first), possibly on standardized data.
+struct GmmJoint {
+  std::vector<double> weights;                           // π_k, sum 1
+  std::vector<Eigen::Matrix<double, 12, 1>> means;       // μ_k = (μ_ε, μ_ρ)
+  std::vector<Eigen::Matrix<double, 12, 12>> covariances;  // Σ_k
+};
+
+// Precomputes the GMR tables of gmr.hpp from a GMM: C⁻¹ of Σ_εε, log π − ½ log det Σ_εε,
+// Σ_ρε Σ_εε⁻¹, μ_ε and μ_ρ. Returns false (and says why) if a Σ_εε is not positive definite
+// or the sizes disagree.
+bool precomputeGmr(const GmmJoint& gmm, std::vector<GmrComponentT<double>>& components, std::string* error);
+
+// GMR tables rounded to float, as the firmware stores them.
+struct FloatGmr {
+  GmrScalingT<float> scaling{};
+  std::vector<GmrComponentT<float>> components;
+  GmrViewT<float> view() const { return {&scaling, components.data(), static_cast<int>(components.size())}; }
+};
+FloatGmr roundToFloat(const GmrScalingT<double>& scaling, const std::vector<GmrComponentT<double>>& components);
+
+// Rounds every value to float (what the firmware stores) and returns the tables' CRC-32.
+std::uint32_t tablesCrc(const ModelData& data);
+
+// C++ source defining `ilvs::ModelView <function_name>()` over constant tables.
+std::string generateModelSource(const ModelData& data, const std::string& function_name,
+                                const std::string& header_include);
+
+}  // namespace ilvs::codegen

@@ -1,0 +1,5 @@
+# Host-side simulation. For now: the kinematic camera plant and closed loop used by the
+# firmware's tests and by the built-in demo scenario.
+add_library(ilvs_kinematic_sim STATIC kinematic/kinematic_camera.cpp kinematic/kinematic_loop.cpp)
+target_include_directories(ilvs_kinematic_sim PUBLIC kinematic)
+target_link_libraries(ilvs_kinematic_sim PUBLIC ilvs::core)

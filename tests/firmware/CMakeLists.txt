@@ -1,0 +1,29 @@
+# Firmware core tests (host). Test names start with "firmware." for `ctest -R firmware`.
+include(GoogleTest)
+
+add_library(ilvs_test_support STATIC ../support/random_gmm.cpp)
+target_include_directories(ilvs_test_support PUBLIC ../support)
+target_link_libraries(ilvs_test_support PUBLIC ilvs_model_codegen)
+
+function(ilvs_firmware_test name)
+  add_executable(${name} ${name}.cpp ${ARGN})
+  target_link_libraries(${name} PRIVATE ilvs::core ilvs::default_model ilvs_test_support ilvs_kinematic_sim
+                        GTest::gtest_main)
+  gtest_discover_tests(${name} TEST_PREFIX "firmware.")
+endfunction()
+
+ilvs_firmware_test(test_interaction)
+ilvs_firmware_test(test_gmr)
+ilvs_firmware_test(test_limits)
+ilvs_firmware_test(test_supervisor)
+ilvs_firmware_test(test_model)
+ilvs_firmware_test(test_controller)
+
+# The allocation check builds its own core with Eigen's runtime malloc check armed (asserts on).
+ilvs_add_core(ilvs_core_nomalloc DEFINITIONS EIGEN_RUNTIME_NO_MALLOC OPTIONS -UNDEBUG)
+add_executable(test_no_alloc test_no_alloc.cpp ${PROJECT_SOURCE_DIR}/firmware/model/default_model.cpp
+               ../support/random_gmm.cpp ${PROJECT_SOURCE_DIR}/firmware/tools/model_codegen/model_codegen.cpp)
+target_include_directories(test_no_alloc PRIVATE ../support ${PROJECT_SOURCE_DIR}/firmware/tools/model_codegen)
+target_compile_options(test_no_alloc PRIVATE -UNDEBUG)
+target_link_libraries(test_no_alloc PRIVATE ilvs_core_nomalloc GTest::gtest_main)
+gtest_discover_tests(test_no_alloc TEST_PREFIX "firmware.")

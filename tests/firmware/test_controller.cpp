@@ -1,0 +1,376 @@
+// The controller as a whole: closed loops on the kinematic camera, and every supervisor
+// transition driven through step() (watchdog, invalid input, host commands, model faults).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+
+#include "ilvs/controller.hpp"
+#include "kinematic_loop.hpp"
+#include "model/default_model.hpp"
+#include "model_codegen.hpp"
+#include "random_gmm.hpp"
+
+namespace ilvs {
+namespace {
+
+using sim::KinematicCameraSim;
+using sim::Vec3;
+
+constexpr double kRateHz = 500;
+
+sim::KinematicCameraConfig plantConfig(double belt_speed_mps) {
+  const GeometryTables& g = *defaultModel().geometry;
+  sim::KinematicCameraConfig config;
+  config.camera = {g.camera.fx_px, g.camera.fy_px, g.camera.cx_px, g.camera.cy_px, g.camera.width_px,
+                   g.camera.height_px};
+  config.tag_size_m = g.tag_size_m;
+  config.conveyor.speed_mps = belt_speed_mps;
+  config.conveyor.ramp_s = 1.0;
+  return config;
+}
+
+// Camera above the tag at Z*, displaced by `offset` [m] and yawed by `yaw` [rad].
+void placeCamera(KinematicCameraSim& plant, const Vec3& offset, double yaw = 0) {
+  const double z_star = defaultModel().geometry->depth_m;
+  plant.reset(Vec3(0, 0, z_star) + offset,
+              KinematicCameraSim::lookingDown() * Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()).toRotationMatrix());
+}
+
+ControllerConfig configFor(CompensationMode mode, double lambda = 2) {
+  ControllerConfig config;
+  config.rate_hz = kRateHz;
+  config.mode = mode;
+  config.lambda = Scalar(lambda);
+  config.start_enabled = true;
+  return config;
+}
+
+std::vector<sim::LoopSample> runController(const ModelView& model, const ControllerConfig& config,
+                                           double belt_speed, const Vec3& offset, double duration_s,
+                                           double yaw = 0) {
+  KinematicCameraSim plant(plantConfig(belt_speed));
+  placeCamera(plant, offset, yaw);
+  Controller controller;
+  EXPECT_EQ(controller.init(model, config), ModelCheck::kOk);
+  sim::LoopConfig loop;
+  loop.duration_s = duration_s;
+  loop.control_rate_hz = kRateHz;
+  return sim::runLoop(plant, *model.geometry, loop, sim::controllerPolicy(controller));
+}
+
+TEST(ControllerLoop, PlainIbvsConvergesOnAStaticTarget) {
+  const auto log = runController(defaultModel(), configFor(CompensationMode::kNone), 0.0,
+                                 Vec3(0.01, -0.008, 0.03), 6.0, 0.15);
+  EXPECT_GT(log.front().error_rms_px, 50);
+  const double final_error = sim::steadyStateErrorPx(log, 5.0);
+  EXPECT_GE(final_error, 0);
+  EXPECT_LT(final_error, 0.5);
+  EXPECT_EQ(log.back().state, ControllerState::kServoing);
+}
+
+TEST(ControllerLoop, PlainIbvsLagsAMovingTargetByVOverLambda) {
+  // Slow belt so that the lag V/λ = 1 cm keeps the tag in view.
+  const double speed = 0.02;
+  for (double lambda : {2.0, 4.0}) {
+    const auto log = runController(defaultModel(), configFor(CompensationMode::kNone, lambda), speed,
+                                   Vec3::Zero(), 8.0);
+    ASSERT_GE(sim::steadyStateErrorPx(log, 6.0), 0) << "tag stayed in view";
+    const GeometryTables& g = *defaultModel().geometry;
+    double shift_px = 0;  // mean horizontal offset of the corners from s* at the end
+    for (int i = 0; i < kCorners; ++i) shift_px += (log.back().s_px(2 * i) - g.desired_px[2 * i]) / kCorners;
+    const double expected_px = g.camera.fx_px * (speed / lambda) / g.depth_m;  // image shift of a V/λ lag
+    EXPECT_NEAR(shift_px, expected_px, 0.05 * expected_px) << "lambda " << lambda;
+  }
+}
+
+TEST(ControllerLoop, IntegralBaselineRemovesTheSteadyStateError) {
+  ControllerConfig config = configFor(CompensationMode::kIntegral);
+  config.integral_gain = 1;  // λ²/4: critically damped
+  const auto ibvs = runController(defaultModel(), configFor(CompensationMode::kNone), 0.02, Vec3::Zero(), 12.0);
+  const auto pi = runController(defaultModel(), config, 0.02, Vec3::Zero(), 12.0);
+  const double ibvs_error = sim::steadyStateErrorPx(ibvs, 10.0);
+  const double pi_error = sim::steadyStateErrorPx(pi, 10.0);
+  EXPECT_GT(ibvs_error, 50);
+  EXPECT_GE(pi_error, 0);
+  EXPECT_LT(pi_error, 1.0);
+}
+
+// --- ILVS with a GMR fitted to oracle demonstrations --------------------------------------
+
+// A one-component "GMM" is the sample mean and covariance of (ε, ρ): enough to learn the
+// constant compensation of a constant-speed belt and to exercise the GMR path end to end.
+struct FittedModel {
+  GeometryTables geometry;
+  codegen::FloatGmr gmr;
+  ModelView view;
+};
+
+std::unique_ptr<FittedModel> fitFromOracleDemos(double belt_speed) {
+  const ModelView base = defaultModel();
+  const double lambda = base.geometry->lambda;
+  using Vec12 = Eigen::Matrix<double, 12, 1>;
+  std::vector<Vec12> samples;
+  const Vec3 starts[] = {{0.004, 0.002, 0.01}, {-0.003, 0.004, 0.012}, {0.002, -0.004, 0.008}};
+  for (const Vec3& start : starts) {
+    KinematicCameraSim plant(plantConfig(belt_speed));
+    placeCamera(plant, start);
+    sim::LoopConfig loop;
+    loop.duration_s = 6;
+    const auto log = sim::runLoop(plant, *base.geometry, loop, sim::oraclePolicy(plant, base, lambda, kRateHz));
+    using PinvMap = Eigen::Map<const Eigen::Matrix<float, 6, 8, Eigen::RowMajor>>;
+    const Eigen::Matrix<double, 6, 8> lplus = PinvMap(&base.geometry->lplus[0][0]).cast<double>();
+    const Eigen::Matrix<double, 8, 1> desired = Eigen::Map<const Eigen::Matrix<float, 8, 1>>(base.geometry->desired_px).cast<double>();
+    for (const auto& s : log) {
+      const Eigen::Matrix<double, 6, 1> epsilon = lplus * (s.s_px - desired);  // eq. 7
+      Vec12 x;
+      x << epsilon, s.twist + lambda * epsilon;                                 // ρ = v + λ ε
+      samples.push_back(x);
+    }
+  }
+  Vec12 mean = Vec12::Zero();
+  for (const auto& x : samples) mean += x;
+  mean /= double(samples.size());
+  Vec12 spread = Vec12::Zero();
+  for (const auto& x : samples) spread += (x - mean).cwiseAbs2();
+  spread = (spread / double(samples.size())).cwiseSqrt();
+  // Floor each scale at 5 % of the largest in its group (near-constant dimensions otherwise
+  // turn noise into huge commands).
+  for (int g = 0; g < 2; ++g) {
+    const double floor = 0.05 * spread.segment<6>(6 * g).maxCoeff();
+    for (int i = 0; i < 6; ++i) spread(6 * g + i) = std::max(spread(6 * g + i), floor);
+  }
+  Eigen::Matrix<double, 12, 12> cov = Eigen::Matrix<double, 12, 12>::Zero();
+  for (const auto& x : samples) {
+    const Vec12 z = (x - mean).cwiseQuotient(spread);
+    cov += z * z.transpose();
+  }
+  cov = cov / double(samples.size()) + 1e-6 * Eigen::Matrix<double, 12, 12>::Identity();
+
+  codegen::GmmJoint gmm;
+  gmm.weights = {1.0};
+  gmm.means = {Vec12::Zero()};
+  gmm.covariances = {cov};
+  std::vector<GmrComponentT<double>> components;
+  std::string error;
+  EXPECT_TRUE(codegen::precomputeGmr(gmm, components, &error)) << error;
+  GmrScalingT<double> scaling{};
+  for (int i = 0; i < 6; ++i) {
+    scaling.input_shift[i] = mean(i);
+    scaling.input_inv_scale[i] = 1.0 / spread(i);
+    scaling.output_shift[i] = mean(6 + i);
+    scaling.output_scale[i] = spread(6 + i);
+  }
+  auto fitted = std::make_unique<FittedModel>();
+  fitted->geometry = *base.geometry;
+  fitted->gmr = codegen::roundToFloat(scaling, components);
+  fitted->view = base;
+  fitted->view.geometry = &fitted->geometry;
+  fitted->view.gmr = fitted->gmr.view();
+  fitted->view.crc32 = modelCrc(fitted->view);
+  return fitted;
+}
+
+TEST(ControllerLoop, IlvsWithGmrTracksTheMovingTargetWherePlainIbvsCannot) {
+  const double speed = 0.1;  // the paper's belt
+  const auto model = fitFromOracleDemos(speed);
+  const Vec3 similar_start(0.003, -0.002, 0.015);  // near, not equal to, the demonstrations
+  const auto ilvs = runController(model->view, configFor(CompensationMode::kGmr), speed, similar_start, 8.0);
+  const auto ibvs = runController(model->view, configFor(CompensationMode::kNone), speed, similar_start, 8.0);
+  const double ilvs_error = sim::steadyStateErrorPx(ilvs, 6.0);
+  const double ibvs_error = sim::steadyStateErrorPx(ibvs, 6.0);
+  EXPECT_GE(ilvs_error, 0) << "ILVS lost the tag";
+  EXPECT_LT(ilvs_error, 2.0);
+  // Plain IBVS lags by V/λ = 5 cm: the tag leaves the 12 cm wide view (reported as -1) or the
+  // error is hundreds of pixels.
+  EXPECT_TRUE(ibvs_error < 0 || ibvs_error > 100 * ilvs_error) << ibvs_error;
+}
+
+// --- Supervisor behaviour through step() -----------------------------------------------------
+
+FeatureSet centredSet(std::uint8_t sequence, float shift_px = 0) {
+  FeatureSet set{};
+  set.sequence = sequence;
+  const GeometryTables& g = *defaultModel().geometry;
+  for (int i = 0; i < kFeatureDim; ++i) set.corners_px[i] = g.desired_px[i] + (i % 2 == 0 ? shift_px : 0.0f);
+  return set;
+}
+
+class ControllerSteps : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    config_ = configFor(CompensationMode::kNone);
+    config_.start_enabled = false;
+    ASSERT_EQ(controller_.init(defaultModel(), config_), ModelCheck::kOk);
+  }
+  ControllerOutputs step(const FeatureSet* features = nullptr, std::initializer_list<HostCommand> commands = {}) {
+    ControllerInputs in;
+    in.features = features;
+    for (const HostCommand& c : commands) in.commands[in.command_count++] = c;
+    last_ = controller_.step(now_us_, in);
+    now_us_ += 2000;
+    return last_;
+  }
+  // Steps with fresh features every 33 ms until `state` or `max_steps`.
+  int stepUntil(ControllerState state, int max_steps, float shift_px = 20) {
+    for (int i = 0; i < max_steps; ++i) {
+      FeatureSet set = centredSet(sequence_, shift_px);
+      const bool frame = i % 16 == 0;
+      if (frame) ++sequence_;
+      if (step(frame ? &set : nullptr).status.state == state) return i;
+    }
+    return -1;
+  }
+  static HostCommand cmd(HostRequest r, CompensationMode m = CompensationMode::kNone) { return {r, m}; }
+
+  ControllerConfig config_;
+  Controller controller_;
+  ControllerOutputs last_;
+  std::uint64_t now_us_ = 1000000;
+  std::uint8_t sequence_ = 1;
+};
+
+TEST_F(ControllerSteps, WaitsForEnableThenServosOnFreshFeatures) {
+  FeatureSet set = centredSet(1, 20);
+  EXPECT_EQ(step(&set).status.state, ControllerState::kWaitingForFeatures);
+  EXPECT_EQ(last_.status.reason, StopReason::kNotEnabled);
+  EXPECT_TRUE(last_.velocity.isZero(0));
+  EXPECT_EQ(step(nullptr, {cmd(HostRequest::kEnable)}).status.state, ControllerState::kWaitingForFeatures);
+  EXPECT_EQ(last_.status.reason, StopReason::kNone);  // enabled, no fresh set yet
+  set.sequence = 2;
+  EXPECT_EQ(step(&set).status.state, ControllerState::kServoing);
+  EXPECT_TRUE(last_.law_evaluated);
+  EXPECT_GT(last_.velocity(0), 0);  // the tag appears right of s*: the camera moves right
+}
+
+TEST_F(ControllerSteps, WatchdogStopsWithinTimeoutAndRampsToRestWithinTheBound) {
+  step(nullptr, {cmd(HostRequest::kEnable)});
+  ASSERT_GE(stepUntil(ControllerState::kServoing, 40), 0);
+  for (int i = 0; i < 200; ++i) step(i % 16 == 0 ? &(static_cast<const FeatureSet&>(centredSet(++sequence_, 200))) : nullptr);
+  ASSERT_EQ(last_.status.state, ControllerState::kServoing);
+  ASSERT_GT(last_.velocity.norm(), 0.01);
+  // Features stop arriving.
+  const std::uint64_t lost_at_us = now_us_ - 2000 * 15;  // the last set came ≤ 15 steps ago
+  int steps = 0;
+  while (step().status.state == ControllerState::kServoing) ++steps;
+  EXPECT_EQ(last_.status.reason, StopReason::kStaleFeatures);
+  EXPECT_LE(now_us_ - lost_at_us, config_.feature_timeout_us + 2 * 2000 + 15 * 2000);
+  EXPECT_TRUE(last_.status.fault_bits & fault_bits::kStaleFeatures);
+  // Ramp to zero, within limits, within the documented bound; then waiting again.
+  Twist previous = last_.velocity;
+  int ramp_steps = 0;
+  while (step().status.state == ControllerState::kSafeStop) {
+    EXPECT_LE((last_.velocity - previous).cwiseAbs().cwiseQuotient(config_.limits.max_acceleration).maxCoeff(),
+              Scalar(0.002) * Scalar(1.0001));
+    previous = last_.velocity;
+    ++ramp_steps;
+    ASSERT_LT(ramp_steps, 1000);
+  }
+  EXPECT_LE(ramp_steps * 0.002, stopTimeBound(config_.limits, Scalar(0.002)));
+  EXPECT_EQ(last_.status.state, ControllerState::kWaitingForFeatures);
+  EXPECT_TRUE(last_.velocity.isZero(0));
+  // Valid input returns: servoing resumes without a new enable.
+  EXPECT_GE(stepUntil(ControllerState::kServoing, 40), 0);
+}
+
+TEST_F(ControllerSteps, InvalidFeaturesStopAndAreNeverUsed) {
+  step(nullptr, {cmd(HostRequest::kEnable)});
+  ASSERT_GE(stepUntil(ControllerState::kServoing, 40), 0);
+  const float bad_values[] = {std::numeric_limits<float>::quiet_NaN(), std::numeric_limits<float>::infinity(), -1.0f,
+                              5000.0f};
+  for (float bad : bad_values) {
+    FeatureSet set = centredSet(++sequence_);
+    set.corners_px[3] = bad;
+    EXPECT_EQ(step(&set).status.state, ControllerState::kSafeStop) << bad;
+    EXPECT_EQ(last_.status.reason, StopReason::kInvalidFeatures);
+    EXPECT_TRUE(last_.velocity.allFinite());
+    ASSERT_GE(stepUntil(ControllerState::kServoing, 400), 0) << "resumes on valid input";
+  }
+}
+
+TEST_F(ControllerSteps, HostStopNeedsANewEnable) {
+  step(nullptr, {cmd(HostRequest::kEnable)});
+  ASSERT_GE(stepUntil(ControllerState::kServoing, 40), 0);
+  EXPECT_EQ(step(nullptr, {cmd(HostRequest::kStop)}).status.state, ControllerState::kSafeStop);
+  EXPECT_EQ(last_.status.reason, StopReason::kHostStop);
+  EXPECT_EQ(stepUntil(ControllerState::kServoing, 300), -1);
+  EXPECT_EQ(last_.status.reason, StopReason::kNotEnabled);
+  step(nullptr, {cmd(HostRequest::kEnable)});
+  EXPECT_GE(stepUntil(ControllerState::kServoing, 40), 0);
+}
+
+TEST_F(ControllerSteps, ModeChangesOnlyAtRestAndGmrNeedsTables) {
+  step(nullptr, {cmd(HostRequest::kEnable)});
+  ASSERT_GE(stepUntil(ControllerState::kServoing, 40), 0);
+  step(nullptr, {cmd(HostRequest::kSetMode, CompensationMode::kIntegral)});
+  EXPECT_EQ(last_.status.mode, CompensationMode::kNone) << "ignored while servoing";
+  step(nullptr, {cmd(HostRequest::kStop)});
+  step(nullptr, {cmd(HostRequest::kSetMode, CompensationMode::kGmr), cmd(HostRequest::kEnable)});
+  EXPECT_EQ(last_.status.mode, CompensationMode::kGmr);
+  // The default model has no GMR tables: the controller will not servo and says why.
+  EXPECT_EQ(stepUntil(ControllerState::kServoing, 300), -1);
+  EXPECT_EQ(last_.status.reason, StopReason::kModelUnavailable);
+  EXPECT_TRUE(last_.status.fault_bits & fault_bits::kModelUnavailable);
+  step(nullptr, {cmd(HostRequest::kSetMode, static_cast<CompensationMode>(9))});
+  EXPECT_EQ(last_.status.mode, CompensationMode::kGmr) << "unknown modes are ignored";
+}
+
+TEST(ControllerInit, CorruptModelRefusesToServoForGood) {
+  GeometryTables corrupted = *defaultModel().geometry;
+  corrupted.lplus[2][5] *= 1.001f;  // one table value changed after generation
+  ModelView model = defaultModel();
+  model.geometry = &corrupted;
+  Controller controller;
+  EXPECT_EQ(controller.init(model, configFor(CompensationMode::kNone)), ModelCheck::kCrcMismatch);
+  FeatureSet set = centredSet(1, 30);
+  for (int i = 0; i < 100; ++i) {
+    set.sequence = std::uint8_t(i);
+    ControllerInputs in;
+    in.features = &set;
+    const ControllerOutputs out = controller.step(std::uint64_t(i) * 2000, in);
+    ASSERT_EQ(out.status.state, ControllerState::kSafeStop);
+    ASSERT_EQ(out.status.reason, StopReason::kModelIntegrity);
+    ASSERT_TRUE(out.status.fault_bits & fault_bits::kModelIntegrity);
+    ASSERT_TRUE(out.velocity.isZero(0));
+  }
+}
+
+TEST(ControllerInit, BadConfigIsLatched) {
+  ControllerConfig config = configFor(CompensationMode::kNone);
+  config.rate_hz = 0;
+  Controller controller;
+  controller.init(defaultModel(), config);
+  FeatureSet set = centredSet(1, 30);
+  ControllerInputs in;
+  in.features = &set;
+  const ControllerOutputs out = controller.step(0, in);
+  EXPECT_EQ(out.status.state, ControllerState::kSafeStop);
+  EXPECT_EQ(out.status.reason, StopReason::kBadConfig);
+}
+
+TEST(ControllerInit, NonFiniteGmrOutputBecomesASafeStop) {
+  // Tables that are finite and valid but overflow float for this input.
+  testing::RandomGmr random = testing::makeRandomGmr(3, 5);
+  for (float& s : random.tables_float.scaling.output_scale) s = 3e38f;
+  for (auto& c : random.tables_float.components)
+    for (float& m : c.output_mean) m = 1e30f;
+  ModelView model = defaultModel();
+  model.gmr = random.tables_float.view();
+  model.crc32 = modelCrc(model);
+  Controller controller;
+  ASSERT_EQ(controller.init(model, configFor(CompensationMode::kGmr)), ModelCheck::kOk);
+  FeatureSet set = centredSet(1, 10);
+  ControllerInputs in;
+  in.features = &set;
+  EXPECT_EQ(controller.step(0, in).status.state, ControllerState::kWaitingForFeatures);  // boot
+  set.sequence = 2;
+  const ControllerOutputs out = controller.step(2000, in);
+  EXPECT_EQ(out.status.state, ControllerState::kSafeStop);
+  EXPECT_EQ(out.status.reason, StopReason::kNonFiniteCommand);
+  EXPECT_TRUE(out.status.fault_bits & fault_bits::kNonFiniteCommand);
+  EXPECT_TRUE(out.velocity.allFinite());
+  EXPECT_TRUE(out.velocity.isZero(0));
+}
+
+}  // namespace
+}  // namespace ilvs

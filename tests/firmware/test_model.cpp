@@ -1,0 +1,149 @@
+// Model tables: CRC, validation of every invariant, and the compiled-in default model.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+#include <limits>
+
+#include "ilvs/crc.hpp"
+#include "ilvs/model.hpp"
+#include "model/default_model.hpp"
+#include "model_codegen.hpp"
+#include "random_gmm.hpp"
+
+namespace ilvs {
+namespace {
+
+TEST(Crc32, PublishedCheckValue) {
+  const char* text = "123456789";
+  Crc32 crc;
+  crc.update(reinterpret_cast<const std::uint8_t*>(text), 9);
+  EXPECT_EQ(crc.value(), 0xCBF43926u);
+}
+
+TEST(Model, DefaultModelPassesValidation) {
+  const ModelView model = defaultModel();
+  EXPECT_EQ(validateModel(model), ModelCheck::kOk) << toString(validateModel(model));
+  EXPECT_TRUE(model.gmr.empty());
+  EXPECT_FLOAT_EQ(model.geometry->depth_m, 0.09116f);
+  EXPECT_FLOAT_EQ(model.geometry->lambda, 2.0f);
+}
+
+// A mutable copy of the default geometry plus a random GMR, with a correct CRC.
+struct MutableModel {
+  GeometryTables geometry = *defaultModel().geometry;
+  codegen::FloatGmr gmr;
+  ModelView view() {
+    ModelView v;
+    v.format_version = kModelFormatVersion;
+    v.model_version = 3;
+    v.geometry = &geometry;
+    v.gmr = {&gmr.scaling, gmr.components.data(), int(gmr.components.size())};
+    return v;
+  }
+  ModelView sealed() {
+    ModelView v = view();
+    v.crc32 = modelCrc(v);
+    return v;
+  }
+};
+
+MutableModel makeModel() {
+  MutableModel m;
+  const testing::RandomGmr random = testing::makeRandomGmr(11, 77);
+  m.gmr = random.tables_float;
+  return m;
+}
+
+TEST(Model, SealedModelValidatesAndEveryBitFlipIsCaught) {
+  MutableModel m = makeModel();
+  ModelView v = m.sealed();
+  ASSERT_EQ(validateModel(v), ModelCheck::kOk);
+  // Flip one bit in a sample of values across the tables: the CRC must notice each.
+  auto flip = [](float& value, int bit) {
+    std::uint32_t bits;
+    std::memcpy(&bits, &value, 4);
+    bits ^= 1u << bit;
+    std::memcpy(&value, &bits, 4);
+  };
+  float* targets[] = {&m.geometry.camera.fx_px, &m.geometry.desired_px[5], &m.geometry.lplus[3][7],
+                      &m.geometry.lambda, &m.gmr.scaling.output_scale[2], &m.gmr.components[0].gain[1][1],
+                      &m.gmr.components[10].output_mean[5], &m.gmr.components[4].log_weight};
+  for (float* target : targets) {
+    for (int bit : {0, 13, 22}) {
+      flip(*target, bit);
+      const ModelCheck check = validateModel(v);
+      EXPECT_NE(check, ModelCheck::kOk);
+      flip(*target, bit);
+    }
+  }
+  EXPECT_EQ(validateModel(v), ModelCheck::kOk);
+}
+
+TEST(Model, EachInvariantHasItsOwnVerdict) {
+  {
+    ModelView v = makeModel().sealed();
+    v.geometry = nullptr;
+    EXPECT_EQ(validateModel(v), ModelCheck::kMissingGeometry);
+  }
+  {
+    MutableModel m = makeModel();
+    ModelView v = m.sealed();
+    v.format_version = kModelFormatVersion + 1;
+    EXPECT_EQ(validateModel(v), ModelCheck::kWrongFormat);
+  }
+  {
+    MutableModel m = makeModel();
+    m.gmr.components[2].gain[0][3] = std::numeric_limits<float>::quiet_NaN();
+    EXPECT_EQ(validateModel(m.sealed()), ModelCheck::kNonFinite);
+  }
+  {
+    MutableModel m = makeModel();
+    m.geometry.depth_m = 0;
+    EXPECT_EQ(validateModel(m.sealed()), ModelCheck::kBadGeometry);
+  }
+  {
+    MutableModel m = makeModel();
+    m.gmr.components[1].input_inv_chol[0][4] = 0.5f;  // not lower triangular
+    EXPECT_EQ(validateModel(m.sealed()), ModelCheck::kBadCholesky);
+    m.gmr.components[1].input_inv_chol[0][4] = 0;
+    m.gmr.components[1].input_inv_chol[3][3] = -1;  // not a Cholesky factor
+    EXPECT_EQ(validateModel(m.sealed()), ModelCheck::kBadCholesky);
+  }
+  {
+    MutableModel m = makeModel();
+    m.gmr.scaling.input_inv_scale[4] = 0;
+    EXPECT_EQ(validateModel(m.sealed()), ModelCheck::kBadScaling);
+  }
+  {
+    MutableModel m = makeModel();
+    ModelView v = m.sealed();
+    v.gmr.count = kGmrMaxComponents + 1;
+    EXPECT_EQ(validateModel(v), ModelCheck::kBadComponentCount);
+  }
+  {
+    MutableModel m = makeModel();
+    ModelView v = m.sealed();
+    v.crc32 ^= 1;
+    EXPECT_EQ(validateModel(v), ModelCheck::kCrcMismatch);
+  }
+}
+
+TEST(Model, CodegenCrcAgreesWithTheFirmwareCrc) {
+  // The generator computes the CRC of what it writes; the firmware recomputes it at init.
+  codegen::ModelData data;
+  const GeometryTables& g = *defaultModel().geometry;
+  data.geometry.camera = {g.camera.fx_px, g.camera.fy_px, g.camera.cx_px, g.camera.cy_px, g.camera.width_px,
+                          g.camera.height_px};
+  for (int i = 0; i < kFeatureDim; ++i) data.geometry.desired_px[i] = g.desired_px[i];
+  data.geometry.depth_m = g.depth_m;
+  data.geometry.tag_size_m = g.tag_size_m;
+  data.geometry.lambda = g.lambda;
+  for (int r = 0; r < kTwistDim; ++r)
+    for (int c = 0; c < kFeatureDim; ++c) data.geometry.lplus[r][c] = g.lplus[r][c];
+  data.model_version = defaultModel().model_version;
+  EXPECT_EQ(codegen::tablesCrc(data), defaultModel().crc32);
+}
+
+}  // namespace
+}  // namespace ilvs

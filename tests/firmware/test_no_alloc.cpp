@@ -1,0 +1,167 @@
+// No heap inside the real-time path: CanNode::step (decode, law, GMR K = 11, limits, encode) and
+// Controller::step run with a counting global operator new, counting malloc/calloc/realloc, and
+// Eigen's EIGEN_RUNTIME_NO_MALLOC check armed (this target compiles the core with it, asserts on).
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cstdlib>
+#include <new>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "ilvs/can_node.hpp"
+#include "model/default_model.hpp"
+#include "random_gmm.hpp"
+
+#ifndef EIGEN_RUNTIME_NO_MALLOC
+#error "this test needs the core built with EIGEN_RUNTIME_NO_MALLOC"
+#endif
+
+namespace {
+std::atomic<long> g_new_calls{0};
+std::atomic<long> g_malloc_calls{0};
+std::atomic<bool> g_counting{false};
+}  // namespace
+
+void* operator new(std::size_t size) {
+  if (g_counting) ++g_new_calls;
+  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
+  throw std::bad_alloc();
+}
+void* operator new[](std::size_t size) { return operator new(size); }
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+
+#if !defined(__SANITIZE_ADDRESS__)
+// glibc lets a program replace malloc; these count and forward to glibc's own allocator.
+extern "C" {
+void* __libc_malloc(std::size_t);
+void* __libc_calloc(std::size_t, std::size_t);
+void* __libc_realloc(void*, std::size_t);
+void __libc_free(void*);
+void* malloc(std::size_t size) {
+  if (g_counting) ++g_malloc_calls;
+  return __libc_malloc(size);
+}
+void* calloc(std::size_t n, std::size_t size) {
+  if (g_counting) ++g_malloc_calls;
+  return __libc_calloc(n, size);
+}
+void* realloc(void* p, std::size_t size) {
+  if (g_counting) ++g_malloc_calls;
+  return __libc_realloc(p, size);
+}
+void free(void* p) { __libc_free(p); }
+}
+constexpr bool kCountsMalloc = true;
+#else
+constexpr bool kCountsMalloc = false;  // ASan owns malloc; operator new and Eigen are still checked
+#endif
+
+namespace ilvs {
+namespace {
+
+// Arms every counter for the lifetime of the object.
+class AllocationWindow {
+ public:
+  AllocationWindow() {
+    g_new_calls = 0;
+    g_malloc_calls = 0;
+    Eigen::internal::set_is_malloc_allowed(false);
+    g_counting = true;
+  }
+  ~AllocationWindow() {
+    g_counting = false;
+    Eigen::internal::set_is_malloc_allowed(true);
+  }
+};
+
+TEST(NoAlloc, TheCountersCanSeeAnAllocation) {
+  long seen_new = 0;
+  long seen_malloc = 0;
+  {
+    AllocationWindow window;
+    std::vector<int> v(100);
+    void* raw = std::malloc(64);
+    seen_new = g_new_calls;
+    seen_malloc = g_malloc_calls;
+    std::free(raw);
+  }
+  EXPECT_GE(seen_new, 1);
+  if (kCountsMalloc) {
+    EXPECT_GE(seen_malloc, 2);  // operator new goes through malloc too
+  }
+}
+
+TEST(NoAllocDeathTest, EigenCheckFiresOnADynamicMatrix) {
+  EXPECT_DEATH(
+      {
+        AllocationWindow window;
+        Eigen::MatrixXf m(20, 20);
+        m.setZero();
+      },
+      "malloc");
+}
+
+struct Fixture {
+  testing::RandomGmr random = testing::makeRandomGmr(11, 2024);
+  ModelView model = defaultModel();
+  Fixture() {
+    model.gmr = random.tables_float.view();
+    model.crc32 = modelCrc(model);
+  }
+};
+
+std::array<can::CanFrame, kCorners> featureFrames(can::E2eSender& sender, std::uint8_t sequence, float shift) {
+  FeatureSet set{};
+  set.sequence = sequence;
+  set.camera_time_ms = static_cast<std::uint16_t>(sequence * 33u % 4096u);
+  const GeometryTables& g = *defaultModel().geometry;
+  for (int i = 0; i < kFeatureDim; ++i) set.corners_px[i] = g.desired_px[i] + shift;
+  return can::encodeFeatureSet(set, sender);
+}
+
+TEST(NoAlloc, CanNodeStepInEveryModeAndState) {
+  Fixture f;
+  for (CompensationMode mode : {CompensationMode::kNone, CompensationMode::kGmr, CompensationMode::kIntegral}) {
+    CanNodeConfig config;
+    config.controller.mode = mode;
+    config.controller.start_enabled = true;
+    CanNode node;
+    ASSERT_EQ(node.init(f.model, config), ModelCheck::kOk);
+    can::E2eSender host;
+    can::CanFrame tx[kMaxTxFramesPerStep];
+    std::uint64_t now_us = 0;
+    std::uint8_t sequence = 0;
+    int servoing_steps = 0;
+    int stopped_steps = 0;
+    {
+      AllocationWindow window;
+      for (int step = 0; step < 3000; ++step, now_us += 2000) {
+        can::CanFrame rx[6];
+        std::size_t rx_count = 0;
+        const bool camera_frame = step % 16 == 0 && (step < 1500 || step > 2000);  // a 1 s gap: watchdog
+        if (camera_frame) {
+          for (const can::CanFrame& frame : featureFrames(host, ++sequence, float(step % 7) - 3.0f)) rx[rx_count++] = frame;
+          rx[rx_count] = rx[0];  // a replayed frame: rejected and counted
+          rx[rx_count++].data[3] ^= 0x40;  // and corrupted: bad CRC
+        }
+        node.step(now_us, rx, rx_count, 0, tx, kMaxTxFramesPerStep);
+        const ControllerState state = node.outputs().status.state;
+        servoing_steps += state == ControllerState::kServoing;
+        stopped_steps += state == ControllerState::kSafeStop;
+      }
+    }
+    EXPECT_EQ(g_new_calls, 0) << "mode " << int(mode);
+    EXPECT_EQ(g_malloc_calls, 0) << "mode " << int(mode);
+    EXPECT_GT(servoing_steps, 1000) << "the test really servoed";
+    EXPECT_GT(stopped_steps, 0) << "the test really went through a safe stop";
+    EXPECT_GT(node.rejects().bad_crc, 0u);
+  }
+}
+
+}  // namespace
+}  // namespace ilvs
