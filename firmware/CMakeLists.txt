@@ -59,5 +59,4 @@ add_library(ilvs::port ALIAS ilvs_port)
 
 if(ILVS_BUILD_HOST)
   add_subdirectory(tools)
-  add_subdirectory(bench)
 endif()

@@ -2,4 +2,7 @@
 # firmware's tests and by the built-in demo scenario.
 add_library(ilvs_kinematic_sim STATIC kinematic/kinematic_camera.cpp kinematic/kinematic_loop.cpp)
 target_include_directories(ilvs_kinematic_sim PUBLIC kinematic)
-target_link_libraries(ilvs_kinematic_sim PUBLIC ilvs::core)
+target_link_libraries(ilvs_kinematic_sim PUBLIC ilvs::core ilvs::port)
+
+add_executable(ilvs-demo apps/ilvs_demo.cpp)
+target_link_libraries(ilvs-demo PRIVATE ilvs_kinematic_sim ilvs::default_model)

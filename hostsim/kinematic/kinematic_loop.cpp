@@ -5,6 +5,7 @@
 
 #include "ilvs/control_law.hpp"
 #include "ilvs/limits.hpp"
+#include "port/loopback/loopback_bus.hpp"
 
 namespace ilvs::sim {
 
@@ -12,7 +13,7 @@ std::vector<LoopSample> runLoop(KinematicCameraSim& sim, const GeometryTables& g
                                 const Policy& policy) {
   const double dt = 1.0 / config.control_rate_hz;
   const auto steps = static_cast<long>(std::llround(config.duration_s * config.control_rate_hz));
-  const Features8d desired = Eigen::Map<const FeatureVectorT<float>>(geometry.desired_px).cast<double>();
+  const Features8d desired = Eigen::Map<const FeatureVector>(geometry.desired_px).cast<double>();
   std::vector<LoopSample> log;
   log.reserve(static_cast<std::size_t>(steps));
   std::uint8_t sequence = config.first_sequence;
@@ -49,6 +50,45 @@ Policy controllerPolicy(Controller& controller) {
     const ControllerOutputs out = controller.step(now_us, inputs);
     if (state != nullptr) *state = out.status.state;
     return Twist6d(out.velocity.cast<double>());
+  };
+}
+
+Policy canNodePolicy(CanNode& node) {
+  struct HostSide {
+    port::LoopbackBus bus;
+    can::E2eSender sender;
+    can::HostRx receiver;
+    bool enabled = false;
+    Twist6d twist = Twist6d::Zero();
+  };
+  auto host = std::make_shared<HostSide>();
+  return [&node, host](std::uint64_t now_us, const FeatureSet* features, ControllerState* state) {
+    port::CanBus& host_port = host->bus.host();
+    port::CanBus& firmware_port = host->bus.firmware();
+    if (!host->enabled) {
+      host_port.send(can::encodeHostCommand({HostRequest::kEnable, CompensationMode::kNone}, host->sender));
+      host->enabled = true;
+    }
+    if (features != nullptr) {
+      for (const can::CanFrame& frame : can::encodeFeatureSet(*features, host->sender)) host_port.send(frame);
+    }
+    // Firmware side: drain the bus, step once, send.
+    can::CanFrame rx[port::LoopbackBus::kQueueFrames];
+    std::size_t rx_count = 0;
+    while (rx_count < port::LoopbackBus::kQueueFrames && firmware_port.receive(rx[rx_count])) ++rx_count;
+    can::CanFrame tx[kMaxTxFramesPerStep];
+    const std::size_t sent = node.step(now_us, rx, rx_count, 0, tx, kMaxTxFramesPerStep);
+    for (std::size_t i = 0; i < sent; ++i) firmware_port.send(tx[i]);
+    // Host side: apply the newest complete twist.
+    can::CanFrame frame;
+    while (host_port.receive(frame)) {
+      can::HostRxEvent event;
+      if (host->receiver.accept(frame, event) == can::FrameCheck::kOk && event.has_twist) {
+        for (int j = 0; j < kTwistDim; ++j) host->twist(j) = event.twist[j];
+      }
+    }
+    if (state != nullptr) *state = node.outputs().status.state;
+    return host->twist;
   };
 }
 

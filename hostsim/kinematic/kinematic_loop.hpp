@@ -6,6 +6,7 @@
 #include <functional>
 #include <vector>
 
+#include "ilvs/can_node.hpp"
 #include "ilvs/controller.hpp"
 #include "kinematic_camera.hpp"
 
@@ -36,6 +37,11 @@ std::vector<LoopSample> runLoop(KinematicCameraSim& sim, const GeometryTables& g
 
 // The firmware controller as a policy (in-process, no bus).
 Policy controllerPolicy(Controller& controller);
+
+// The firmware behind its CAN interface as a policy: feature sets are encoded into frames and
+// sent over an in-process loopback bus; the node steps on what it receives, and its twist frames
+// are decoded as a host would. The host sends the enable command with the first frame.
+Policy canNodePolicy(CanNode& node);
 
 // The oracle of paper eq. 3: v = −λ L̂⁺ e − L̂⁺ ∂e/∂t, with ∂e/∂t known from the simulation;
 // −λ L̂⁺ e is the firmware's own law (plain IBVS), the command goes through its output stage.

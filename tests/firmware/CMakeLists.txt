@@ -27,3 +27,5 @@ target_include_directories(test_no_alloc PRIVATE ../support ${PROJECT_SOURCE_DIR
 target_compile_options(test_no_alloc PRIVATE -UNDEBUG)
 target_link_libraries(test_no_alloc PRIVATE ilvs_core_nomalloc GTest::gtest_main)
 gtest_discover_tests(test_no_alloc TEST_PREFIX "firmware.")
+ilvs_firmware_test(test_can_node)
+target_link_libraries(test_can_node PRIVATE ilvs::port)

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <limits>
 
 #include "ilvs/controller.hpp"
@@ -91,6 +92,7 @@ TEST(ControllerLoop, IntegralBaselineRemovesTheSteadyStateError) {
   const auto pi = runController(defaultModel(), config, 0.02, Vec3::Zero(), 12.0);
   const double ibvs_error = sim::steadyStateErrorPx(ibvs, 10.0);
   const double pi_error = sim::steadyStateErrorPx(pi, 10.0);
+  std::printf("steady-state error over 10-12 s at 0.02 m/s: PI %.3f px, plain IBVS %.1f px\n", pi_error, ibvs_error);
   EXPECT_GT(ibvs_error, 50);
   EXPECT_GE(pi_error, 0);
   EXPECT_LT(pi_error, 1.0);
@@ -102,7 +104,7 @@ TEST(ControllerLoop, IntegralBaselineRemovesTheSteadyStateError) {
 // constant compensation of a constant-speed belt and to exercise the GMR path end to end.
 struct FittedModel {
   GeometryTables geometry;
-  codegen::FloatGmr gmr;
+  codegen::GmrTables<Scalar> gmr;
   ModelView view;
 };
 
@@ -118,9 +120,9 @@ std::unique_ptr<FittedModel> fitFromOracleDemos(double belt_speed) {
     sim::LoopConfig loop;
     loop.duration_s = 6;
     const auto log = sim::runLoop(plant, *base.geometry, loop, sim::oraclePolicy(plant, base, lambda, kRateHz));
-    using PinvMap = Eigen::Map<const Eigen::Matrix<float, 6, 8, Eigen::RowMajor>>;
+    using PinvMap = Eigen::Map<const Eigen::Matrix<Scalar, 6, 8, Eigen::RowMajor>>;
     const Eigen::Matrix<double, 6, 8> lplus = PinvMap(&base.geometry->lplus[0][0]).cast<double>();
-    const Eigen::Matrix<double, 8, 1> desired = Eigen::Map<const Eigen::Matrix<float, 8, 1>>(base.geometry->desired_px).cast<double>();
+    const Eigen::Matrix<double, 8, 1> desired = Eigen::Map<const FeatureVector>(base.geometry->desired_px).cast<double>();
     for (const auto& s : log) {
       const Eigen::Matrix<double, 6, 1> epsilon = lplus * (s.s_px - desired);  // eq. 7
       Vec12 x;
@@ -163,7 +165,7 @@ std::unique_ptr<FittedModel> fitFromOracleDemos(double belt_speed) {
   }
   auto fitted = std::make_unique<FittedModel>();
   fitted->geometry = *base.geometry;
-  fitted->gmr = codegen::roundToFloat(scaling, components);
+  fitted->gmr = codegen::roundToFloat<Scalar>(scaling, components);
   fitted->view = base;
   fitted->view.geometry = &fitted->geometry;
   fitted->view.gmr = fitted->gmr.view();
@@ -179,6 +181,8 @@ TEST(ControllerLoop, IlvsWithGmrTracksTheMovingTargetWherePlainIbvsCannot) {
   const auto ibvs = runController(model->view, configFor(CompensationMode::kNone), speed, similar_start, 8.0);
   const double ilvs_error = sim::steadyStateErrorPx(ilvs, 6.0);
   const double ibvs_error = sim::steadyStateErrorPx(ibvs, 6.0);
+  std::printf("steady-state error over 6-8 s: ILVS (K = 1) %.3f px, plain IBVS %.1f px (-1: tag lost)\n", ilvs_error,
+              ibvs_error);
   EXPECT_GE(ilvs_error, 0) << "ILVS lost the tag";
   EXPECT_LT(ilvs_error, 2.0);
   // Plain IBVS lags by V/λ = 5 cm: the tag leaves the 12 cm wide view (reported as -1) or the
@@ -349,13 +353,13 @@ TEST(ControllerInit, BadConfigIsLatched) {
 }
 
 TEST(ControllerInit, NonFiniteGmrOutputBecomesASafeStop) {
-  // Tables that are finite and valid but overflow float for this input.
+  // Tables that are finite and valid but overflow the scalar type for this input.
   testing::RandomGmr random = testing::makeRandomGmr(3, 5);
-  for (float& s : random.tables_float.scaling.output_scale) s = 3e38f;
-  for (auto& c : random.tables_float.components)
-    for (float& m : c.output_mean) m = 1e30f;
+  for (Scalar& s : random.tables.scaling.output_scale) s = std::numeric_limits<Scalar>::max() / 4;
+  for (auto& c : random.tables.components)
+    for (Scalar& m : c.output_mean) m = Scalar(1e30f);
   ModelView model = defaultModel();
-  model.gmr = random.tables_float.view();
+  model.gmr = random.tables.view();
   model.crc32 = modelCrc(model);
   Controller controller;
   ASSERT_EQ(controller.init(model, configFor(CompensationMode::kGmr)), ModelCheck::kOk);

@@ -32,7 +32,7 @@ TEST(Model, DefaultModelPassesValidation) {
 // A mutable copy of the default geometry plus a random GMR, with a correct CRC.
 struct MutableModel {
   GeometryTables geometry = *defaultModel().geometry;
-  codegen::FloatGmr gmr;
+  codegen::GmrTables<Scalar> gmr;
   ModelView view() {
     ModelView v;
     v.format_version = kModelFormatVersion;
@@ -51,7 +51,7 @@ struct MutableModel {
 MutableModel makeModel() {
   MutableModel m;
   const testing::RandomGmr random = testing::makeRandomGmr(11, 77);
-  m.gmr = random.tables_float;
+  m.gmr = random.tables;
   return m;
 }
 
@@ -59,17 +59,20 @@ TEST(Model, SealedModelValidatesAndEveryBitFlipIsCaught) {
   MutableModel m = makeModel();
   ModelView v = m.sealed();
   ASSERT_EQ(validateModel(v), ModelCheck::kOk);
-  // Flip one bit in a sample of values across the tables: the CRC must notice each.
-  auto flip = [](float& value, int bit) {
+  // Flip one bit (of the value's float representation, what the tables hold) in a sample of
+  // values across the tables: the CRC must notice each.
+  auto flip = [](Scalar& value, int bit) {
+    float as_float = static_cast<float>(value);
     std::uint32_t bits;
-    std::memcpy(&bits, &value, 4);
+    std::memcpy(&bits, &as_float, 4);
     bits ^= 1u << bit;
-    std::memcpy(&value, &bits, 4);
+    std::memcpy(&as_float, &bits, 4);
+    value = as_float;
   };
-  float* targets[] = {&m.geometry.camera.fx_px, &m.geometry.desired_px[5], &m.geometry.lplus[3][7],
+  Scalar* targets[] = {&m.geometry.camera.fx_px, &m.geometry.desired_px[5], &m.geometry.lplus[3][7],
                       &m.geometry.lambda, &m.gmr.scaling.output_scale[2], &m.gmr.components[0].gain[1][1],
                       &m.gmr.components[10].output_mean[5], &m.gmr.components[4].log_weight};
-  for (float* target : targets) {
+  for (Scalar* target : targets) {
     for (int bit : {0, 13, 22}) {
       flip(*target, bit);
       const ModelCheck check = validateModel(v);
@@ -104,9 +107,9 @@ TEST(Model, EachInvariantHasItsOwnVerdict) {
   }
   {
     MutableModel m = makeModel();
-    m.gmr.components[1].input_inv_chol[0][4] = 0.5f;  // not lower triangular
+    m.gmr.components[1].input_inv_chol[4][0] = 0.5f;  // column 4, row 0: not lower triangular
     EXPECT_EQ(validateModel(m.sealed()), ModelCheck::kBadCholesky);
-    m.gmr.components[1].input_inv_chol[0][4] = 0;
+    m.gmr.components[1].input_inv_chol[4][0] = 0;
     m.gmr.components[1].input_inv_chol[3][3] = -1;  // not a Cholesky factor
     EXPECT_EQ(validateModel(m.sealed()), ModelCheck::kBadCholesky);
   }

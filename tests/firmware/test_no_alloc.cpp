@@ -110,7 +110,7 @@ struct Fixture {
   testing::RandomGmr random = testing::makeRandomGmr(11, 2024);
   ModelView model = defaultModel();
   Fixture() {
-    model.gmr = random.tables_float.view();
+    model.gmr = random.tables.view();
     model.crc32 = modelCrc(model);
   }
 };

@@ -32,7 +32,8 @@ RandomGmr makeRandomGmr(int components, std::uint32_t seed) {
   }
   std::string error;
   if (!codegen::precomputeGmr(out.gmm, out.tables_double, &error)) throw std::runtime_error(error);
-  out.tables_float = codegen::roundToFloat(out.scaling, out.tables_double);
+  out.tables_float = codegen::roundToFloat<float>(out.scaling, out.tables_double);
+  out.tables = codegen::roundToFloat<Scalar>(out.scaling, out.tables_double);
   return out;
 }
 

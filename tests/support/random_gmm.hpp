@@ -11,7 +11,8 @@ struct RandomGmr {
   codegen::GmmJoint gmm;                             // on standardized data
   GmrScalingT<double> scaling{};                     // raw ↔ standardized
   std::vector<GmrComponentT<double>> tables_double;  // precomputed from gmm
-  codegen::FloatGmr tables_float;                    // the same, rounded to float
+  codegen::GmrTables<float> tables_float;            // the same, rounded to float
+  codegen::GmrTables<Scalar> tables;                 // ... as the firmware build stores them
 
   GmrViewT<double> viewDouble() const { return {&scaling, tables_double.data(), int(tables_double.size())}; }
   GmrViewT<float> viewFloat() const { return tables_float.view(); }

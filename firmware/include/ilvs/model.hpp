@@ -121,10 +121,10 @@ template <typename T> ModelCheck validateModel(const ModelViewT<T>& model) {
   }
   for (int k = 0; !model.gmr.empty() && k < model.gmr.count; ++k) {
     const GmrComponentT<T>& c = model.gmr.components[k];
-    for (int r = 0; r < kGmrDim; ++r) {
-      if (!(c.input_inv_chol[r][r] > T(0))) return ModelCheck::kBadCholesky;
-      for (int col = r + 1; col < kGmrDim; ++col) {
-        if (c.input_inv_chol[r][col] != T(0)) return ModelCheck::kBadCholesky;
+    for (int col = 0; col < kGmrDim; ++col) {  // column-major: [col][row]
+      if (!(c.input_inv_chol[col][col] > T(0))) return ModelCheck::kBadCholesky;
+      for (int row = 0; row < col; ++row) {
+        if (c.input_inv_chol[col][row] != T(0)) return ModelCheck::kBadCholesky;
       }
     }
   }

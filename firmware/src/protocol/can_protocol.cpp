@@ -286,7 +286,7 @@ void ControllerRx::assembleCorner(int corner, std::uint8_t sequence, std::uint16
       return;
     }
   } else {
-    // A new sequence while a set is partially filled: that set can no longer complete.
+    // Another sequence while a set is partially filled: that set can no longer complete.
     if (pending_.active && !pending_.poisoned) ++rejects_.incomplete_set;
     pending_ = PendingSet{};
     pending_.active = true;

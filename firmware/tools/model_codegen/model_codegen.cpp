@@ -30,10 +30,10 @@ template <int R, int C> std::string matrix(const double (&values)[R][C], const s
   return text + "}";
 }
 
-template <int N> void toFloat(const double (&in)[N], float (&out)[N]) {
-  for (int i = 0; i < N; ++i) out[i] = static_cast<float>(in[i]);
+template <typename T, int N> void toFloat(const double (&in)[N], T (&out)[N]) {
+  for (int i = 0; i < N; ++i) out[i] = static_cast<T>(static_cast<float>(in[i]));
 }
-template <int R, int C> void toFloat(const double (&in)[R][C], float (&out)[R][C]) {
+template <typename T, int R, int C> void toFloat(const double (&in)[R][C], T (&out)[R][C]) {
   for (int r = 0; r < R; ++r) toFloat(in[r], out[r]);
 }
 
@@ -65,9 +65,9 @@ bool precomputeGmr(const GmmJoint& gmm, std::vector<GmrComponentT<double>>& comp
     for (int r = 0; r < 6; ++r) {
       c.input_mean[r] = gmm.means[k](r);
       c.output_mean[r] = gmm.means[k](6 + r);
-      for (int col = 0; col < 6; ++col) {
-        c.input_inv_chol[r][col] = col <= r ? inv_chol(r, col) : 0.0;
-        c.gain[r][col] = gain(r, col);
+      for (int col = 0; col < 6; ++col) {  // tables are column-major: [col][row]
+        c.input_inv_chol[col][r] = col <= r ? inv_chol(r, col) : 0.0;
+        c.gain[col][r] = gain(r, col);
       }
     }
     c.log_weight = std::log(gmm.weights[k]) - chol.diagonal().array().log().sum();  // log π − ½ log det Σ_εε
@@ -76,23 +76,26 @@ bool precomputeGmr(const GmmJoint& gmm, std::vector<GmrComponentT<double>>& comp
   return true;
 }
 
-FloatGmr roundToFloat(const GmrScalingT<double>& scaling, const std::vector<GmrComponentT<double>>& components) {
-  FloatGmr out;
+template <typename T>
+GmrTables<T> roundToFloat(const GmrScalingT<double>& scaling, const std::vector<GmrComponentT<double>>& components) {
+  GmrTables<T> out;
   toFloat(scaling.input_shift, out.scaling.input_shift);
   toFloat(scaling.input_inv_scale, out.scaling.input_inv_scale);
   toFloat(scaling.output_shift, out.scaling.output_shift);
   toFloat(scaling.output_scale, out.scaling.output_scale);
   for (const auto& c : components) {
-    GmrComponentT<float> f{};
+    GmrComponentT<T> f{};
     toFloat(c.input_mean, f.input_mean);
     toFloat(c.input_inv_chol, f.input_inv_chol);
-    f.log_weight = static_cast<float>(c.log_weight);
+    f.log_weight = static_cast<T>(static_cast<float>(c.log_weight));
     toFloat(c.gain, f.gain);
     toFloat(c.output_mean, f.output_mean);
     out.components.push_back(f);
   }
   return out;
 }
+template GmrTables<float> roundToFloat(const GmrScalingT<double>&, const std::vector<GmrComponentT<double>>&);
+template GmrTables<double> roundToFloat(const GmrScalingT<double>&, const std::vector<GmrComponentT<double>>&);
 
 std::uint32_t tablesCrc(const ModelData& data) {
   const auto& g = data.geometry;
@@ -104,7 +107,7 @@ std::uint32_t tablesCrc(const ModelData& data) {
   geometry.tag_size_m = float(g.tag_size_m);
   geometry.lambda = float(g.lambda);
   toFloat(g.lplus, geometry.lplus);
-  const FloatGmr gmr = roundToFloat(data.gmr_scaling, data.gmr_components);
+  const GmrTables<float> gmr = roundToFloat<float>(data.gmr_scaling, data.gmr_components);
   ModelViewT<float> view;
   view.format_version = kModelFormatVersion;
   view.model_version = data.model_version;

@@ -34,13 +34,17 @@ struct GmmJoint {
 // or the sizes disagree.
 bool precomputeGmr(const GmmJoint& gmm, std::vector<GmrComponentT<double>>& components, std::string* error);
 
-// GMR tables rounded to float, as the firmware stores them.
-struct FloatGmr {
-  GmrScalingT<float> scaling{};
-  std::vector<GmrComponentT<float>> components;
-  GmrViewT<float> view() const { return {&scaling, components.data(), static_cast<int>(components.size())}; }
+// GMR tables as the firmware stores them: every value rounded to float, held as T (T = double
+// only in the double-precision check build, where the tables still carry float values).
+template <typename T> struct GmrTables {
+  GmrScalingT<T> scaling{};
+  std::vector<GmrComponentT<T>> components;
+  GmrViewT<T> view() const { return {&scaling, components.data(), static_cast<int>(components.size())}; }
 };
-FloatGmr roundToFloat(const GmrScalingT<double>& scaling, const std::vector<GmrComponentT<double>>& components);
+template <typename T>
+GmrTables<T> roundToFloat(const GmrScalingT<double>& scaling, const std::vector<GmrComponentT<double>>& components);
+extern template GmrTables<float> roundToFloat(const GmrScalingT<double>&, const std::vector<GmrComponentT<double>>&);
+extern template GmrTables<double> roundToFloat(const GmrScalingT<double>&, const std::vector<GmrComponentT<double>>&);
 
 // Rounds every value to float (what the firmware stores) and returns the tables' CRC-32.
 std::uint32_t tablesCrc(const ModelData& data);

@@ -274,7 +274,7 @@ struct HostRxEvent {
 
 // Host-side receiver: TwistLinear/TwistAngular, Status, RejectCounters.
 // A twist half that cannot complete the pending pair (other pair sequence, or the same half again)
-// abandons it (incomplete_set) and starts a new pair.
+// abandons it (incomplete_set) and starts another pair.
 class HostRx {
  public:
   FrameCheck accept(const CanFrame& frame, HostRxEvent& out);

@@ -19,20 +19,20 @@ struct GmrModel {
   testing::RandomGmr random;
   ModelView model = defaultModel();
   explicit GmrModel(int k) : random(testing::makeRandomGmr(k, 1234)) {
-    model.gmr = random.tables_float.view();
+    model.gmr = random.tables.view();
     model.crc32 = modelCrc(model);
   }
 };
 
 // Inputs spread around the data (standardized radius ~1–3), cycled so branch predictors and
 // caches see varying values.
-std::vector<Eigen::Matrix<float, 6, 1>> gmrInputs(const GmrModel& m, int count) {
+std::vector<Eigen::Matrix<Scalar, 6, 1>> gmrInputs(const GmrModel& m, int count) {
   std::mt19937 rng(7);
-  std::normal_distribution<float> normal(0, 1.5f);
-  std::vector<Eigen::Matrix<float, 6, 1>> inputs(count);
+  std::normal_distribution<Scalar> normal(0, Scalar(1.5));
+  std::vector<Eigen::Matrix<Scalar, 6, 1>> inputs(count);
   for (auto& x : inputs) {
     for (int i = 0; i < 6; ++i) {
-      x(i) = m.random.tables_float.scaling.input_shift[i] + normal(rng) / m.random.tables_float.scaling.input_inv_scale[i];
+      x(i) = m.random.tables.scaling.input_shift[i] + normal(rng) / m.random.tables.scaling.input_inv_scale[i];
     }
   }
   return inputs;
@@ -41,7 +41,7 @@ std::vector<Eigen::Matrix<float, 6, 1>> gmrInputs(const GmrModel& m, int count) 
 void Gmr(benchmark::State& state) {
   const GmrModel m(static_cast<int>(state.range(0)));
   const auto inputs = gmrInputs(m, 256);
-  Eigen::Matrix<float, 6, 1> rho;
+  Eigen::Matrix<Scalar, 6, 1> rho;
   std::size_t i = 0;
   for (auto _ : state) {
     evaluateGmr(m.model.gmr, inputs[i++ & 255], rho);

@@ -1,0 +1,124 @@
+// The firmware application behind its bus: frames in, twist/status frames out, over the
+// in-process loopback bus a host peer uses.
+#include <gtest/gtest.h>
+
+#include "ilvs/can_node.hpp"
+#include "model/default_model.hpp"
+#include "port/loopback/loopback_bus.hpp"
+
+namespace ilvs {
+namespace {
+
+TEST(LoopbackBus, CarriesFramesBothWaysInOrderAndDropsWhenFull) {
+  port::LoopbackBus bus;
+  can::CanFrame frame{};
+  EXPECT_FALSE(bus.firmware().receive(frame));
+  for (std::uint32_t i = 0; i < port::LoopbackBus::kQueueFrames; ++i) {
+    frame.id = i;
+    ASSERT_TRUE(bus.host().send(frame));
+  }
+  frame.id = 999;
+  EXPECT_FALSE(bus.host().send(frame));  // full: dropped, not blocked
+  EXPECT_EQ(bus.dropped(), 1u);
+  for (std::uint32_t i = 0; i < port::LoopbackBus::kQueueFrames; ++i) {
+    ASSERT_TRUE(bus.firmware().receive(frame));
+    EXPECT_EQ(frame.id, i);
+  }
+  EXPECT_FALSE(bus.firmware().receive(frame));
+  frame.id = 7;
+  ASSERT_TRUE(bus.firmware().send(frame));
+  EXPECT_FALSE(bus.firmware().receive(frame)) << "a node does not hear its own frames";
+  ASSERT_TRUE(bus.host().receive(frame));
+  EXPECT_EQ(frame.id, 7u);
+}
+
+class CanNodeTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    CanNodeConfig config;
+    config.status_period_steps = 10;
+    ASSERT_EQ(node_.init(defaultModel(), config), ModelCheck::kOk);
+  }
+  // One period: the host's frames in, the node's frames decoded by a host receiver.
+  std::size_t step(std::initializer_list<can::CanFrame> rx) {
+    const std::vector<can::CanFrame> frames(rx);
+    can::CanFrame tx[kMaxTxFramesPerStep];
+    const std::size_t sent = node_.step(now_us_, frames.data(), frames.size(), overruns_, tx, kMaxTxFramesPerStep);
+    now_us_ += 2000;
+    twist_seen_ = status_seen_ = false;
+    for (std::size_t i = 0; i < sent; ++i) {
+      can::HostRxEvent event;
+      EXPECT_EQ(host_rx_.accept(tx[i], event), can::FrameCheck::kOk);
+      if (event.has_twist) {
+        twist_seen_ = true;
+        for (int j = 0; j < kTwistDim; ++j) twist_[j] = event.twist[j];
+      }
+      if (event.has_status) {
+        status_seen_ = true;
+        status_ = event.status;
+      }
+    }
+    return sent;
+  }
+  std::array<can::CanFrame, kCorners> features(std::uint8_t sequence, float shift_px) {
+    FeatureSet set{};
+    set.sequence = sequence;
+    set.camera_time_ms = sequence;
+    for (int i = 0; i < kFeatureDim; ++i) set.corners_px[i] = defaultModel().geometry->desired_px[i] + shift_px;
+    return can::encodeFeatureSet(set, host_tx_);
+  }
+
+  CanNode node_;
+  can::E2eSender host_tx_;
+  can::HostRx host_rx_;
+  std::uint64_t now_us_ = 0;
+  std::uint32_t overruns_ = 0;
+  bool twist_seen_ = false;
+  bool status_seen_ = false;
+  float twist_[kTwistDim] = {};
+  ControllerStatus status_{};
+};
+
+TEST_F(CanNodeTest, ServosOnFramesAndSendsTheLimitedTwist) {
+  EXPECT_EQ(step({}), 4u);  // twist pair + status + reject counters in the first period
+  EXPECT_TRUE(twist_seen_);
+  ASSERT_TRUE(status_seen_);
+  EXPECT_EQ(status_.state, ControllerState::kWaitingForFeatures);
+  EXPECT_EQ(status_.reason, StopReason::kNotEnabled);
+  EXPECT_EQ(step({can::encodeHostCommand({HostRequest::kEnable, CompensationMode::kNone}, host_tx_)}), 2u);
+  const auto set = features(1, 15.0f);
+  step({set[2], set[0], set[3], set[1]});  // any order completes the set
+  EXPECT_EQ(node_.outputs().status.state, ControllerState::kServoing);
+  for (int i = 0; i < 50; ++i) step({});
+  // Features 15 px right of s*: the camera moves right; what went on the bus is the command, quantized.
+  EXPECT_GT(twist_[0], 0.0f);
+  for (int j = 0; j < kTwistDim; ++j) EXPECT_NEAR(twist_[j], node_.outputs().velocity(j), 0.5e-4);
+}
+
+TEST_F(CanNodeTest, RejectedFramesAndOverrunsAreReportedInTheStatusFrame) {
+  step({can::encodeHostCommand({HostRequest::kEnable, CompensationMode::kNone}, host_tx_)});
+  auto set = features(1, 5.0f);
+  can::CanFrame corrupted = set[1];
+  corrupted.data[5] ^= 0x01;  // CRC must catch it
+  can::CanFrame short_frame = set[2];
+  short_frame.dlc = 7;
+  step({set[0], corrupted, short_frame, set[0]});  // bad CRC, wrong DLC, repeated counter
+  EXPECT_EQ(node_.rejects().bad_crc, 1u);
+  EXPECT_EQ(node_.rejects().wrong_dlc, 1u);
+  EXPECT_EQ(node_.rejects().bad_counter, 1u);
+  EXPECT_NE(node_.outputs().status.state, ControllerState::kServoing) << "an incomplete set moves nothing";
+  overruns_ = 3;
+  for (int i = 0; i < 10 && !status_seen_; ++i) step({});
+  ASSERT_TRUE(status_seen_);
+  EXPECT_EQ(status_.rejected_frames, 3u);
+  EXPECT_EQ(status_.overruns, 3u);
+}
+
+TEST_F(CanNodeTest, FramesOfOtherNodesAreIgnoredAndNotCounted) {
+  can::CanFrame foreign{0x123, 8, {1, 2, 3, 4, 5, 6, 7, 8}};
+  step({foreign, foreign});
+  EXPECT_EQ(node_.rejects().total(), 0u);
+}
+
+}  // namespace
+}  // namespace ilvs
