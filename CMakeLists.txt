@@ -24,11 +24,15 @@ if(ILVS_BUILD_HOST)
   enable_testing()
   find_package(GTest REQUIRED)
   find_package(benchmark REQUIRED)
+  find_package(nlohmann_json 3 REQUIRED)
+  find_package(CLI11 REQUIRED)
+  find_package(OpenSSL REQUIRED)  # SHA-256 of the training data
 endif()
 
 add_subdirectory(firmware)
 
 if(ILVS_BUILD_HOST)
   add_subdirectory(hostsim)
+  add_subdirectory(model_export)
   add_subdirectory(tests)
 endif()

@@ -1,8 +1,9 @@
 # Host-side simulation. For now: the kinematic camera plant and closed loop used by the
 # firmware's tests and by the built-in demo scenario.
-add_library(ilvs_kinematic_sim STATIC kinematic/kinematic_camera.cpp kinematic/kinematic_loop.cpp)
+add_library(ilvs_kinematic_sim STATIC kinematic/kinematic_camera.cpp kinematic/kinematic_loop.cpp
+                                      kinematic/oracle_demos.cpp)
 target_include_directories(ilvs_kinematic_sim PUBLIC kinematic)
-target_link_libraries(ilvs_kinematic_sim PUBLIC ilvs::core ilvs::port)
+target_link_libraries(ilvs_kinematic_sim PUBLIC ilvs::core ilvs::port ilvs_export)
 
 add_executable(ilvs-demo apps/ilvs_demo.cpp)
-target_link_libraries(ilvs-demo PRIVATE ilvs_kinematic_sim ilvs::default_model)
+target_link_libraries(ilvs-demo PRIVATE ilvs_kinematic_sim ilvs::default_model CLI11::CLI11)

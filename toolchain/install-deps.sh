@@ -8,8 +8,11 @@ packages=(
   build-essential cmake ninja-build pkg-config
   # firmware core and tests
   libeigen3-dev libgtest-dev libgmock-dev libbenchmark-dev
-  # protocol cross-check against an independent DBC reader (used through /usr/bin/python3)
-  python3 python3-canmatrix
+  # model_export: JSON model files, command line, SHA-256 of the training data
+  nlohmann-json3-dev libcli11-dev libssl-dev
+  # Python peers used through /usr/bin/python3: DBC reader (protocol cross-check),
+  # scikit-learn (GMM cross-check, model import), numpy
+  python3 python3-canmatrix python3-sklearn python3-numpy
 )
 
 missing=()

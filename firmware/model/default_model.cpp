@@ -1,34 +1,9 @@
-// Generated model tables. Do not edit: regenerate (see docs/firmware.md).
-// Default model: geometry of the paper's set-up, no GMR (written by ilvs-gen-model).
 #include "model/default_model.hpp"
+
+#include "model/default_model_tables.hpp"  // generated
 
 namespace ilvs {
 
-namespace {
-
-const GeometryTables kGeometry = {
-    {1396.80872, 1396.80872, 960.0, 540.0, 1920, 1080},  // camera: fx, fy, cx, cy [px], width, height
-    {730.16095, 769.83905, 1189.83911, 769.83905, 1189.83911, 310.160919, 730.16095, 310.160919},  // s* [px]
-    0.0911599994,  // Z* [m]
-    0.0299999993,  // tag size [m]
-    2.0,  // lambda [1/s]
-    {{-1.63157638e-05, -0.000618921884, -1.63157638e-05, 0.000618921884, -1.63157638e-05, -0.000618921884, -1.63157638e-05, 0.000618921884},
-     {-0.000618921884, -1.63157638e-05, 0.000618921884, -1.63157638e-05, -0.000618921884, -1.63157638e-05, 0.000618921884, -1.63157638e-05},
-     {-4.95781678e-05, 4.95781678e-05, 4.95781678e-05, 4.95781678e-05, 4.95781678e-05, -4.95781678e-05, -4.95781678e-05, -4.95781678e-05},
-     {-0.0066104224, -3.9742809e-17, 0.0066104224, -3.9742809e-17, -0.0066104224, -3.9742809e-17, 0.0066104224, -3.9742809e-17},
-     {3.73219889e-17, 0.0066104224, 3.73219889e-17, -0.0066104224, 4.21636325e-17, 0.0066104224, 4.21636325e-17, -0.0066104224},
-     {0.000543858798, 0.000543858798, 0.000543858798, -0.000543858798, -0.000543858798, -0.000543858798, -0.000543858798, 0.000543858798}},  // L+ (6 x 8)
-};
-
-}  // namespace
-
-ModelView defaultModel() {
-  ModelView view;
-  view.format_version = 1;
-  view.model_version = 1;
-  view.geometry = &kGeometry;
-  view.crc32 = 0xBE15BB14u;
-  return view;
-}
+ModelView defaultModel() { return generated::default_model::view(); }
 
 }  // namespace ilvs

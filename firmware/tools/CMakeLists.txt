@@ -3,7 +3,4 @@ add_library(ilvs_model_codegen STATIC model_codegen/model_codegen.cpp)
 target_include_directories(ilvs_model_codegen PUBLIC model_codegen)
 target_link_libraries(ilvs_model_codegen PUBLIC ilvs::core)
 
-add_executable(ilvs-gen-model gen_model/gen_model.cpp)
-target_link_libraries(ilvs-gen-model PRIVATE ilvs_model_codegen)
-
 add_subdirectory(can_sample)

@@ -8,10 +8,14 @@
 #include <cstdio>
 #include <cstring>
 #include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
 
 #include "ilvs/can_node.hpp"
 #include "kinematic_loop.hpp"
 #include "model/default_model.hpp"
+#include "oracle_demos.hpp"
 
 namespace {
 
@@ -21,43 +25,34 @@ struct Run {
   double lambda;
 };
 
-void usage() {
-  std::printf(
-      "usage: ilvs-demo [--duration S] [--speed M_PER_S] [--every S]\n"
-      "  Runs plain IBVS (lambda 2 and 5) and the PI baseline on a moving tag and prints the\n"
-      "  camera twist the firmware commands. GMR mode needs trained tables (ilvs-export).\n");
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
+  CLI::App app{"ilvs-demo: the firmware core on a built-in scenario (kinematic camera, belt 0 -> 0.1 m/s)"};
   double duration_s = 12.0, speed_mps = 0.1, every_s = 1.0;
-  for (int i = 1; i < argc; ++i) {
-    const std::string arg = argv[i];
-    auto value = [&](double& out) {
-      if (i + 1 >= argc) return false;
-      char* end = nullptr;
-      out = std::strtod(argv[++i], &end);
-      return end != nullptr && *end == '\0' && std::isfinite(out) && out > 0;
-    };
-    bool ok = true;
-    if (arg == "--help" || arg == "-h") {
-      usage();
-      return 0;
-    } else if (arg == "--duration") {
-      ok = value(duration_s);
-    } else if (arg == "--speed") {
-      ok = value(speed_mps);
-    } else if (arg == "--every") {
-      ok = value(every_s);
-    } else {
-      ok = false;
-    }
-    if (!ok) {
-      std::fprintf(stderr, "ilvs-demo: bad argument '%s'\n", arg.c_str());
-      usage();
-      return 2;
-    }
+  app.add_option("--duration", duration_s, "seconds per run")->check(CLI::PositiveNumber)->capture_default_str();
+  app.add_option("--speed", speed_mps, "belt speed after the 1 s ramp [m/s]")->check(CLI::PositiveNumber)->capture_default_str();
+  app.add_option("--every", every_s, "print the commanded twist every this many seconds")->check(CLI::PositiveNumber)->capture_default_str();
+
+  std::string demos_path;
+  ilvs::sim::OracleDemoConfig demo_config;
+  CLI::App* record = app.add_subcommand("record-demos", "record the oracle's demonstrations (paper eq. 3) in model_export's format");
+  record->add_option("output", demos_path, "demonstration file to write")->required();
+  record->add_option("--duration", demo_config.duration_s, "seconds per demonstration")->check(CLI::PositiveNumber)->capture_default_str();
+  record->add_option("--camera-hz", demo_config.camera_rate_hz, "camera rate (one sample per frame)")->check(CLI::PositiveNumber)->capture_default_str();
+  record->add_option("--speed", demo_config.belt_speed_mps, "belt speed [m/s]")->check(CLI::PositiveNumber)->capture_default_str();
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
+
+  if (record->parsed()) {
+    const auto demos = ilvs::sim::recordOracleDemos(ilvs::defaultModel(), demo_config);
+    ilvs::model_export::writeDemonstrations(demos_path, demos);
+    std::printf("ilvs-demo: wrote %zu samples of %zu demonstrations to %s\n", demos.samples.size(),
+                demo_config.starts.size(), demos_path.c_str());
+    return 0;
   }
 
   const ilvs::ModelView model = ilvs::defaultModel();
@@ -71,9 +66,10 @@ int main(int argc, char** argv) {
 
   std::printf("ilvs-demo: belt 0 -> %.3f m/s in 1 s, camera 30 Hz, firmware 500 Hz, Z* = %.5f m, model CRC 0x%08X\n",
               speed_mps, double(g.depth_m), model.crc32);
-  const Run runs[] = {{"plain IBVS, lambda 2", ilvs::CompensationMode::kNone, 2.0},
-                      {"plain IBVS, lambda 5", ilvs::CompensationMode::kNone, 5.0},
-                      {"PI baseline, lambda 2, k_i 1", ilvs::CompensationMode::kIntegral, 2.0}};
+  std::vector<Run> runs = {{"plain IBVS, lambda 2", ilvs::CompensationMode::kNone, 2.0},
+                           {"plain IBVS, lambda 5", ilvs::CompensationMode::kNone, 5.0},
+                           {"PI baseline, lambda 2, k_i 1", ilvs::CompensationMode::kIntegral, 2.0}};
+  if (!model.gmr.empty()) runs.push_back({"ILVS (GMR tables compiled in), lambda 2", ilvs::CompensationMode::kGmr, 2.0});
   int failures = 0;
   for (const Run& run : runs) {
     ilvs::sim::KinematicCameraSim plant(plant_config);

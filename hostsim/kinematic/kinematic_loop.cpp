@@ -34,6 +34,7 @@ std::vector<LoopSample> runLoop(KinematicCameraSim& sim, const GeometryTables& g
         set.camera_time_ms = static_cast<std::uint16_t>((now_us / 1000) % 4096);
         for (int i = 0; i < kFeatureDim; ++i) set.corners_px[i] = static_cast<float>(sample.s_px(i));
         arrived = &set;
+        sample.frame = true;
       }
     }
     sample.twist = policy(now_us, arrived, &sample.state);

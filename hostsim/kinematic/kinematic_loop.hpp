@@ -15,6 +15,7 @@ namespace ilvs::sim {
 struct LoopSample {
   double t_s = 0;
   bool visible = false;
+  bool frame = false;               // a feature set was sent to the policy in this step
   Features8d s_px = Features8d::Zero();
   Twist6d twist = Twist6d::Zero();  // commanded (camera frame)
   ControllerState state = ControllerState::kBoot;

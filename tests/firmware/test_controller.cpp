@@ -9,7 +9,6 @@
 #include "ilvs/controller.hpp"
 #include "kinematic_loop.hpp"
 #include "model/default_model.hpp"
-#include "model_codegen.hpp"
 #include "random_gmm.hpp"
 
 namespace ilvs {
@@ -98,97 +97,8 @@ TEST(ControllerLoop, IntegralBaselineRemovesTheSteadyStateError) {
   EXPECT_LT(pi_error, 1.0);
 }
 
-// --- ILVS with a GMR fitted to oracle demonstrations --------------------------------------
-
-// A one-component "GMM" is the sample mean and covariance of (ε, ρ): enough to learn the
-// constant compensation of a constant-speed belt and to exercise the GMR path end to end.
-struct FittedModel {
-  GeometryTables geometry;
-  codegen::GmrTables<Scalar> gmr;
-  ModelView view;
-};
-
-std::unique_ptr<FittedModel> fitFromOracleDemos(double belt_speed) {
-  const ModelView base = defaultModel();
-  const double lambda = base.geometry->lambda;
-  using Vec12 = Eigen::Matrix<double, 12, 1>;
-  std::vector<Vec12> samples;
-  const Vec3 starts[] = {{0.004, 0.002, 0.01}, {-0.003, 0.004, 0.012}, {0.002, -0.004, 0.008}};
-  for (const Vec3& start : starts) {
-    KinematicCameraSim plant(plantConfig(belt_speed));
-    placeCamera(plant, start);
-    sim::LoopConfig loop;
-    loop.duration_s = 6;
-    const auto log = sim::runLoop(plant, *base.geometry, loop, sim::oraclePolicy(plant, base, lambda, kRateHz));
-    using PinvMap = Eigen::Map<const Eigen::Matrix<Scalar, 6, 8, Eigen::RowMajor>>;
-    const Eigen::Matrix<double, 6, 8> lplus = PinvMap(&base.geometry->lplus[0][0]).cast<double>();
-    const Eigen::Matrix<double, 8, 1> desired = Eigen::Map<const FeatureVector>(base.geometry->desired_px).cast<double>();
-    for (const auto& s : log) {
-      const Eigen::Matrix<double, 6, 1> epsilon = lplus * (s.s_px - desired);  // eq. 7
-      Vec12 x;
-      x << epsilon, s.twist + lambda * epsilon;                                 // ρ = v + λ ε
-      samples.push_back(x);
-    }
-  }
-  Vec12 mean = Vec12::Zero();
-  for (const auto& x : samples) mean += x;
-  mean /= double(samples.size());
-  Vec12 spread = Vec12::Zero();
-  for (const auto& x : samples) spread += (x - mean).cwiseAbs2();
-  spread = (spread / double(samples.size())).cwiseSqrt();
-  // Floor each scale at 5 % of the largest in its group (near-constant dimensions otherwise
-  // turn noise into huge commands).
-  for (int g = 0; g < 2; ++g) {
-    const double floor = 0.05 * spread.segment<6>(6 * g).maxCoeff();
-    for (int i = 0; i < 6; ++i) spread(6 * g + i) = std::max(spread(6 * g + i), floor);
-  }
-  Eigen::Matrix<double, 12, 12> cov = Eigen::Matrix<double, 12, 12>::Zero();
-  for (const auto& x : samples) {
-    const Vec12 z = (x - mean).cwiseQuotient(spread);
-    cov += z * z.transpose();
-  }
-  cov = cov / double(samples.size()) + 1e-6 * Eigen::Matrix<double, 12, 12>::Identity();
-
-  codegen::GmmJoint gmm;
-  gmm.weights = {1.0};
-  gmm.means = {Vec12::Zero()};
-  gmm.covariances = {cov};
-  std::vector<GmrComponentT<double>> components;
-  std::string error;
-  EXPECT_TRUE(codegen::precomputeGmr(gmm, components, &error)) << error;
-  GmrScalingT<double> scaling{};
-  for (int i = 0; i < 6; ++i) {
-    scaling.input_shift[i] = mean(i);
-    scaling.input_inv_scale[i] = 1.0 / spread(i);
-    scaling.output_shift[i] = mean(6 + i);
-    scaling.output_scale[i] = spread(6 + i);
-  }
-  auto fitted = std::make_unique<FittedModel>();
-  fitted->geometry = *base.geometry;
-  fitted->gmr = codegen::roundToFloat<Scalar>(scaling, components);
-  fitted->view = base;
-  fitted->view.geometry = &fitted->geometry;
-  fitted->view.gmr = fitted->gmr.view();
-  fitted->view.crc32 = modelCrc(fitted->view);
-  return fitted;
-}
-
-TEST(ControllerLoop, IlvsWithGmrTracksTheMovingTargetWherePlainIbvsCannot) {
-  const double speed = 0.1;  // the paper's belt
-  const auto model = fitFromOracleDemos(speed);
-  const Vec3 similar_start(0.003, -0.002, 0.015);  // near, not equal to, the demonstrations
-  const auto ilvs = runController(model->view, configFor(CompensationMode::kGmr), speed, similar_start, 8.0);
-  const auto ibvs = runController(model->view, configFor(CompensationMode::kNone), speed, similar_start, 8.0);
-  const double ilvs_error = sim::steadyStateErrorPx(ilvs, 6.0);
-  const double ibvs_error = sim::steadyStateErrorPx(ibvs, 6.0);
-  std::printf("steady-state error over 6-8 s: ILVS (K = 1) %.3f px, plain IBVS %.1f px (-1: tag lost)\n", ilvs_error,
-              ibvs_error);
-  EXPECT_GE(ilvs_error, 0) << "ILVS lost the tag";
-  EXPECT_LT(ilvs_error, 2.0);
-  // Plain IBVS lags by V/λ = 5 cm: the tag leaves the 12 cm wide view (reported as -1) or the
-  // error is hundreds of pixels.
-  EXPECT_TRUE(ibvs_error < 0 || ibvs_error > 100 * ilvs_error) << ibvs_error;
-}
+// ILVS with GMR tables trained on oracle demonstrations closing this same loop:
+// model_export.WholeChain.LearnedCompensationTracksTheBeltWherePlainIbvsCannot.
 
 // --- Supervisor behaviour through step() -----------------------------------------------------
 
@@ -304,6 +214,11 @@ TEST_F(ControllerSteps, HostStopNeedsANewEnable) {
 }
 
 TEST_F(ControllerSteps, ModeChangesOnlyAtRestAndGmrNeedsTables) {
+  // A model without GMR tables (geometry only, resealed).
+  ModelView geometry_only = defaultModel();
+  geometry_only.gmr = GmrView{};
+  geometry_only.crc32 = modelCrc(geometry_only);
+  ASSERT_EQ(controller_.init(geometry_only, config_), ModelCheck::kOk);
   step(nullptr, {cmd(HostRequest::kEnable)});
   ASSERT_GE(stepUntil(ControllerState::kServoing, 40), 0);
   step(nullptr, {cmd(HostRequest::kSetMode, CompensationMode::kIntegral)});
@@ -311,7 +226,7 @@ TEST_F(ControllerSteps, ModeChangesOnlyAtRestAndGmrNeedsTables) {
   step(nullptr, {cmd(HostRequest::kStop)});
   step(nullptr, {cmd(HostRequest::kSetMode, CompensationMode::kGmr), cmd(HostRequest::kEnable)});
   EXPECT_EQ(last_.status.mode, CompensationMode::kGmr);
-  // The default model has no GMR tables: the controller will not servo and says why.
+  // No GMR tables: the controller will not servo and says why.
   EXPECT_EQ(stepUntil(ControllerState::kServoing, 300), -1);
   EXPECT_EQ(last_.status.reason, StopReason::kModelUnavailable);
   EXPECT_TRUE(last_.status.fault_bits & fault_bits::kModelUnavailable);

@@ -78,7 +78,8 @@ TEST(Interaction, CompiledInTableIsTheGeneratorsOutput) {
   const CameraIntrinsicsT<double> camera{g.camera.fx_px, g.camera.fy_px, g.camera.cx_px, g.camera.cy_px,
                                          g.camera.width_px, g.camera.height_px};
   GeometryTablesT<double> fresh{};
-  ASSERT_TRUE(makeGeometryTables<double>(camera, g.tag_size_m, g.depth_m, g.lambda, fresh));
+  const FeatureVectorT<double> desired = centredTagFeaturesPx<double>(g.tag_size_m, g.depth_m, camera);
+  ASSERT_TRUE(makeGeometryTables<double>(camera, desired, g.depth_m, g.lambda, g.tag_size_m, fresh));
   for (int i = 0; i < kFeatureDim; ++i) EXPECT_NEAR(g.desired_px[i], fresh.desired_px[i], 1e-3);
   for (int r = 0; r < kTwistDim; ++r) {
     for (int c = 0; c < kFeatureDim; ++c) EXPECT_NEAR(g.lplus[r][c], fresh.lplus[r][c], 1e-6 * 0.01) << r << "," << c;

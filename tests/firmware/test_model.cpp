@@ -24,7 +24,7 @@ TEST(Crc32, PublishedCheckValue) {
 TEST(Model, DefaultModelPassesValidation) {
   const ModelView model = defaultModel();
   EXPECT_EQ(validateModel(model), ModelCheck::kOk) << toString(validateModel(model));
-  EXPECT_TRUE(model.gmr.empty());
+  EXPECT_GE(model.gmr.count, 1) << "the default model carries trained GMR tables";
   EXPECT_FLOAT_EQ(model.geometry->depth_m, 0.09116f);
   EXPECT_FLOAT_EQ(model.geometry->lambda, 2.0f);
 }
@@ -134,8 +134,9 @@ TEST(Model, EachInvariantHasItsOwnVerdict) {
 
 TEST(Model, CodegenCrcAgreesWithTheFirmwareCrc) {
   // The generator computes the CRC of what it writes; the firmware recomputes it at init.
+  const ModelView model = defaultModel();
   codegen::ModelData data;
-  const GeometryTables& g = *defaultModel().geometry;
+  const GeometryTables& g = *model.geometry;
   data.geometry.camera = {g.camera.fx_px, g.camera.fy_px, g.camera.cx_px, g.camera.cy_px, g.camera.width_px,
                           g.camera.height_px};
   for (int i = 0; i < kFeatureDim; ++i) data.geometry.desired_px[i] = g.desired_px[i];
@@ -144,8 +145,29 @@ TEST(Model, CodegenCrcAgreesWithTheFirmwareCrc) {
   data.geometry.lambda = g.lambda;
   for (int r = 0; r < kTwistDim; ++r)
     for (int c = 0; c < kFeatureDim; ++c) data.geometry.lplus[r][c] = g.lplus[r][c];
-  data.model_version = defaultModel().model_version;
-  EXPECT_EQ(codegen::tablesCrc(data), defaultModel().crc32);
+  const GmrScaling& sc = *model.gmr.scaling;
+  for (int i = 0; i < kGmrDim; ++i) {
+    data.gmr_scaling.input_shift[i] = sc.input_shift[i];
+    data.gmr_scaling.input_inv_scale[i] = sc.input_inv_scale[i];
+    data.gmr_scaling.output_shift[i] = sc.output_shift[i];
+    data.gmr_scaling.output_scale[i] = sc.output_scale[i];
+  }
+  for (int k = 0; k < model.gmr.count; ++k) {
+    const GmrComponent& c = model.gmr.components[k];
+    GmrComponentT<double> d{};
+    for (int i = 0; i < kGmrDim; ++i) {
+      d.input_mean[i] = c.input_mean[i];
+      d.output_mean[i] = c.output_mean[i];
+      for (int j = 0; j < kGmrDim; ++j) {
+        d.input_inv_chol[i][j] = c.input_inv_chol[i][j];
+        d.gain[i][j] = c.gain[i][j];
+      }
+    }
+    d.log_weight = c.log_weight;
+    data.gmr_components.push_back(d);
+  }
+  data.model_version = model.model_version;
+  EXPECT_EQ(codegen::tablesCrc(data), model.crc32);
 }
 
 }  // namespace

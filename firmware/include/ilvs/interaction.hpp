@@ -72,17 +72,16 @@ FeatureVectorT<T> centredTagFeaturesPx(T tag_size_m, T depth_m, const CameraIntr
   return s;
 }
 
-// The model's geometry tables: s* for a centred tag, and L̂⁺ = L(s*, Z*)⁺, the constant
-// approximation the paper uses (Sec. 3.2: "equal to its value at convergence").
+// The model's geometry tables for desired features s* at depth Z*: L̂⁺ = L(s*, Z*)⁺, the
+// constant approximation the paper uses (Sec. 3.2: "equal to its value at convergence").
 // Returns false if L(s*, Z*) is rank-deficient.
 template <typename T>
-bool makeGeometryTables(const CameraIntrinsicsT<T>& camera, T tag_size_m, T depth_m, T lambda,
-                        GeometryTablesT<T>& tables) {
-  tables.camera = camera;
-  const FeatureVectorT<T> desired = centredTagFeaturesPx<T>(tag_size_m, depth_m, camera);
+bool makeGeometryTables(const CameraIntrinsicsT<T>& camera, const FeatureVectorT<T>& desired_px, T depth_m,
+                        T lambda, T tag_size_m, GeometryTablesT<T>& tables) {
   InteractionPinvT<T> l_pinv;
-  if (!pseudoInverse<T>(interactionMatrixPx<T>(desired, depth_m, camera), l_pinv)) return false;
-  for (int i = 0; i < kFeatureDim; ++i) tables.desired_px[i] = desired(i);
+  if (!pseudoInverse<T>(interactionMatrixPx<T>(desired_px, depth_m, camera), l_pinv)) return false;
+  tables.camera = camera;
+  for (int i = 0; i < kFeatureDim; ++i) tables.desired_px[i] = desired_px(i);
   tables.depth_m = depth_m;
   tables.tag_size_m = tag_size_m;
   tables.lambda = lambda;

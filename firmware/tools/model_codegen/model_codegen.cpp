@@ -97,37 +97,58 @@ GmrTables<T> roundToFloat(const GmrScalingT<double>& scaling, const std::vector<
 template GmrTables<float> roundToFloat(const GmrScalingT<double>&, const std::vector<GmrComponentT<double>>&);
 template GmrTables<double> roundToFloat(const GmrScalingT<double>&, const std::vector<GmrComponentT<double>>&);
 
-std::uint32_t tablesCrc(const ModelData& data) {
-  const auto& g = data.geometry;
-  GeometryTablesT<float> geometry{};
-  geometry.camera = {float(g.camera.fx_px), float(g.camera.fy_px), float(g.camera.cx_px), float(g.camera.cy_px),
-                     g.camera.width_px, g.camera.height_px};
-  toFloat(g.desired_px, geometry.desired_px);
-  geometry.depth_m = float(g.depth_m);
-  geometry.tag_size_m = float(g.tag_size_m);
-  geometry.lambda = float(g.lambda);
-  toFloat(g.lplus, geometry.lplus);
-  const GmrTables<float> gmr = roundToFloat<float>(data.gmr_scaling, data.gmr_components);
-  ModelViewT<float> view;
-  view.format_version = kModelFormatVersion;
-  view.model_version = data.model_version;
-  view.geometry = &geometry;
-  if (!gmr.components.empty()) view.gmr = gmr.view();
-  return modelCrc(view);
+ModelViewT<float> FirmwareTables::view() const {
+  ModelViewT<float> v;
+  v.format_version = kModelFormatVersion;
+  v.model_version = model_version;
+  v.geometry = &geometry;
+  if (!gmr.components.empty()) v.gmr = gmr.view();
+  v.crc32 = crc32;
+  return v;
 }
 
-std::string generateModelSource(const ModelData& data, const std::string& function_name,
-                                const std::string& header_include) {
+FirmwareTables toFirmwareTables(const ModelData& data) {
+  FirmwareTables t;
+  const auto& g = data.geometry;
+  t.model_version = data.model_version;
+  t.geometry.camera = {float(g.camera.fx_px), float(g.camera.fy_px), float(g.camera.cx_px), float(g.camera.cy_px),
+                       g.camera.width_px, g.camera.height_px};
+  toFloat(g.desired_px, t.geometry.desired_px);
+  t.geometry.depth_m = float(g.depth_m);
+  t.geometry.tag_size_m = float(g.tag_size_m);
+  t.geometry.lambda = float(g.lambda);
+  toFloat(g.lplus, t.geometry.lplus);
+  t.gmr = roundToFloat<float>(data.gmr_scaling, data.gmr_components);
+  t.crc32 = modelCrc(t.view());
+  return t;
+}
+
+std::uint32_t tablesCrc(const ModelData& data) { return toFirmwareTables(data).crc32; }
+
+std::string generateModelHeader(const ModelData& data, const std::string& name) {
   const auto& g = data.geometry;
   const std::string ind = "    ";
-  std::ostringstream out;
-  out << "// Generated model tables. Do not edit: regenerate (see docs/firmware.md).\n";
-  for (const auto& line : data.provenance) out << "// " << line << "\n";
+  const std::size_t k = data.gmr_components.size();
   char crc_text[16];
   std::snprintf(crc_text, sizeof crc_text, "0x%08Xu", tablesCrc(data));
-  out << "#include \"" << header_include << "\"\n\n"
-      << "namespace ilvs {\n\nnamespace {\n\n"
-      << "const GeometryTables kGeometry = {\n"
+  std::ostringstream out;
+  out << "// Generated model tables. Do not edit: regenerate with `ilvs-export compile`\n"
+      << "// (docs/model_export.md). The firmware recomputes kCrc32 at init and refuses to servo\n"
+      << "// with tables that do not match it.\n";
+  for (const auto& line : data.provenance) out << "// " << line << "\n";
+  out << "#pragma once\n\n#include \"ilvs/model.hpp\"\n\n"
+      << "// The layout these tables were written for; a firmware with another one must not compile them.\n"
+      << "static_assert(ilvs::kModelFormatVersion == " << kModelFormatVersion << ", \"model table format changed: regenerate\");\n"
+      << "static_assert(ilvs::kFeatureDim == " << kFeatureDim << " && ilvs::kTwistDim == " << kTwistDim
+      << " && ilvs::kGmrDim == " << kGmrDim << ", \"feature or twist dimension changed: regenerate\");\n";
+  if (k > 0) {
+    out << "static_assert(" << k << " <= ilvs::kGmrMaxComponents, \"more GMR components than the firmware supports\");\n";
+  }
+  out << "\nnamespace ilvs::generated::" << name << " {\n\n"
+      << "inline constexpr std::uint32_t kModelVersion = " << data.model_version << ";\n"
+      << "inline constexpr int kComponents = " << k << ";\n"
+      << "inline constexpr std::uint32_t kCrc32 = " << crc_text << ";\n\n"
+      << "inline constexpr GeometryTables kGeometry = {\n"
       << "    {" << literal(g.camera.fx_px) << ", " << literal(g.camera.fy_px) << ", " << literal(g.camera.cx_px) << ", "
       << literal(g.camera.cy_px) << ", " << g.camera.width_px << ", " << g.camera.height_px
       << "},  // camera: fx, fy, cx, cy [px], width, height\n"
@@ -135,15 +156,16 @@ std::string generateModelSource(const ModelData& data, const std::string& functi
       << "    " << literal(g.depth_m) << ",  // Z* [m]\n"
       << "    " << literal(g.tag_size_m) << ",  // tag size [m]\n"
       << "    " << literal(g.lambda) << ",  // lambda [1/s]\n"
-      << "    " << matrix(g.lplus, ind) << ",  // L+ (6 x 8)\n"
+      << "    " << matrix(g.lplus, ind) << ",  // L+ (6 x 8, row-major)\n"
       << "};\n\n";
-  const std::size_t k = data.gmr_components.size();
   if (k > 0) {
     const auto& s = data.gmr_scaling;
-    out << "const GmrScaling kGmrScaling = {\n"
-        << "    " << row(s.input_shift) << ",\n    " << row(s.input_inv_scale) << ",\n    " << row(s.output_shift)
-        << ",\n    " << row(s.output_scale) << ",\n};\n\n"
-        << "const GmrComponent kGmrComponents[" << k << "] = {\n";
+    out << "inline constexpr GmrScaling kGmrScaling = {\n"
+        << "    " << row(s.input_shift) << ",  // input shift\n    " << row(s.input_inv_scale) << ",  // input 1/scale\n    "
+        << row(s.output_shift) << ",  // output shift\n    " << row(s.output_scale) << ",  // output scale\n};\n\n"
+        << "// Per component: mean of eps, inverse Cholesky factor of Sigma_ee (column-major), log weight,\n"
+        << "// regression matrix Sigma_re Sigma_ee^-1 (column-major), mean of rho.\n"
+        << "inline constexpr GmrComponent kGmrComponents[kComponents] = {\n";
     for (const auto& c : data.gmr_components) {
       out << "    {" << row(c.input_mean) << ",\n     " << matrix(c.input_inv_chol, ind + " ") << ",\n     "
           << literal(c.log_weight) << ",\n     " << matrix(c.gain, ind + " ") << ",\n     " << row(c.output_mean)
@@ -151,15 +173,14 @@ std::string generateModelSource(const ModelData& data, const std::string& functi
     }
     out << "};\n\n";
   }
-  out << "}  // namespace\n\n"
-      << "ModelView " << function_name << "() {\n"
-      << "  ModelView view;\n"
-      << "  view.format_version = " << kModelFormatVersion << ";\n"
-      << "  view.model_version = " << data.model_version << ";\n"
-      << "  view.geometry = &kGeometry;\n";
-  if (k > 0) out << "  view.gmr = {&kGmrScaling, kGmrComponents, " << k << "};\n";
-  out << "  view.crc32 = " << crc_text << ";\n"
-      << "  return view;\n}\n\n}  // namespace ilvs\n";
+  out << "inline ModelView view() {\n"
+      << "  ModelView model;\n"
+      << "  model.format_version = kModelFormatVersion;\n"
+      << "  model.model_version = kModelVersion;\n"
+      << "  model.geometry = &kGeometry;\n";
+  if (k > 0) out << "  model.gmr = {&kGmrScaling, kGmrComponents, kComponents};\n";
+  out << "  model.crc32 = kCrc32;\n"
+      << "  return model;\n}\n\n}  // namespace ilvs::generated::" << name << "\n";
   return out.str();
 }
 

@@ -46,11 +46,21 @@ GmrTables<T> roundToFloat(const GmrScalingT<double>& scaling, const std::vector<
 extern template GmrTables<float> roundToFloat(const GmrScalingT<double>&, const std::vector<GmrComponentT<double>>&);
 extern template GmrTables<double> roundToFloat(const GmrScalingT<double>&, const std::vector<GmrComponentT<double>>&);
 
-// Rounds every value to float (what the firmware stores) and returns the tables' CRC-32.
+// The tables exactly as the firmware holds them (every value rounded to float).
+struct FirmwareTables {
+  std::uint32_t model_version = 0;
+  GeometryTablesT<float> geometry{};
+  GmrTables<float> gmr;
+  std::uint32_t crc32 = 0;  // tablesCrc()
+  ModelViewT<float> view() const;
+};
+FirmwareTables toFirmwareTables(const ModelData& data);
+
+// The CRC-32 of the tables as the firmware holds them (modelCrc()).
 std::uint32_t tablesCrc(const ModelData& data);
 
-// C++ source defining `ilvs::ModelView <function_name>()` over constant tables.
-std::string generateModelSource(const ModelData& data, const std::string& function_name,
-                                const std::string& header_include);
+// A C++ header of constexpr tables in namespace ilvs::generated::<name>, with kCrc32,
+// kModelVersion, compile-time checks of the layout it was written for, and `view()`.
+std::string generateModelHeader(const ModelData& data, const std::string& name);
 
 }  // namespace ilvs::codegen

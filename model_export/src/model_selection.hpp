@@ -1,0 +1,68 @@
+// Training one model, predicting with it through the firmware's GMR, and choosing K.
+//
+// K is chosen by leave-one-demonstration-out (LODO) prediction error of ρ̂: for each
+// demonstration d, fit on the others and predict ρ on d. BIC is computed on the full fit and
+// printed beside it, but not used: on a few thousand autocorrelated trajectory samples it keeps
+// falling up to the top of the grid.
+#pragma once
+
+#include <iosfwd>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "model_codegen.hpp"
+#include "model_file.hpp"
+#include "training_set.hpp"
+
+namespace ilvs::model_export {
+
+struct TrainOptions {
+  EmOptions em{};                     // components is set per fit
+  double scale_floor_fraction = 0.05;  // see fitScaling()
+};
+
+struct TrainedModel {
+  ModelFile model;
+  EmResult fit;
+};
+
+DemoMetadata metadataOf(const GeometryTablesT<double>& geometry);
+
+// Standardizes the set (fitScaling), fits the GMM with K components, fills the model file.
+TrainedModel trainModel(const TrainingSet& set, int components, const TrainOptions& options);
+
+// ρ̂(ε) through the firmware's GMR evaluator, in double, from the model file's tables.
+class GmrPredictor {
+ public:
+  explicit GmrPredictor(const ModelFile& model);
+  Eigen::Matrix<double, 6, 1> predict(const Eigen::Matrix<double, 6, 1>& epsilon) const;
+
+ private:
+  codegen::ModelData data_;
+};
+
+// RMS over rows of ‖ρ̂(ε) − ρ‖ [m/s and rad/s together].
+double predictionRmse(const ModelFile& model, const TrainingSet& set);
+
+struct SelectionRow {
+  int components = 0;
+  bool feasible = false;  // enough samples in every fold for the parameters
+  std::string note;       // why not, when not feasible
+  double lodo_rmse = 0;   // mean over held-out demonstrations
+  double bic = 0;         // of the fit on all demonstrations
+  double mean_log_likelihood = 0;
+};
+
+struct Selection {
+  std::vector<SelectionRow> rows;
+  int chosen = 0;  // K with the lowest LODO error
+};
+
+// Needs ≥ 2 demonstrations. Writes progress lines to `log` if given.
+Selection selectComponents(const TrainingSet& set, int k_min, int k_max, const TrainOptions& options, std::ostream* log);
+std::string formatSelectionTable(const Selection& selection);
+nlohmann::json toJson(const Selection& selection);
+
+}  // namespace ilvs::model_export
