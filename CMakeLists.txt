@@ -27,6 +27,10 @@ if(ILVS_BUILD_HOST)
   find_package(nlohmann_json 3 REQUIRED)
   find_package(CLI11 REQUIRED)
   find_package(OpenSSL REQUIRED)  # SHA-256 of the training data
+  find_package(Simbody REQUIRED)
+  find_package(urdfdom REQUIRED)
+  find_package(apriltag REQUIRED)
+  find_package(tomlplusplus REQUIRED)
 endif()
 
 add_subdirectory(firmware)

@@ -10,9 +10,11 @@ packages=(
   libeigen3-dev libgtest-dev libgmock-dev libbenchmark-dev
   # model_export: JSON model files, command line, SHA-256 of the training data
   nlohmann-json3-dev libcli11-dev libssl-dev
+  # hostsim: multibody dynamics, URDF, AprilTag detection, scenario files
+  libsimbody-dev liburdfdom-dev libapriltag-dev libtomlplusplus-dev
   # Python peers used through /usr/bin/python3: DBC reader (protocol cross-check),
   # scikit-learn (GMM cross-check, model import), numpy
-  python3 python3-canmatrix python3-sklearn python3-numpy
+  python3 python3-canmatrix python3-sklearn python3-numpy python3-matplotlib
 )
 
 missing=()

@@ -5,18 +5,6 @@
 
 namespace ilvs::sim {
 
-double ConveyorProfile::speedAt(double t_s) const {
-  if (t_s <= 0) return 0;
-  return ramp_s > 0 ? speed_mps * std::min(1.0, t_s / ramp_s) : speed_mps;
-}
-
-double ConveyorProfile::distanceAt(double t_s) const {
-  if (t_s <= 0) return 0;
-  if (ramp_s <= 0) return speed_mps * t_s;
-  if (t_s < ramp_s) return 0.5 * speed_mps * t_s * t_s / ramp_s;
-  return 0.5 * speed_mps * ramp_s + speed_mps * (t_s - ramp_s);
-}
-
 KinematicCameraSim::KinematicCameraSim(const KinematicCameraConfig& config) : config_(config) {}
 
 Eigen::Matrix3d KinematicCameraSim::lookingDown() {
@@ -41,9 +29,9 @@ void KinematicCameraSim::advance(const Twist6d& twist_cam, double dt_s) {
   t_s_ += dt_s;
 }
 
-Vec3 KinematicCameraSim::tagCentre() const { return config_.conveyor.direction * config_.conveyor.distanceAt(t_s_); }
+Vec3 KinematicCameraSim::tagCentre() const { return config_.conveyor.tagCentreAt(t_s_); }
 
-Vec3 KinematicCameraSim::tagVelocity() const { return config_.conveyor.direction * config_.conveyor.speedAt(t_s_); }
+Vec3 KinematicCameraSim::tagVelocity() const { return config_.conveyor.tagVelocityAt(t_s_); }
 
 bool KinematicCameraSim::project(Features8d& s_px, const Vec3& tag_shift) const {
   const double a = config_.tag_size_m / 2;

@@ -10,6 +10,7 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
+#include "conveyor.hpp"
 #include "ilvs/types.hpp"
 
 namespace ilvs::sim {
@@ -17,15 +18,6 @@ namespace ilvs::sim {
 using Vec3 = Eigen::Vector3d;
 using Twist6d = Eigen::Matrix<double, 6, 1>;
 using Features8d = Eigen::Matrix<double, 8, 1>;
-
-// Belt speed: 0 at t = 0, linear ramp up to `speed_mps` over `ramp_s`, then constant.
-struct ConveyorProfile {
-  double speed_mps = 0.1;
-  double ramp_s = 1.0;
-  Vec3 direction = Vec3::UnitX();
-  double speedAt(double t_s) const;
-  double distanceAt(double t_s) const;  // travelled since t = 0 [m]
-};
 
 struct KinematicCameraConfig {
   CameraIntrinsicsT<double> camera{};

@@ -6,9 +6,8 @@
 #include <functional>
 #include <vector>
 
-#include "ilvs/can_node.hpp"
-#include "ilvs/controller.hpp"
 #include "kinematic_camera.hpp"
+#include "policies.hpp"
 
 namespace ilvs::sim {
 
@@ -22,10 +21,6 @@ struct LoopSample {
   double error_rms_px = 0;          // RMS over the 8 coordinates of s − s*
 };
 
-// A policy: given the time and the feature set that arrived since its last call (or nullptr),
-// return the camera twist to apply until the next call.
-using Policy = std::function<Twist6d(std::uint64_t now_us, const FeatureSet* features, ControllerState* state)>;
-
 struct LoopConfig {
   double duration_s = 10;
   double camera_rate_hz = 30;
@@ -35,18 +30,6 @@ struct LoopConfig {
 
 std::vector<LoopSample> runLoop(KinematicCameraSim& sim, const GeometryTables& geometry, const LoopConfig& config,
                                 const Policy& policy);
-
-// The firmware controller as a policy (in-process, no bus).
-Policy controllerPolicy(Controller& controller);
-
-// The firmware behind its CAN interface as a policy: feature sets are encoded into frames and
-// sent over an in-process loopback bus; the node steps on what it receives, and its twist frames
-// are decoded as a host would. The host sends the enable command with the first frame.
-Policy canNodePolicy(CanNode& node);
-
-// The oracle of paper eq. 3: v = −λ L̂⁺ e − L̂⁺ ∂e/∂t, with ∂e/∂t known from the simulation;
-// −λ L̂⁺ e is the firmware's own law (plain IBVS), the command goes through its output stage.
-Policy oraclePolicy(const KinematicCameraSim& sim, const ModelView& model, double lambda, double control_rate_hz);
 
 // Mean of error_rms_px over samples with t ≥ from_s (all of them visible), or -1 if the tag
 // was lost in that window.

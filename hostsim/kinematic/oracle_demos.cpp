@@ -28,7 +28,8 @@ model_export::Demonstrations recordOracleDemos(const ModelView& model, const Ora
     loop.duration_s = config.duration_s;
     loop.camera_rate_hz = config.camera_rate_hz;
     loop.control_rate_hz = control_rate_hz;
-    const auto log = runLoop(plant, g, loop, oraclePolicy(plant, model, g.lambda, control_rate_hz));
+    const auto rate = [&plant] { return plant.featureRateFromTarget(); };
+    const auto log = runLoop(plant, g, loop, oraclePolicy(rate, model, g.lambda, control_rate_hz));
     // One sample per camera frame: the error measured in that frame and the twist commanded on it.
     for (const LoopSample& s : log) {
       if (!s.frame) continue;
