@@ -11,3 +11,15 @@ target_link_libraries(ilvs_kinematic_sim PUBLIC ilvs::core ilvs::port ilvs_expor
 
 add_executable(ilvs-demo apps/ilvs_demo.cpp)
 target_link_libraries(ilvs-demo PRIVATE ilvs_kinematic_sim ilvs::default_model CLI11::CLI11)
+
+# The Simbody work cell and ilvs-sim.
+add_library(ilvs_sim_scene STATIC sim/scenario.cpp sim/arm_scene.cpp)
+target_include_directories(ilvs_sim_scene PUBLIC sim)
+target_link_libraries(ilvs_sim_scene PUBLIC ilvs_kinematic_sim ilvs_sim_arm ilvs_sim_camera ilvs_export
+                      tomlplusplus::tomlplusplus)
+
+add_executable(ilvs-sim apps/ilvs_sim.cpp)
+target_link_libraries(ilvs-sim PRIVATE ilvs_sim_scene ilvs::default_model CLI11::CLI11)
+target_compile_definitions(ilvs-sim PRIVATE
+  ILVS_SCENARIO_DIR="${CMAKE_CURRENT_SOURCE_DIR}/scenarios"
+  ILVS_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/scripts/plot_run.py")

@@ -24,12 +24,13 @@ namespace mx = ilvs::model_export;
 namespace {
 
 struct EmFlags {
-  std::uint64_t seed = 1;
-  int restarts = 3;
-  double reg_covar = 1e-6;
-  double tolerance = 1e-3;
-  int max_iterations = 200;
-  double scale_floor = 0.05;
+  const mx::TrainOptions defaults{};
+  std::uint64_t seed = defaults.em.seed;
+  int restarts = defaults.em.restarts;
+  double reg_covar = defaults.em.reg_covar;
+  double tolerance = defaults.em.tolerance;
+  int max_iterations = defaults.em.max_iterations;
+  double scale_floor = defaults.scale_floor_fraction;
 
   void add(CLI::App& app) {
     app.add_option("--seed", seed, "random seed (k-means++ initialization)")->capture_default_str();
@@ -126,7 +127,7 @@ int main(int argc, char** argv) {
   info->add_option("model", model_path, "model file (JSON)")->required()->check(CLI::ExistingFile);
 
   std::string scaling_path;
-  double set_scale_floor = 0.05;
+  double set_scale_floor = mx::TrainOptions{}.scale_floor_fraction;
   CLI::App* training_set = app.add_subcommand(
       "training-set", "write the training set of paper eq. 7, standardized, to train a GMM elsewhere (scikit-learn, gmr)");
   training_set->add_option("demonstrations", demos_path, "demonstration file")->required()->check(CLI::ExistingFile);

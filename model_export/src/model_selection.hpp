@@ -18,9 +18,23 @@
 
 namespace ilvs::model_export {
 
+// Defaults chosen for trajectory data seen through a real detector (docs/model_export.md,
+// "Regularization"): on the Simbody demonstrations, the covariance floor 1e-6 and the scale
+// floor 0.05 gave GMR gains that turned AprilTag corner noise of ~0.2 px into commands that lost
+// the tag within a second; 1e-2 and 0.2 tracked at ~0.15 px from every start tried.
+inline EmOptions defaultTrainingEm() {
+  EmOptions em;
+  em.seed = 1;
+  em.restarts = 3;
+  em.reg_covar = 1e-2;
+  em.tolerance = 1e-3;
+  em.max_iterations = 200;
+  return em;
+}
+
 struct TrainOptions {
-  EmOptions em{};                     // components is set per fit
-  double scale_floor_fraction = 0.05;  // see fitScaling()
+  EmOptions em = defaultTrainingEm();  // components is set per fit
+  double scale_floor_fraction = 0.2;   // see fitScaling()
 };
 
 struct TrainedModel {

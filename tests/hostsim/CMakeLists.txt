@@ -2,3 +2,13 @@
 include(GoogleTest)
 include(arm_tests.cmake OPTIONAL)
 include(camera_tests.cmake OPTIONAL)
+
+add_executable(test_scene test_scene.cpp)
+target_link_libraries(test_scene PRIVATE ilvs_sim_scene ilvs::default_model GTest::gmock GTest::gtest_main)
+target_compile_definitions(test_scene PRIVATE ILVS_SCENARIO_DIR="${PROJECT_SOURCE_DIR}/hostsim/scenarios")
+gtest_discover_tests(test_scene TEST_PREFIX "hostsim.")
+
+# The command line end to end: a run with its log and the paper-style PNG figures.
+add_test(NAME hostsim.cli_run_log_and_plots
+         COMMAND ${CMAKE_COMMAND} -DSIM=$<TARGET_FILE:ilvs-sim> -DSCENARIO=${PROJECT_SOURCE_DIR}/hostsim/scenarios/oracle.toml
+                 -DOUT=${CMAKE_CURRENT_BINARY_DIR}/cli_run -P ${CMAKE_CURRENT_SOURCE_DIR}/cli_run.cmake)

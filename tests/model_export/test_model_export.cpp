@@ -227,6 +227,7 @@ TEST(Compile, FloatTablesCompiledIntoTheFirmwareMatchDoubleGmrFromTheJson) {
   std::mt19937 rng(17);
   std::normal_distribution<double> normal;
   int checked = 0;
+  double worst = 0;
   for (int k = 0; k < model.gmm.components(); ++k) {
     // Inputs drawn from each component's ε marginal, mapped back to raw units.
     const Eigen::LLT<Eigen::MatrixXd> llt(model.gmm.covariances[std::size_t(k)].topLeftCorner(6, 6));
@@ -236,15 +237,21 @@ TEST(Compile, FloatTablesCompiledIntoTheFirmwareMatchDoubleGmrFromTheJson) {
       const Eigen::VectorXd x_std = model.gmm.means[std::size_t(k)].head(6) + Eigen::MatrixXd(llt.matrixL()) * z;
       Eigen::Matrix<double, 6, 1> epsilon;
       for (int i = 0; i < 6; ++i) epsilon(i) = model.scaling.shift(i) + model.scaling.scale(i) * x_std(i);
+      // The firmware's input is float: compare both at that same input, so only the tables differ.
+      epsilon = epsilon.cast<Scalar>().cast<double>();
       const Eigen::Matrix<double, 6, 1> expected = reference.predict(epsilon);
       Twist got;
       ASSERT_EQ(evaluateGmr(compiled.gmr, Twist(epsilon.cast<Scalar>()), got), GmrStatus::kOk);
-      const double relative = (got.cast<double>() - expected).cwiseAbs().maxCoeff() / expected.cwiseAbs().maxCoeff();
+      // Relative to the size of ρ: |ρ̂| itself, or the spread of ρ in the data where ρ̂ nears 0.
+      const double size = std::max(expected.cwiseAbs().maxCoeff(), model.scaling.scale.tail(6).maxCoeff());
+      const double relative = (got.cast<double>() - expected).cwiseAbs().maxCoeff() / size;
+      worst = std::max(worst, relative);
       EXPECT_LT(relative, 1e-5) << "component " << k << " trial " << trial;
       ++checked;
     }
   }
   EXPECT_GT(checked, 0);
+  std::printf("float tables vs double GMR from the JSON: worst relative difference %.2e over %d inputs\n", worst, checked);
 }
 
 TEST(Compile, HeaderCarriesTheFirmwaresCrcAndLayoutChecks) {

@@ -1,0 +1,218 @@
+// ilvs-sim: the Simbody simulation of the Panda, the conveyor and the camera, closed around the
+// firmware core (in-process) or the oracle.
+//
+//   ilvs-sim run SCENARIO.toml [--log RUN.csv] [--plot PREFIX [--demos DEMOS.csv]]
+//   ilvs-sim record-demos SCENARIO.toml -o DEMOS.csv
+//   ilvs-sim bench [SCENARIO.toml]            real-time factor, ideal and rendered features
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <string>
+
+#include <CLI/CLI.hpp>
+
+#include "arm_model.hpp"
+#include "arm_sim.hpp"
+#include "camera_ik.hpp"
+#include "arm_scene.hpp"
+#include "compile.hpp"
+#include "model/default_model.hpp"
+#include "model_file.hpp"
+
+namespace {
+
+// A model file turned into firmware tables at run time, kept alive for the run.
+struct LoadedModel {
+  ilvs::codegen::FirmwareTables float_tables;
+  ilvs::GeometryTables geometry{};
+  ilvs::codegen::GmrTables<ilvs::Scalar> gmr;
+  ilvs::ModelView view;
+};
+
+ilvs::ModelView loadModel(const std::string& path, LoadedModel& storage) {
+  if (path.empty()) return ilvs::defaultModel();
+  const auto data = ilvs::model_export::toModelData(ilvs::model_export::readModelFile(path));
+  storage.float_tables = ilvs::codegen::toFirmwareTables(data);
+  const auto& g = storage.float_tables.geometry;
+  storage.geometry.camera = {g.camera.fx_px, g.camera.fy_px, g.camera.cx_px, g.camera.cy_px, g.camera.width_px,
+                             g.camera.height_px};
+  for (int i = 0; i < ilvs::kFeatureDim; ++i) storage.geometry.desired_px[i] = g.desired_px[i];
+  storage.geometry.depth_m = g.depth_m;
+  storage.geometry.tag_size_m = g.tag_size_m;
+  storage.geometry.lambda = g.lambda;
+  for (int r = 0; r < ilvs::kTwistDim; ++r)
+    for (int c = 0; c < ilvs::kFeatureDim; ++c) storage.geometry.lplus[r][c] = g.lplus[r][c];
+  storage.gmr = ilvs::codegen::roundToFloat<ilvs::Scalar>(data.gmr_scaling, data.gmr_components);
+  storage.view.format_version = ilvs::kModelFormatVersion;
+  storage.view.model_version = data.model_version;
+  storage.view.geometry = &storage.geometry;
+  storage.view.gmr = storage.gmr.view();
+  storage.view.crc32 = storage.float_tables.crc32;
+  return storage.view;
+}
+
+void printSummary(const ilvs::sim::Scenario& sc, const ilvs::sim::RunResult& result) {
+  const double steady = ilvs::sim::steadyStateErrorPx(result, sc.duration_s - 2.0);
+  std::printf("%s: %s, lambda %g, %.1f s, %d feature sets, %d camera frames without features\n", sc.name.c_str(),
+              ilvs::sim::toString(sc.controller.kind), sc.controller.lambda, sc.duration_s, result.frames_sent,
+              result.frames_missed);
+  if (steady >= 0) {
+    std::printf("  steady-state image error (last 2 s): %.3f px RMS\n", steady);
+  } else {
+    std::printf("  the tag left the view at t = %.2f s\n", result.first_lost_s);
+  }
+  std::printf("  final state: %s\n", ilvs::toString(result.samples.back().state));
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"ilvs-sim: Simbody simulation of the Panda, conveyor and camera around the ILVS controller"};
+  app.require_subcommand(1);
+  std::string scenario_path, log_path, plot_prefix, demos_path, output_path, model_path;
+  std::string urdf_path = ilvs::sim::defaultPandaUrdfPath();
+  std::string source_override;
+  double duration_override = 0;
+  app.add_option("--urdf", urdf_path, "robot description")->capture_default_str();
+  app.add_option("--model", model_path, "model file (JSON) to use instead of the compiled-in tables");
+
+  CLI::App* run = app.add_subcommand("run", "run a scenario");
+  run->add_option("scenario", scenario_path, "scenario file (TOML)")->required()->check(CLI::ExistingFile);
+  run->add_option("--log", log_path, "per-step CSV log");
+  run->add_option("--plot", plot_prefix, "write PREFIX_features.png and PREFIX_error.png (needs --log)");
+  run->add_option("--demos", demos_path, "demonstrations to draw in the feature plot")->check(CLI::ExistingFile);
+  run->add_option("--source", source_override, "override camera.source")->check(CLI::IsMember({"ideal", "rendered"}));
+  run->add_option("--duration", duration_override, "override duration_s")->check(CLI::PositiveNumber);
+
+  CLI::App* record = app.add_subcommand("record-demos", "record the oracle's demonstrations (paper eq. 3)");
+  record->add_option("scenario", scenario_path, "scenario with [[demonstrations]] starts")->required()->check(CLI::ExistingFile);
+  record->add_option("-o,--output", output_path, "demonstration file to write")->required();
+
+  CLI::App* bench = app.add_subcommand("bench", "real-time factor of a closed-loop run, ideal and rendered features");
+  bench->add_option("scenario", scenario_path, "scenario (default: the similar-start one)")->check(CLI::ExistingFile);
+  double bench_duration = 20;
+  bench->add_option("--duration", bench_duration, "simulated seconds per run")->check(CLI::PositiveNumber)->capture_default_str();
+
+  std::vector<double> ik_position, ik_seed;
+  double ik_yaw_deg = -90, ik_tilt_x_deg = 0, ik_tilt_y_deg = 0;
+  CLI::App* ik = app.add_subcommand("ik", "joint configuration that puts the camera at a pose (to write scenario files)");
+  ik->add_option("--position", ik_position, "camera position in the world [m]")->expected(3)->required();
+  ik->add_option("--yaw", ik_yaw_deg, "camera x axis: world x rotated about z by this [deg] (-90: along -y)")->capture_default_str();
+  ik->add_option("--tilt-x", ik_tilt_x_deg, "then a rotation about the camera x axis [deg]")->capture_default_str();
+  ik->add_option("--tilt-y", ik_tilt_y_deg, "then a rotation about the camera y axis [deg]")->capture_default_str();
+  ik->add_option("--seed", ik_seed, "initial guess [rad]")->expected(7);
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
+
+  try {
+    if (ik->parsed()) {
+      ilvs::sim::ArmSim arm(urdf_path);
+      constexpr double kDeg = 3.14159265358979323846 / 180.0;
+      Eigen::Isometry3d target = Eigen::Isometry3d::Identity();
+      target.translation() << ik_position[0], ik_position[1], ik_position[2];
+      // Looking down (cam z = −world z) with cam x = world x rotated by yaw, then the tilts.
+      Eigen::Matrix3d down;
+      down << 1, 0, 0, 0, -1, 0, 0, 0, -1;
+      target.linear() = Eigen::AngleAxisd(ik_yaw_deg * kDeg, Eigen::Vector3d::UnitZ()).toRotationMatrix() * down *
+                        Eigen::AngleAxisd(ik_tilt_x_deg * kDeg, Eigen::Vector3d::UnitX()).toRotationMatrix() *
+                        Eigen::AngleAxisd(ik_tilt_y_deg * kDeg, Eigen::Vector3d::UnitY()).toRotationMatrix();
+      // Resolved-rate iterations: the camera-frame pose error as a twist, through the sim's IK.
+      auto solve = [&](Eigen::VectorXd q) {
+        for (int it = 0; it < 400; ++it) {
+          arm.setJointPositions(q);
+          const Eigen::Isometry3d cam = arm.cameraPose();
+          ilvs::sim::Twist6d error;
+          error.head<3>() = cam.linear().transpose() * (target.translation() - cam.translation());
+          const Eigen::AngleAxisd rotation(cam.linear().transpose() * target.linear());
+          error.tail<3>() = rotation.angle() * rotation.axis();
+          if (error.norm() < 1e-10) break;
+          q += ilvs::sim::cameraTwistToJointVelocities(arm.cameraJacobian(), 0.5 * error, q, arm.jointLimits());
+          q = q.cwiseMax(arm.jointLimits().lower_rad).cwiseMin(arm.jointLimits().upper_rad);
+        }
+        return q;
+      };
+      // Several seeds (base turned towards the target, wrist angles across its range); the
+      // converged solution farthest from the joint limits wins.
+      Eigen::VectorXd q(7);
+      double best_cost = 1e300;
+      for (int i = 0; i < 13 && ik_seed.size() != 7; ++i) {
+        Eigen::VectorXd seed(7);
+        seed << std::atan2(ik_position[1], ik_position[0]), -0.785398, 0, -2.356194, 0, 1.570796, -2.7 + 0.45 * i;
+        const Eigen::VectorXd candidate = solve(seed);
+        arm.setJointPositions(candidate);
+        const double miss = (arm.cameraPose().translation() - target.translation()).norm();
+        const double cost = ilvs::sim::jointLimitCost(candidate, arm.jointLimits());
+        if (miss < 1e-6 && cost < best_cost) {
+          best_cost = cost;
+          q = candidate;
+        }
+      }
+      if (ik_seed.size() == 7) {
+        Eigen::VectorXd seed(7);
+        for (int i = 0; i < 7; ++i) seed(i) = ik_seed[static_cast<std::size_t>(i)];
+        q = solve(seed);
+      } else if (best_cost == 1e300) {
+        throw ilvs::sim::ScenarioError("no joint configuration reaches that camera pose");
+      }
+      arm.setJointPositions(q);
+      const Eigen::Isometry3d cam = arm.cameraPose();
+      std::printf("q0 = [%.6f, %.6f, %.6f, %.6f, %.6f, %.6f, %.6f]  # camera at (%.4f, %.4f, %.4f), error %.2e m\n", q(0),
+                  q(1), q(2), q(3), q(4), q(5), q(6), cam.translation().x(), cam.translation().y(), cam.translation().z(),
+                  (cam.translation() - target.translation()).norm());
+      return 0;
+    }
+    LoadedModel storage;
+    const ilvs::ModelView model = loadModel(model_path, storage);
+    if (bench->parsed() && scenario_path.empty()) scenario_path = ILVS_SCENARIO_DIR "/similar_start.toml";
+    ilvs::sim::Scenario sc = ilvs::sim::readScenario(scenario_path);
+    if (duration_override > 0) sc.duration_s = duration_override;
+    if (source_override == "ideal") sc.camera.source = ilvs::sim::FeatureSource::kIdeal;
+    if (source_override == "rendered") sc.camera.source = ilvs::sim::FeatureSource::kRendered;
+
+    if (record->parsed()) {
+      const auto demos = ilvs::sim::recordDemonstrations(sc, model, urdf_path);
+      ilvs::model_export::writeDemonstrations(output_path, demos);
+      std::printf("wrote %zu samples of %zu demonstrations to %s\n", demos.samples.size(), sc.demonstration_starts.size(),
+                  output_path.c_str());
+      return 0;
+    }
+    if (run->parsed()) {
+      ilvs::sim::ArmScene scene(sc, model, urdf_path);
+      const ilvs::sim::RunResult result = scene.run(sc.q0);
+      printSummary(sc, result);
+      if (!log_path.empty()) ilvs::sim::writeRunLog(log_path, result, *model.geometry, sc);
+      if (!plot_prefix.empty()) {
+        if (log_path.empty()) throw ilvs::sim::ScenarioError("--plot needs --log");
+        std::string command = std::string("/usr/bin/python3 ") + ILVS_PLOT_SCRIPT + " '" + log_path + "' -o '" +
+                              plot_prefix + "' --title '" + sc.name + "'";
+        if (!demos_path.empty()) command += " --demos '" + demos_path + "'";
+        if (std::system(command.c_str()) != 0) throw ilvs::sim::ScenarioError("plotting failed: " + command);
+      }
+      return 0;
+    }
+    if (bench->parsed()) {
+      sc.duration_s = bench_duration;
+      std::printf("ilvs-sim bench: %s, %.0f s simulated, 1 kHz arm, %g Hz controller, %g Hz camera\n", sc.name.c_str(),
+                  sc.duration_s, sc.controller.rate_hz, sc.camera.rate_hz);
+      for (auto source : {ilvs::sim::FeatureSource::kIdeal, ilvs::sim::FeatureSource::kRendered}) {
+        sc.camera.source = source;
+        ilvs::sim::ArmScene scene(sc, model, urdf_path);
+        const auto start = std::chrono::steady_clock::now();
+        const auto result = scene.run(sc.q0);
+        const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+        std::printf("  %-9s features: %6.2f s wall for %.0f s simulated: real-time factor %.1fx (%d feature sets)\n",
+                    source == ilvs::sim::FeatureSource::kIdeal ? "ideal" : "rendered", wall, sc.duration_s,
+                    sc.duration_s / wall, result.frames_sent);
+      }
+      return 0;
+    }
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "ilvs-sim: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}

@@ -1,0 +1,262 @@
+#include "tag_renderer.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <memory>
+#include <stdexcept>
+#include <string>
+
+#include <apriltag/apriltag.h>
+#include <apriltag/common/image_u8.h>
+#include <apriltag/tag36h11.h>
+
+namespace ilvs::sim {
+namespace {
+
+// Corner classes (see shadeRegion): a cell index 0..cells²−1, or one of these.
+constexpr std::int16_t kOutside = 128;  // | side bits: 1 col < 0, 2 col >= cells, 4 row < 0, 8 row >= cells
+constexpr std::int16_t kBehind = 256;   // the ray meets the tag plane behind the camera (or never)
+constexpr int kMarginPx = 2;            // around the projected bitmap, for the antialiased edge
+
+void fillRect(GrayImage& image, const TagRenderer::Rect& r, std::uint8_t level) {
+  for (int y = r.y0; y < r.y1; ++y) std::fill(image.row(y) + r.x0, image.row(y) + r.x1, level);
+}
+
+}  // namespace
+
+TagRenderer::TagRenderer(const CameraIntrinsicsT<double>& camera, const TagRendererConfig& config)
+    : camera_(camera), config_(config), noise_rng_(config.noise_seed) {
+  if (!(camera.fx_px > 0) || !(camera.fy_px > 0) || camera.width_px == 0 || camera.height_px == 0)
+    throw std::invalid_argument("TagRenderer: focal lengths and image size must be > 0");
+  if (!(config.tag_size_m > 0) || !std::isfinite(config.tag_size_m))
+    throw std::invalid_argument("TagRenderer: tag_size_m must be > 0");
+  if (config.supersample < 1 || config.supersample > 16)
+    throw std::invalid_argument("TagRenderer: supersample must be in [1, 16]");
+  if (!(config.blur_sigma_px >= 0) || config.blur_sigma_px > 20)
+    throw std::invalid_argument("TagRenderer: blur_sigma_px must be in [0, 20]");
+  if (!(config.noise_sigma_levels >= 0)) throw std::invalid_argument("TagRenderer: noise_sigma_levels must be >= 0");
+
+  // The printed bitmap, straight from libapriltag so that it decodes as the requested id.
+  std::unique_ptr<apriltag_family_t, void (*)(apriltag_family_t*)> family(tag36h11_create(), tag36h11_destroy);
+  if (!family) throw std::runtime_error("TagRenderer: tag36h11_create failed");
+  if (config.tag_id < 0 || static_cast<std::uint32_t>(config.tag_id) >= family->ncodes)
+    throw std::invalid_argument("TagRenderer: tag36h11 id " + std::to_string(config.tag_id) + " out of [0, " +
+                                std::to_string(family->ncodes) + ")");
+  std::unique_ptr<image_u8_t, void (*)(image_u8_t*)> bitmap(apriltag_to_image(family.get(), config.tag_id),
+                                                            image_u8_destroy);
+  if (!bitmap || bitmap->width != bitmap->height || bitmap->width != family->total_width ||
+      family->total_width != family->width_at_border + 2)
+    throw std::runtime_error("TagRenderer: unexpected tag36h11 bitmap layout");
+  cells_ = bitmap->width;
+  cell_m_ = config.tag_size_m / family->width_at_border;  // the black square is width_at_border cells
+  cell_level_.resize(static_cast<std::size_t>(cells_) * cells_);
+  for (int r = 0; r < cells_; ++r)
+    for (int c = 0; c < cells_; ++c)
+      cell_level_[r * cells_ + c] = bitmap->buf[r * bitmap->stride + c] ? config.white_level : config.black_level;
+
+  image_.resize(camera.width_px, camera.height_px, config.background_level);
+  codes_top_.resize(camera.width_px + 1);
+  codes_bottom_.resize(camera.width_px + 1);
+  if (config.blur_sigma_px > 0) {
+    const int radius = static_cast<int>(std::ceil(3 * config.blur_sigma_px));
+    blur_kernel_.resize(2 * radius + 1);
+    double sum = 0;
+    for (int i = -radius; i <= radius; ++i)
+      sum += blur_kernel_[i + radius] =
+          static_cast<float>(std::exp(-0.5 * i * i / (config.blur_sigma_px * config.blur_sigma_px)));
+    for (float& k : blur_kernel_) k = static_cast<float>(k / sum);
+    blur_tmp_.resize(image_.data.size());
+  }
+  if (config.noise_sigma_levels > 0) {
+    // The pixel is an integer, so round(p + n) = p + round(n): only the distribution of the rounded
+    // noise matters, P(k) = Φ((k + ½)/σ) − Φ((k − ½)/σ). Tabulated to 1/65536 it costs one lookup
+    // per pixel instead of a Gaussian draw (≈ 50 ms per 1080p frame with std::normal_distribution).
+    const double sigma = config.noise_sigma_levels;
+    auto phi = [sigma](double x) { return 0.5 * std::erfc(-x / (sigma * std::sqrt(2.0))); };  // Φ(x/σ)
+    noise_table_.resize(1 << 16);
+    std::size_t filled = 0;
+    for (int k = -255; k <= 255 && filled < noise_table_.size(); ++k) {
+      const auto end = std::min(noise_table_.size(), static_cast<std::size_t>(std::lround(phi(k + 0.5) * 65536.0)));
+      for (; filled < end; ++filled) noise_table_[filled] = static_cast<std::int16_t>(k);
+    }
+    for (; filled < noise_table_.size(); ++filled) noise_table_[filled] = 255;
+  }
+}
+
+const GrayImage& TagRenderer::render(const Eigen::Isometry3d& cam_T_tag) {
+  if (!cam_T_tag.matrix().allFinite()) throw std::invalid_argument("TagRenderer::render: non-finite pose");
+  fillRect(image_, dirty_, config_.background_level);  // undo the previous frame only
+  dirty_ = Rect{};
+
+  const Eigen::Matrix3d cam_R_tag = cam_T_tag.linear();
+  const Eigen::Vector3d cam_t_tag = cam_T_tag.translation();
+  // Seen from the front iff the camera is on the tag's +z side: n·t < 0 (n = tag z in the camera frame).
+  if (cam_R_tag.col(2).dot(cam_t_tag) < -1e-9) {
+    // Pixel of a bitmap point (col, row): Z·(u, v, 1) = K·[r1 r2 t]·M·(col, row, 1), with
+    // M: x = (col − h)·cell, y = (h − row)·cell (row 0 is the tag's top edge), h = cells / 2.
+    Eigen::Matrix3d k;
+    k << camera_.fx_px, 0, camera_.cx_px, 0, camera_.fy_px, camera_.cy_px, 0, 0, 1;
+    Eigen::Matrix3d r12t;
+    r12t << cam_R_tag.col(0), cam_R_tag.col(1), cam_t_tag;
+    const double h = cells_ / 2.0;
+    Eigen::Matrix3d m;
+    m << cell_m_, 0, -h * cell_m_, 0, -cell_m_, h * cell_m_, 0, 0, 1;
+    cell_H_px_ = (k * r12t * m).inverse();  // (col, row, 1)/Z = cell_H_px_·(u, v, 1)
+
+    const Rect region = tagRegion(cam_T_tag);
+    if (!region.empty()) {
+      shadeRegion(region);
+      if (config_.blur_sigma_px > 0) blurRegion(region);
+      dirty_ = region;
+    }
+  }
+  if (config_.noise_sigma_levels > 0) {
+    addNoise();
+    dirty_ = Rect{0, 0, image_.width, image_.height};
+  }
+  return image_;
+}
+
+TagRenderer::Rect TagRenderer::tagRegion(const Eigen::Isometry3d& cam_T_tag) const {
+  // The bitmap's outline in the camera frame, clipped to Z >= z_min (Sutherland–Hodgman), projected.
+  const double e = cells_ / 2.0 * cell_m_;
+  const Eigen::Vector3d outline_tag[4] = {{-e, -e, 0}, {e, -e, 0}, {e, e, 0}, {-e, e, 0}};
+  constexpr double kZMin_m = 1e-6;
+  Eigen::Vector3d clipped[8];
+  int n = 0;
+  for (int i = 0; i < 4; ++i) {
+    const Eigen::Vector3d a = cam_T_tag * outline_tag[i];
+    const Eigen::Vector3d b = cam_T_tag * outline_tag[(i + 1) % 4];
+    if (a.z() >= kZMin_m) clipped[n++] = a;
+    if ((a.z() >= kZMin_m) != (b.z() >= kZMin_m)) clipped[n++] = a + (b - a) * ((kZMin_m - a.z()) / (b.z() - a.z()));
+  }
+  if (n == 0) return {};
+  double u_min = INFINITY, u_max = -INFINITY, v_min = INFINITY, v_max = -INFINITY;
+  for (int i = 0; i < n; ++i) {
+    const double u = camera_.cx_px + camera_.fx_px * clipped[i].x() / clipped[i].z();
+    const double v = camera_.cy_px + camera_.fy_px * clipped[i].y() / clipped[i].z();
+    u_min = std::min(u_min, u), u_max = std::max(u_max, u);
+    v_min = std::min(v_min, v), v_max = std::max(v_max, v);
+  }
+  const int margin = kMarginPx + static_cast<int>(blur_kernel_.size() / 2);
+  // Pixel i covers u in [i, i + 1); clamp in double first (u can be ~1e9 near the horizon).
+  auto clampTo = [](double x, int hi) { return static_cast<int>(std::clamp(x, -1.0, static_cast<double>(hi) + 1)); };
+  Rect r;
+  r.x0 = std::max(0, clampTo(std::floor(u_min), image_.width) - margin);
+  r.x1 = std::min(image_.width, clampTo(std::floor(u_max), image_.width) + 1 + margin);
+  r.y0 = std::max(0, clampTo(std::floor(v_min), image_.height) - margin);
+  r.y1 = std::min(image_.height, clampTo(std::floor(v_max), image_.height) + 1 + margin);
+  return r.empty() ? Rect{} : r;
+}
+
+void TagRenderer::shadeRegion(const Rect& r) {
+  const Eigen::Matrix3d& g = cell_H_px_;
+  const double cells = cells_;
+  const std::uint8_t background = config_.background_level;
+  const std::uint8_t* level = cell_level_.data();
+
+  // Class of the ray through (u, v): which cell it hits, on which side of the bitmap it passes, or behind.
+  auto classify = [&](double u, double v) -> std::int16_t {
+    const double w = g(2, 0) * u + g(2, 1) * v + g(2, 2);  // 1/Z
+    if (!(w > 0)) return kBehind;
+    const double col = (g(0, 0) * u + g(0, 1) * v + g(0, 2)) / w;
+    const double row = (g(1, 0) * u + g(1, 1) * v + g(1, 2)) / w;
+    const int side = (col < 0 ? 1 : 0) | (col >= cells ? 2 : 0) | (row < 0 ? 4 : 0) | (row >= cells ? 8 : 0);
+    if (side) return static_cast<std::int16_t>(kOutside | side);
+    return static_cast<std::int16_t>(static_cast<int>(row) * cells_ + static_cast<int>(col));
+  };
+  auto classifyCornerRow = [&](double v, std::vector<std::int16_t>& codes) {
+    for (int x = r.x0; x <= r.x1; ++x) codes[x - r.x0] = classify(x, v);
+  };
+
+  const int n = config_.supersample;
+  const int n2 = n * n;
+  const double step2 = 1.0 / n2;
+  classifyCornerRow(r.y0, codes_top_);
+  for (int y = r.y0; y < r.y1; ++y) {
+    classifyCornerRow(y + 1, codes_bottom_);
+    std::uint8_t* out = image_.row(y);
+    for (int x = r.x0; x < r.x1; ++x) {
+      const int i = x - r.x0;
+      const int c00 = codes_top_[i], c10 = codes_top_[i + 1], c01 = codes_bottom_[i], c11 = codes_bottom_[i + 1];
+      // The pixel square maps to the convex hull of its corners' images (w > 0 throughout), so if
+      // all 4 corners fall in one cell, or beyond one edge of the bitmap, the whole pixel does.
+      if (c00 == c10 && c00 == c01 && c00 == c11) {
+        out[x] = c00 < kOutside ? level[c00] : background;
+        continue;
+      }
+      if ((c00 & c10 & c01 & c11 & kOutside) && (c00 & c10 & c01 & c11 & 15)) {
+        out[x] = background;
+        continue;
+      }
+      // Mixed pixel: average n² sub-samples, one per cell of an n × n grid, placed as n rooks on an
+      // n² × n² grid: (x + (k·n + l + 0.5)/n², y + (l·n + k + 0.5)/n²). Every sample has its own
+      // column and row, so even an axis-aligned edge is resolved to 1/n² px, not 1/n.
+      int sum = 0;
+      for (int l = 0; l < n; ++l) {
+        for (int k = 0; k < n; ++k) {
+          const double u = x + (k * n + l + 0.5) * step2, v = y + (l * n + k + 0.5) * step2;
+          const double w = g(2, 0) * u + g(2, 1) * v + g(2, 2);
+          int sample = background;
+          if (w > 0) {
+            const double col = (g(0, 0) * u + g(0, 1) * v + g(0, 2)) / w;
+            const double row = (g(1, 0) * u + g(1, 1) * v + g(1, 2)) / w;
+            if (col >= 0 && col < cells && row >= 0 && row < cells)
+              sample = level[static_cast<int>(row) * cells_ + static_cast<int>(col)];
+          }
+          sum += sample;
+        }
+      }
+      out[x] = static_cast<std::uint8_t>((sum + n2 / 2) / n2);
+    }
+    codes_top_.swap(codes_bottom_);
+  }
+}
+
+void TagRenderer::blurRegion(const Rect& r) {
+  // Separable Gaussian over r. Outside r the image is the background, and r has a margin of at
+  // least the kernel radius around the tag, so blurring r alone equals blurring the whole image.
+  const int radius = static_cast<int>(blur_kernel_.size() / 2);
+  const int w = r.x1 - r.x0;
+  const float background = config_.background_level;
+  for (int y = r.y0; y < r.y1; ++y) {
+    const std::uint8_t* in = image_.row(y);
+    float* tmp = blur_tmp_.data() + static_cast<std::size_t>(y - r.y0) * w;
+    for (int x = r.x0; x < r.x1; ++x) {
+      float acc = 0;
+      for (int i = -radius; i <= radius; ++i)
+        acc += blur_kernel_[i + radius] * in[std::clamp(x + i, 0, image_.width - 1)];
+      tmp[x - r.x0] = acc;
+    }
+  }
+  for (int y = r.y0; y < r.y1; ++y) {
+    std::uint8_t* out = image_.row(y);
+    for (int x = r.x0; x < r.x1; ++x) {
+      float acc = 0;
+      for (int i = -radius; i <= radius; ++i) {
+        const int yy = std::clamp(y + i, 0, image_.height - 1);
+        acc += blur_kernel_[i + radius] *
+               (yy >= r.y0 && yy < r.y1 ? blur_tmp_[static_cast<std::size_t>(yy - r.y0) * w + (x - r.x0)] : background);
+      }
+      out[x] = static_cast<std::uint8_t>(std::clamp(std::lround(acc), 0L, 255L));
+    }
+  }
+}
+
+void TagRenderer::addNoise() {
+  // 16 random bits per pixel pick round(N(0, σ²)) from the table (see the constructor).
+  const std::int16_t* table = noise_table_.data();
+  std::uint64_t bits = 0;
+  int left = 0;
+  for (int y = 0; y < image_.height; ++y) {
+    std::uint8_t* row = image_.row(y);
+    for (int x = 0; x < image_.width; ++x) {
+      if (left == 0) bits = noise_rng_(), left = 4;
+      const int value = row[x] + table[bits & 0xffff];
+      bits >>= 16, --left;
+      row[x] = static_cast<std::uint8_t>(value < 0 ? 0 : value > 255 ? 255 : value);
+    }
+  }
+}
+
+}  // namespace ilvs::sim

@@ -1,0 +1,72 @@
+// The simulated work cell: the Panda (Simbody, 1 kHz joint control), the conveyor with the
+// tagged box, and the eye-in-hand camera (ideal projection or rendered image + libapriltag),
+// closed around a controller policy through the boundary "timestamped features in, camera twist
+// out" (policies.hpp).
+//
+// Per 1 ms tick: the camera captures when a frame is due (delivered after its latency); the
+// controller steps at its own rate on the features delivered since its last step; the camera
+// twist is turned into joint velocities (damped least squares + joint-limit avoidance) with the
+// current Jacobian; the arm and the belt advance.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <Eigen/Geometry>
+
+#include "demonstrations.hpp"
+#include "ilvs/model.hpp"
+#include "policies.hpp"
+#include "scenario.hpp"
+
+namespace ilvs::sim {
+
+struct RunSample {
+  double t_s = 0;
+  ControllerState state = ControllerState::kBoot;
+  bool visible = false;   // the ideal projection of all 4 corners lies in the image
+  bool frame = false;     // a feature set was delivered to the controller in this step
+  Features8d s_px = Features8d::Zero();         // true (ideal) corner positions
+  Features8d measured_px = Features8d::Zero();  // what the controller received (valid when `frame`)
+  Twist6d twist = Twist6d::Zero();       // commanded camera twist
+  Eigen::Isometry3d world_T_cam = Eigen::Isometry3d::Identity();
+  Eigen::Vector3d tag_m = Eigen::Vector3d::Zero();  // tag centre, world
+  JointVector q = JointVector::Zero();
+  double error_rms_px = 0;  // RMS of s − s* over the 8 coordinates (true features)
+};
+
+struct RunResult {
+  std::vector<RunSample> samples;  // one per controller step
+  int frames_sent = 0;             // feature sets delivered
+  int frames_missed = 0;           // camera frames without features (tag out of view, not detected)
+  double first_lost_s = -1;        // first time the tag left the view, -1 if never
+};
+
+// Loads the URDF (hostsim/models/panda.urdf by default).
+class ArmScene {
+ public:
+  ArmScene(const Scenario& scenario, const ModelView& model, const std::string& urdf_path);
+  ~ArmScene();
+
+  // Runs the scenario from joint configuration q0 with the scenario's controller.
+  RunResult run(const JointVector& q0);
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// Mean RMS image error over samples with t ≥ from_s, or -1 if the tag was out of view then.
+double steadyStateErrorPx(const RunResult& result, double from_s);
+
+// Per-step CSV (time, state, features, errors, twist, camera and tag poses, joints).
+void writeRunLog(const std::string& path, const RunResult& result, const GeometryTables& geometry,
+                 const Scenario& scenario);
+
+// The oracle's demonstrations: one run per scenario.demonstration_starts, controller forced to the
+// oracle, one sample per delivered camera frame.
+model_export::Demonstrations recordDemonstrations(const Scenario& scenario, const ModelView& model,
+                                                  const std::string& urdf_path);
+
+}  // namespace ilvs::sim

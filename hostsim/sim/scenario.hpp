@@ -1,0 +1,63 @@
+// Scenario files (TOML): what a simulation run is made of. Format: docs/hostsim.md.
+//
+// Error contract: readScenario() throws ScenarioError naming the file, the line and the key
+// ("similar.toml:12: conveyor.speed_mps: must be positive"); unknown keys are errors too, so a
+// typo never silently falls back to a default.
+#pragma once
+
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "conveyor.hpp"
+
+namespace ilvs::sim {
+
+class ScenarioError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+enum class FeatureSource { kIdeal, kRendered };
+enum class ControllerKind { kOracle, kIbvs, kIntegral, kIlvs };
+const char* toString(ControllerKind kind);
+
+struct CameraSettings {
+  double rate_hz = 30;
+  double latency_s = 0;           // capture → features delivered to the controller
+  FeatureSource source = FeatureSource::kIdeal;
+  double pixel_noise_px = 0;      // ideal source: Gaussian σ per coordinate
+  double decimate = 2;            // rendered source: libapriltag quad_decimate
+  int threads = 1;                // rendered source: libapriltag threads (2 gain nothing on clean images)
+  int supersample = 4;            // rendered source: samples per pixel side
+};
+
+struct ControllerSettings {
+  ControllerKind kind = ControllerKind::kIlvs;
+  double lambda = 2;
+  double integral_gain = 1;       // PI only [1/s²]
+  double rate_hz = 500;
+};
+
+using JointVector = Eigen::Matrix<double, 7, 1>;
+
+struct Scenario {
+  std::string name;
+  std::string description;
+  double duration_s = 10;
+  std::uint64_t seed = 1;
+  JointVector q0 = JointVector::Zero();
+  std::vector<JointVector> demonstration_starts;  // record-demos: one demonstration per start
+  ConveyorProfile conveyor{};
+  double tag_yaw_rad = 0;  // the tag lies flat, printed upright with its x axis along world x rotated by this
+  CameraSettings camera{};
+  ControllerSettings controller{};
+};
+
+Scenario readScenario(const std::string& path);
+Scenario parseScenario(const std::string& text, const std::string& name);
+
+}  // namespace ilvs::sim

@@ -1,0 +1,181 @@
+// The Simbody work cell closed around controllers: scenario files, the conveyor, the oracle's
+// tracking, plain IBVS's lag, rendered features, latency and the recorded demonstrations.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "arm_model.hpp"
+#include "arm_scene.hpp"
+#include "model/default_model.hpp"
+#include "scenario.hpp"
+
+namespace ilvs::sim {
+namespace {
+
+using ::testing::HasSubstr;
+
+Scenario scenarioFile(const std::string& name) { return readScenario(std::string(ILVS_SCENARIO_DIR) + "/" + name); }
+
+TEST(Conveyor, RampsThenRunsAtConstantSpeedAndJumpsOnDisplacements) {
+  ConveyorProfile belt;
+  belt.speed_mps = 0.1;
+  belt.ramp_s = 1.0;
+  belt.direction = Eigen::Vector3d::UnitY();
+  belt.start_m = Eigen::Vector3d(0.45, -0.45, 0.4);
+  belt.displacements.push_back({5.0, Eigen::Vector3d(0.015, 0.01, 0)});
+  EXPECT_DOUBLE_EQ(belt.speedAt(0), 0);
+  EXPECT_DOUBLE_EQ(belt.speedAt(0.5), 0.05);
+  EXPECT_DOUBLE_EQ(belt.speedAt(3), 0.1);
+  EXPECT_NEAR(belt.distanceAt(1.0), 0.05, 1e-12);  // ½·v·T during the ramp
+  EXPECT_NEAR(belt.distanceAt(3.0), 0.25, 1e-12);
+  // The distance is the integral of the speed.
+  double integral = 0;
+  for (int i = 0; i < 4000; ++i) integral += belt.speedAt((i + 0.5) * 1e-3) * 1e-3;
+  EXPECT_NEAR(integral, belt.distanceAt(4.0), 1e-9);
+  EXPECT_NEAR(belt.tagCentreAt(4.999).x(), 0.45, 1e-12);
+  EXPECT_NEAR(belt.tagCentreAt(5.0).x(), 0.465, 1e-12);
+  EXPECT_NEAR((belt.tagCentreAt(5.0) - belt.tagCentreAt(4.999)).y(), 0.01 + 0.1 * 0.001, 1e-9);
+}
+
+TEST(Scenario, ShippedFilesParse) {
+  for (const char* name : {"demonstrations.toml", "same_as_demo.toml", "similar_start.toml", "unseen_position.toml",
+                           "unseen_position_orientation.toml", "sudden_displacement.toml",
+                           "sudden_displacement_lambda10.toml", "plain_vs_lambda2.toml", "plain_vs_lambda5.toml",
+                           "oracle.toml"}) {
+    const Scenario s = scenarioFile(name);
+    EXPECT_GT(s.duration_s, 0) << name;
+    EXPECT_NEAR(s.conveyor.direction.norm(), 1, 1e-12) << name;
+  }
+  EXPECT_EQ(scenarioFile("demonstrations.toml").demonstration_starts.size(), 3u);
+  const Scenario jump = scenarioFile("sudden_displacement_lambda10.toml");
+  ASSERT_EQ(jump.conveyor.displacements.size(), 1u);
+  EXPECT_DOUBLE_EQ(jump.controller.lambda, 10);
+  EXPECT_EQ(jump.camera.source, FeatureSource::kRendered);
+}
+
+TEST(Scenario, MistakesAreReportedWithLineAndKey) {
+  const std::string good = "name = \"x\"\n[arm]\nq0 = [0, -0.7, 0, -2.3, 0, 1.5, 0.7]\n[conveyor]\nstart_m = [0.4, 0, 0.4]\n";
+  struct Case {
+    std::string text;
+    std::string says;
+  };
+  const std::vector<Case> cases = {
+      {good + "duraton_s = 3\n", "t.toml:6: conveyor.duraton_s: unknown key"},
+      {"duration_s = -1\n" + good, "t.toml:1: duration_s: must be positive"},
+      {"duration_s = \"long\"\n" + good, "t.toml:1: duration_s: expected a finite number"},
+      {"name = \"x\"\n[conveyor]\nstart_m = [0.4, 0, 0.4]\n", "t.toml: arm.q0: missing"},
+      {"[arm]\nq0 = [0, 1]\n[conveyor]\nstart_m = [0, 0, 0]\n", "t.toml:2: arm.q0: expected an array of 7 numbers"},
+      {good + "[camera]\nsource = \"webcam\"\n", "camera.source: 'webcam' is neither"},
+      {good + "[camera]\nthreads = 0\n", "t.toml:7: camera.threads: must be in 1..64"},
+      {good + "[controller]\nkind = \"pid\"\n", "controller.kind: 'pid' is not one of"},
+      {good + "speed_mps = -0.1\n", "t.toml:6: conveyor.speed_mps: must not be negative"},
+      {good + "direction = [0, 0, 0]\n", "conveyor.direction: must not be zero"},
+      {good + "[[conveyor.displacements]]\ntime_s = 1\n", "conveyor.displacements.offset_m: missing"},
+      {"name = \n", "t.toml:1:"},
+  };
+  for (const Case& c : cases) {
+    try {
+      parseScenario(c.text, "t.toml");
+      ADD_FAILURE() << "accepted, expected: " << c.says;
+    } catch (const ScenarioError& e) {
+      EXPECT_THAT(e.what(), HasSubstr(c.says)) << e.what();
+    }
+  }
+  EXPECT_THROW(readScenario("/nonexistent.toml"), ScenarioError);
+}
+
+RunResult runScenario(Scenario s) {
+  ArmScene scene(s, defaultModel(), defaultPandaUrdfPath());
+  return scene.run(s.q0);
+}
+
+TEST(Scene, OracleTracksTheMovingBoxBelowOnePixel) {
+  Scenario s = scenarioFile("oracle.toml");
+  s.duration_s = 8;
+  const RunResult r = runScenario(s);
+  const double error = steadyStateErrorPx(r, 6.0);
+  std::printf("oracle, ideal features, 0.1 m/s: steady-state error %.3f px\n", error);
+  EXPECT_GE(error, 0) << "tag lost at " << r.first_lost_s;
+  EXPECT_LT(error, 1.0);
+  EXPECT_EQ(r.frames_missed, 0);
+}
+
+TEST(Scene, PlainIbvsKeepsASteadyStateErrorOnTheMovingBox) {
+  // λ = 2 lags the box by V/λ; at the paper's 0.1 m/s that is 5 cm, more than the half-width of
+  // the view at Z*, so the tag is lost. At 0.05 m/s the lag (2.5 cm) stays in view.
+  Scenario fast = scenarioFile("plain_vs_lambda2.toml");
+  fast.camera.source = FeatureSource::kIdeal;
+  fast.duration_s = 6;
+  const RunResult lost = runScenario(fast);
+  EXPECT_GE(lost.first_lost_s, 0) << "at 0.1 m/s the lag exceeds the view";
+
+  Scenario slow = fast;
+  slow.conveyor.speed_mps = 0.05;
+  slow.duration_s = 8;
+  const RunResult r = runScenario(slow);
+  const double error = steadyStateErrorPx(r, 6.0);
+  const GeometryTables& g = *defaultModel().geometry;
+  const double lag_px = g.camera.fx_px * (0.05 / 2.0) / g.depth_m / std::sqrt(2.0);  // RMS over u and v
+  std::printf("plain IBVS, lambda 2, 0.05 m/s: steady-state error %.1f px (V/lambda lag: %.1f px)\n", error, lag_px);
+  ASSERT_GE(error, 0);
+  EXPECT_GT(error, 50);
+  EXPECT_NEAR(error, lag_px, 0.2 * lag_px);
+}
+
+TEST(Scene, RenderedImagesThroughAprilTagAreTrackedByTheOracle) {
+  Scenario s = scenarioFile("oracle.toml");
+  s.camera.source = FeatureSource::kRendered;
+  s.duration_s = 5;
+  const RunResult r = runScenario(s);
+  const double error = steadyStateErrorPx(r, 4.0);
+  std::printf("oracle, rendered + AprilTag: steady-state error %.3f px, %d frames without detection\n", error,
+              r.frames_missed);
+  EXPECT_GE(error, 0);
+  EXPECT_LT(error, 1.5);
+  EXPECT_EQ(r.frames_missed, 0);
+  // The controller acts on detected, not true, features: they differ, a little.
+  double differ = 0;
+  int frames = 0;
+  for (const RunSample& sample : r.samples) {
+    if (!sample.frame) continue;
+    differ += (sample.measured_px - sample.s_px).cwiseAbs().maxCoeff();
+    ++frames;
+  }
+  ASSERT_GT(frames, 100);
+  EXPECT_GT(differ / frames, 1e-4);
+  EXPECT_LT(differ / frames, 2.0);
+}
+
+TEST(Scene, LatencyDelaysTheFeaturesAndNothingArrivesWhenTheTagIsOutOfView) {
+  Scenario s = scenarioFile("oracle.toml");
+  s.duration_s = 0.5;
+  s.camera.latency_s = 0.1;
+  const RunResult r = runScenario(s);
+  for (const RunSample& sample : r.samples) {
+    if (sample.frame) {
+      EXPECT_GE(sample.t_s, 0.1 - 1e-9);
+      break;
+    }
+  }
+  Scenario away = s;
+  away.conveyor.start_m.x() += 0.5;  // the tag far outside the view
+  const RunResult none = runScenario(away);
+  EXPECT_EQ(none.frames_sent, 0);
+  EXPECT_GT(none.frames_missed, 0);
+  for (const RunSample& sample : none.samples) EXPECT_TRUE(sample.twist.isZero(0)) << "no features, no motion";
+}
+
+TEST(Scene, RecordsThreeDemonstrationsInModelExportsFormat) {
+  Scenario s = scenarioFile("demonstrations.toml");
+  s.duration_s = 2;
+  const auto demos = recordDemonstrations(s, defaultModel(), defaultPandaUrdfPath());
+  EXPECT_EQ(demos.demoIds(), (std::vector<int>{0, 1, 2}));
+  EXPECT_GT(demos.samples.size(), 3u * 55u);  // 30 Hz for 2 s each
+  const auto again = model_export::parseDemonstrations(model_export::formatDemonstrations(demos), "demos.csv");
+  EXPECT_EQ(again.samples.size(), demos.samples.size());
+  EXPECT_DOUBLE_EQ(again.metadata.lambda, 2.0);
+}
+
+}  // namespace
+}  // namespace ilvs::sim
