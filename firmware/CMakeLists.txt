@@ -55,7 +55,10 @@ target_compile_options(ilvs_default_model PRIVATE ${ILVS_CORE_FLAGS})
 add_library(ilvs::default_model ALIAS ilvs_default_model)
 if(ILVS_BUILD_HOST)
   set(ILVS_GENERATED_DIR ${CMAKE_BINARY_DIR}/generated CACHE INTERNAL "generated headers")
-  set(ILVS_DEFAULT_MODEL_JSON ${CMAKE_CURRENT_SOURCE_DIR}/model/default_model.json CACHE INTERNAL "default model file")
+  # The model compiled in: the checked-in one unless a build asks for another (the main job
+  # compiles the model it has just trained).
+  set(ILVS_MODEL_JSON ${CMAKE_CURRENT_SOURCE_DIR}/model/default_model.json CACHE FILEPATH "model file compiled into the firmware")
+  set(ILVS_DEFAULT_MODEL_JSON ${ILVS_MODEL_JSON} CACHE INTERNAL "model file compiled in")
   set(ILVS_DEFAULT_MODEL_HEADER ${ILVS_GENERATED_DIR}/model/default_model_tables.hpp CACHE INTERNAL "generated default model")
   add_custom_command(
     OUTPUT ${ILVS_DEFAULT_MODEL_HEADER}

@@ -13,7 +13,7 @@ add_executable(ilvs-demo apps/ilvs_demo.cpp)
 target_link_libraries(ilvs-demo PRIVATE ilvs_kinematic_sim ilvs::default_model CLI11::CLI11)
 
 # The Simbody work cell and ilvs-sim.
-add_library(ilvs_sim_scene STATIC sim/scenario.cpp sim/arm_scene.cpp)
+add_library(ilvs_sim_scene STATIC sim/scenario.cpp sim/arm_scene.cpp sim/experiments.cpp)
 target_include_directories(ilvs_sim_scene PUBLIC sim)
 target_link_libraries(ilvs_sim_scene PUBLIC ilvs_kinematic_sim ilvs_sim_arm ilvs_sim_camera ilvs_export
                       tomlplusplus::tomlplusplus)
@@ -21,5 +21,11 @@ target_link_libraries(ilvs_sim_scene PUBLIC ilvs_kinematic_sim ilvs_sim_arm ilvs
 add_executable(ilvs-sim apps/ilvs_sim.cpp)
 target_link_libraries(ilvs-sim PRIVATE ilvs_sim_scene ilvs::default_model CLI11::CLI11)
 target_compile_definitions(ilvs-sim PRIVATE
+  ILVS_SCENARIO_DIR="${CMAKE_CURRENT_SOURCE_DIR}/scenarios"
+  ILVS_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/scripts/plot_run.py")
+
+add_executable(ilvs-experiments apps/ilvs_experiments.cpp)
+target_link_libraries(ilvs-experiments PRIVATE ilvs_sim_scene ilvs::default_model CLI11::CLI11)
+target_compile_definitions(ilvs-experiments PRIVATE
   ILVS_SCENARIO_DIR="${CMAKE_CURRENT_SOURCE_DIR}/scenarios"
   ILVS_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/scripts/plot_run.py")

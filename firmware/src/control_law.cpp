@@ -5,9 +5,64 @@
 
 namespace ilvs {
 
+namespace {
+using PinvMap = Eigen::Map<const Eigen::Matrix<Scalar, kTwistDim, kFeatureDim, Eigen::RowMajor>>;
+
+bool allFinite(const KalmanState& s) {
+  return s.epsilon.allFinite() && s.disturbance.allFinite() && s.p_ee.allFinite() && s.p_ed.allFinite() &&
+         s.p_dd.allFinite();
+}
+}  // namespace
+
+Twist kalmanMeasurementVariance(const GeometryTables& geometry, Scalar corner_noise_px) {
+  // r = σ² Σⱼ (L̂⁺ᵢⱼ)²: εᵢ = Σⱼ L̂⁺ᵢⱼ eⱼ with independent eⱼ of variance σ².
+  return corner_noise_px * corner_noise_px * PinvMap(&geometry.lplus[0][0]).rowwise().squaredNorm();
+}
+
+void stepKalman(const KalmanConfig& config, KalmanState& state, const Twist& epsilon, const Twist& command, Scalar dt,
+                bool fresh) {
+  if (!state.started) {
+    if (!epsilon.allFinite()) return;  // nothing to start from: ρ̂ stays 0
+    state.epsilon = epsilon;
+    state.disturbance.setZero();
+    state.p_ee = config.initial_epsilon_variance;
+    state.p_ed.setZero();
+    state.p_dd = config.initial_disturbance_variance;
+    state.started = true;
+    return;
+  }
+  using Axes = Eigen::Array<Scalar, kTwistDim, 1>;  // per-axis arithmetic
+  const Axes q = config.process_noise.array();
+  const Axes r = config.measurement_variance.array();
+  // Predict, ε̇ = v + d, ḋ = w: x ← F x + (v dt, 0), P ← F P Fᵀ + Q,
+  // F = [[1, dt], [0, 1]], Q = q [[dt³/3, dt²/2], [dt²/2, dt]].
+  KalmanState next = state;
+  next.epsilon = state.epsilon + (command + state.disturbance) * dt;
+  next.p_ee = (state.p_ee.array() + 2 * dt * state.p_ed.array() + dt * dt * state.p_dd.array() +
+               q * (dt * dt * dt / 3)).matrix();
+  next.p_ed = (state.p_ed.array() + dt * state.p_dd.array() + q * (dt * dt / 2)).matrix();
+  next.p_dd = (state.p_dd.array() + q * dt).matrix();
+  if (!allFinite(next)) return;  // non-finite v: skip the period rather than poison the state
+  state = next;
+  if (!fresh) return;
+  // Update with the measured ε, H = [1, 0]: S = p_ee + r, K = (p_ee, p_ed) / S, x ← x + K (ε − ε̂),
+  // P ← (I − K H) P, i.e. p_ee ← p_ee r/S, p_ed ← p_ed r/S, p_dd ← p_dd − p_ed²/S
+  // (det P is multiplied by r/S ∈ (0, 1): P stays positive definite).
+  const Axes s = state.p_ee.array() + r;
+  const Axes gain_e = state.p_ee.array() / s;
+  const Axes gain_d = state.p_ed.array() / s;
+  const Axes innovation = (epsilon - state.epsilon).array();
+  next.epsilon = (state.epsilon.array() + gain_e * innovation).matrix();
+  next.disturbance = (state.disturbance.array() + gain_d * innovation).matrix();
+  next.p_ee = (state.p_ee.array() * r / s).matrix();
+  next.p_ed = (state.p_ed.array() * r / s).matrix();
+  next.p_dd = (state.p_dd.array() - gain_d * state.p_ed.array()).matrix();
+  if (allFinite(next)) state = next;  // a non-finite ε is not a measurement
+}
+
 LawOutput computeLaw(const FeatureVector& s_px, const GeometryTables& geometry, const GmrView& gmr,
-                     const LawConfig& config, LawState& state, Scalar dt, bool output_limited) {
-  using PinvMap = Eigen::Map<const Eigen::Matrix<Scalar, kTwistDim, kFeatureDim, Eigen::RowMajor>>;
+                     const LawConfig& config, LawState& state, Scalar dt, bool output_limited, bool fresh_features,
+                     const Twist& previous_command) {
   LawOutput out;
   out.error_px = s_px - Eigen::Map<const FeatureVector>(geometry.desired_px);
   out.epsilon = PinvMap(&geometry.lplus[0][0]) * out.error_px;  // ε = L̂⁺ e (eq. 7)
@@ -30,6 +85,11 @@ LawOutput computeLaw(const FeatureVector& s_px, const GeometryTables& geometry, 
       out.compensation = -config.integral_gain * state.integral;  // ρ̂ = −k_i ∫ε dt
       break;
     }
+    case CompensationMode::kKalman:
+      stepKalman(config.kalman, state.kalman, out.epsilon, previous_command, dt, fresh_features);
+      // ρ̂ = −d̂ (paper eq. 4, ρ = −L̂⁺ ∂e/∂t, with the estimate), |ρ̂ᵢ| ≤ limit
+      out.compensation = (-state.kalman.disturbance).cwiseMax(-config.kalman.limit).cwiseMin(config.kalman.limit);
+      break;
   }
   out.velocity = -config.lambda * out.epsilon + out.compensation;  // v = −λ ε + ρ̂(ε) (eq. 5)
   return out;

@@ -6,12 +6,21 @@
 namespace ilvs {
 
 namespace {
+bool positiveAndFinite(const Twist& t) { return (t.array() > 0).all() && t.allFinite(); }
+
+// Checked whatever the mode: the host may select kKalman later.
+bool kalmanConfigValid(const KalmanConfig& k) {
+  return positiveAndFinite(k.process_noise) && positiveAndFinite(k.measurement_variance) &&
+         positiveAndFinite(k.initial_epsilon_variance) && positiveAndFinite(k.initial_disturbance_variance) &&
+         positiveAndFinite(k.limit);
+}
+
 bool configValid(const ControllerConfig& c) {
   const bool limits_positive = (c.limits.max_velocity.array() > 0).all() && (c.limits.max_acceleration.array() > 0).all() &&
                                (c.limits.max_jerk.array() > 0).all();
   return c.rate_hz > 0 && std::isfinite(c.rate_hz) && c.integral_gain > 0 && (c.integral_limit.array() > 0).all() &&
          limits_positive && c.limits.max_velocity.allFinite() && c.limits.max_acceleration.allFinite() &&
-         c.limits.max_jerk.allFinite() && c.feature_timeout_us > 0 &&
+         c.limits.max_jerk.allFinite() && c.feature_timeout_us > 0 && kalmanConfigValid(c.kalman) &&
          static_cast<std::uint8_t>(c.mode) < kCompensationModeCount;
 }
 }  // namespace
@@ -27,6 +36,7 @@ ModelCheck Controller::init(const ModelView& model, const ControllerConfig& conf
   law_config_.lambda = (config.lambda > 0 || !model_ok_) ? config.lambda : model.geometry->lambda;
   law_config_.integral_gain = config.integral_gain;
   law_config_.integral_limit = config.integral_limit;
+  law_config_.kalman = config.kalman;
   enabled_ = config.start_enabled;
   supervisor_ = SupervisorState{};
   law_state_ = LawState{};
@@ -102,9 +112,11 @@ ControllerOutputs Controller::step(std::uint64_t now_us, const ControllerInputs&
   SupervisorState next = nextSupervisorState(supervisor_, seen);
   Twist desired = Twist::Zero();
   if (next.state == ControllerState::kServoing) {
-    if (supervisor_.state != ControllerState::kServoing) law_state_ = LawState{};  // fresh integral
+    // Servoing (re)starts: fresh integral, the Kalman filter restarts from this set.
+    if (supervisor_.state != ControllerState::kServoing) law_state_ = LawState{};
+    // output_ is still the previous step's command: what moved the camera since the last step.
     out.law = computeLaw(last_features_px_, *model_.geometry, model_.gmr, law_config_, law_state_, dt_s_,
-                         output_limited_);
+                         output_limited_, seen.fresh_valid_features, output_.velocity);
     out.law_evaluated = true;
     if (out.law.gmr_status == GmrStatus::kOk && out.law.velocity.allFinite()) {
       desired = out.law.velocity;

@@ -112,29 +112,9 @@ int main(int argc, char** argv) {
     if (ik->parsed()) {
       ilvs::sim::ArmSim arm(urdf_path);
       constexpr double kDeg = 3.14159265358979323846 / 180.0;
-      Eigen::Isometry3d target = Eigen::Isometry3d::Identity();
-      target.translation() << ik_position[0], ik_position[1], ik_position[2];
-      // Looking down (cam z = −world z) with cam x = world x rotated by yaw, then the tilts.
-      Eigen::Matrix3d down;
-      down << 1, 0, 0, 0, -1, 0, 0, 0, -1;
-      target.linear() = Eigen::AngleAxisd(ik_yaw_deg * kDeg, Eigen::Vector3d::UnitZ()).toRotationMatrix() * down *
-                        Eigen::AngleAxisd(ik_tilt_x_deg * kDeg, Eigen::Vector3d::UnitX()).toRotationMatrix() *
-                        Eigen::AngleAxisd(ik_tilt_y_deg * kDeg, Eigen::Vector3d::UnitY()).toRotationMatrix();
-      // Resolved-rate iterations: the camera-frame pose error as a twist, through the sim's IK.
-      auto solve = [&](Eigen::VectorXd q) {
-        for (int it = 0; it < 400; ++it) {
-          arm.setJointPositions(q);
-          const Eigen::Isometry3d cam = arm.cameraPose();
-          ilvs::sim::Twist6d error;
-          error.head<3>() = cam.linear().transpose() * (target.translation() - cam.translation());
-          const Eigen::AngleAxisd rotation(cam.linear().transpose() * target.linear());
-          error.tail<3>() = rotation.angle() * rotation.axis();
-          if (error.norm() < 1e-10) break;
-          q += ilvs::sim::cameraTwistToJointVelocities(arm.cameraJacobian(), 0.5 * error, q, arm.jointLimits());
-          q = q.cwiseMax(arm.jointLimits().lower_rad).cwiseMin(arm.jointLimits().upper_rad);
-        }
-        return q;
-      };
+      const Eigen::Isometry3d target = ilvs::sim::cameraLookingDown(
+          Eigen::Vector3d(ik_position[0], ik_position[1], ik_position[2]), ik_yaw_deg * kDeg, ik_tilt_x_deg * kDeg,
+          ik_tilt_y_deg * kDeg);
       // Several seeds (base turned towards the target, wrist angles across its range); the
       // converged solution farthest from the joint limits wins.
       Eigen::VectorXd q(7);
@@ -142,7 +122,7 @@ int main(int argc, char** argv) {
       for (int i = 0; i < 13 && ik_seed.size() != 7; ++i) {
         Eigen::VectorXd seed(7);
         seed << std::atan2(ik_position[1], ik_position[0]), -0.785398, 0, -2.356194, 0, 1.570796, -2.7 + 0.45 * i;
-        const Eigen::VectorXd candidate = solve(seed);
+        const Eigen::VectorXd candidate = ilvs::sim::solveCameraPose(arm, target, seed);
         arm.setJointPositions(candidate);
         const double miss = (arm.cameraPose().translation() - target.translation()).norm();
         const double cost = ilvs::sim::jointLimitCost(candidate, arm.jointLimits());
@@ -154,7 +134,7 @@ int main(int argc, char** argv) {
       if (ik_seed.size() == 7) {
         Eigen::VectorXd seed(7);
         for (int i = 0; i < 7; ++i) seed(i) = ik_seed[static_cast<std::size_t>(i)];
-        q = solve(seed);
+        q = ilvs::sim::solveCameraPose(arm, target, seed);
       } else if (best_cost == 1e300) {
         throw ilvs::sim::ScenarioError("no joint configuration reaches that camera pose");
       }

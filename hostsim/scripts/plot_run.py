@@ -85,13 +85,11 @@ def main():
 
     fig, ax = plt.subplots(figsize=(7, 3.2))
     t = run["time_s"]
-    corner_errors = []
+    corner_errors = np.array([np.hypot(run[f"e{2 * c}_px"], run[f"e{2 * c + 1}_px"]) for c in range(4)])
+    corner_errors[:, ~seen] = np.nan  # out of view: nothing measured
     for c in range(4):
-        err = np.hypot(run[f"e{2 * c}_px"], run[f"e{2 * c + 1}_px"])
-        err[~seen] = np.nan
-        corner_errors.append(err)
-        ax.plot(t, err, color="tab:blue", linewidth=0.8, label="corners" if c == 0 else None)
-    ax.plot(t, np.nanmean(np.array(corner_errors), axis=0), color="black", linewidth=1.4, label="mean")
+        ax.plot(t, corner_errors[c], color="tab:blue", linewidth=0.8, label="corners" if c == 0 else None)
+    ax.plot(t, corner_errors.mean(axis=0), color="black", linewidth=1.4, label="mean")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("image error [px]")
     ax.set_yscale("symlog", linthresh=1.0)

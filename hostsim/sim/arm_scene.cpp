@@ -91,6 +91,7 @@ RunResult ArmScene::run(const JointVector& q0) {
     config.integral_gain = static_cast<Scalar>(sc.controller.integral_gain);
     config.mode = sc.controller.kind == ControllerKind::kIbvs       ? CompensationMode::kNone
                   : sc.controller.kind == ControllerKind::kIntegral ? CompensationMode::kIntegral
+                  : sc.controller.kind == ControllerKind::kKalman   ? CompensationMode::kKalman
                                                                     : CompensationMode::kGmr;
     config.start_enabled = true;
     const ModelCheck check = controller.init(s.model, config);
@@ -167,6 +168,32 @@ RunResult ArmScene::run(const JointVector& q0) {
     s.arm.advance(kTick_s);
   }
   return result;
+}
+
+Eigen::Isometry3d cameraLookingDown(const Eigen::Vector3d& position_m, double yaw, double tilt_x, double tilt_y) {
+  Eigen::Matrix3d down;
+  down << 1, 0, 0, 0, -1, 0, 0, 0, -1;
+  Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();
+  pose.translation() = position_m;
+  pose.linear() = Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()).toRotationMatrix() * down *
+                  Eigen::AngleAxisd(tilt_x, Eigen::Vector3d::UnitX()).toRotationMatrix() *
+                  Eigen::AngleAxisd(tilt_y, Eigen::Vector3d::UnitY()).toRotationMatrix();
+  return pose;
+}
+
+Eigen::VectorXd solveCameraPose(ArmSim& arm, const Eigen::Isometry3d& target, Eigen::VectorXd q) {
+  for (int it = 0; it < 400; ++it) {
+    arm.setJointPositions(q);
+    const Eigen::Isometry3d cam = arm.cameraPose();
+    Twist6d error;
+    error.head<3>() = cam.linear().transpose() * (target.translation() - cam.translation());
+    const Eigen::AngleAxisd rotation(cam.linear().transpose() * target.linear());
+    error.tail<3>() = rotation.angle() * rotation.axis();
+    if (error.norm() < 1e-10) break;
+    q += cameraTwistToJointVelocities(arm.cameraJacobian(), 0.5 * error, q, arm.jointLimits());
+    q = q.cwiseMax(arm.jointLimits().lower_rad).cwiseMin(arm.jointLimits().upper_rad);
+  }
+  return q;
 }
 
 double steadyStateErrorPx(const RunResult& result, double from_s) {

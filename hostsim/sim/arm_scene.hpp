@@ -22,6 +22,8 @@
 
 namespace ilvs::sim {
 
+class ArmSim;
+
 struct RunSample {
   double t_s = 0;
   ControllerState state = ControllerState::kBoot;
@@ -56,6 +58,14 @@ class ArmScene {
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
+
+// A camera pose looking down (cam z = −world z) with cam x = world x rotated by `yaw` about
+// world z, then tilted about the camera's own x and y axes [rad].
+Eigen::Isometry3d cameraLookingDown(const Eigen::Vector3d& position_m, double yaw, double tilt_x = 0, double tilt_y = 0);
+
+// Joint positions that put the camera at world_T_cam, by resolved-rate iterations from `seed`
+// (the camera-frame pose error as a twist through the arm's IK); within the joint limits.
+Eigen::VectorXd solveCameraPose(ArmSim& arm, const Eigen::Isometry3d& world_T_cam, Eigen::VectorXd seed);
 
 // Mean RMS image error over samples with t ≥ from_s, or -1 if the tag was out of view then.
 double steadyStateErrorPx(const RunResult& result, double from_s);

@@ -109,6 +109,7 @@ const char* toString(ControllerKind kind) {
     case ControllerKind::kIbvs: return "ibvs";
     case ControllerKind::kIntegral: return "pi";
     case ControllerKind::kIlvs: return "ilvs";
+    case ControllerKind::kKalman: return "kf";
   }
   return "unknown";
 }
@@ -180,8 +181,10 @@ Scenario parseScenario(const std::string& text, const std::string& name) {
     s.controller.kind = ControllerKind::kIntegral;
   } else if (kind == "ilvs") {
     s.controller.kind = ControllerKind::kIlvs;
+  } else if (kind == "kf") {
+    s.controller.kind = ControllerKind::kKalman;
   } else {
-    throw ScenarioError(name + ": controller.kind: '" + kind + "' is not one of oracle, ibvs, pi, ilvs");
+    throw ScenarioError(name + ": controller.kind: '" + kind + "' is not one of oracle, ibvs, pi, kf, ilvs");
   }
   s.controller.lambda = controller.number("lambda", s.controller.lambda, true);
   s.controller.integral_gain = controller.number("integral_gain", s.controller.integral_gain, true);

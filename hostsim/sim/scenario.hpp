@@ -22,7 +22,7 @@ class ScenarioError : public std::runtime_error {
 };
 
 enum class FeatureSource { kIdeal, kRendered };
-enum class ControllerKind { kOracle, kIbvs, kIntegral, kIlvs };
+enum class ControllerKind { kOracle, kIbvs, kIntegral, kIlvs, kKalman };
 const char* toString(ControllerKind kind);
 
 struct CameraSettings {

@@ -18,6 +18,7 @@ ilvs_firmware_test(test_limits)
 ilvs_firmware_test(test_supervisor)
 ilvs_firmware_test(test_model)
 ilvs_firmware_test(test_controller)
+ilvs_firmware_test(test_kalman)
 
 # The allocation check builds its own core with Eigen's runtime malloc check armed (asserts on).
 ilvs_add_core(ilvs_core_nomalloc DEFINITIONS EIGEN_RUNTIME_NO_MALLOC OPTIONS -UNDEBUG)

@@ -2,6 +2,7 @@
 // transition driven through step() (watchdog, invalid input, host commands, model faults).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <limits>
@@ -95,6 +96,58 @@ TEST(ControllerLoop, IntegralBaselineRemovesTheSteadyStateError) {
   EXPECT_GT(ibvs_error, 50);
   EXPECT_GE(pi_error, 0);
   EXPECT_LT(pi_error, 1.0);
+}
+
+// Kalman feedforward (kKalman): the filter's d̂ estimates the belt's motion in ε and −d̂ is fed
+// forward, so the V/λ lag of plain IBVS goes away, with the default noise model.
+TEST(ControllerLoop, KalmanFeedforwardRemovesTheSteadyStateError) {
+  const auto ibvs = runController(defaultModel(), configFor(CompensationMode::kNone), 0.02, Vec3::Zero(), 12.0);
+  const auto kf = runController(defaultModel(), configFor(CompensationMode::kKalman), 0.02, Vec3::Zero(), 12.0);
+  const double ibvs_error = sim::steadyStateErrorPx(ibvs, 10.0);
+  const double kf_error = sim::steadyStateErrorPx(kf, 10.0);
+  double kf_peak = 0;
+  for (const auto& sample : kf) kf_peak = std::max(kf_peak, sample.error_rms_px);
+  std::printf("steady-state error over 10-12 s at 0.02 m/s: KF %.2e px (peak %.1f px), plain IBVS %.1f px\n", kf_error,
+              kf_peak, ibvs_error);
+  EXPECT_GT(ibvs_error, 50);
+  EXPECT_GE(kf_error, 0);
+  EXPECT_LT(kf_error, 1.0);
+  EXPECT_EQ(kf.back().state, ControllerState::kServoing);
+}
+
+TEST(ControllerLoop, KalmanFeedforwardFollowsTheBeltAtFullSpeed) {
+  // 0.1 m/s: plain IBVS would lag V/λ = 5 cm and lose the tag; the filter follows the 1 s ramp.
+  const auto ibvs = runController(defaultModel(), configFor(CompensationMode::kNone), 0.1, Vec3::Zero(), 8.0);
+  const auto kf = runController(defaultModel(), configFor(CompensationMode::kKalman), 0.1, Vec3::Zero(), 8.0);
+  double kf_peak = 0;
+  for (const auto& sample : kf) {
+    ASSERT_TRUE(sample.visible) << "t = " << sample.t_s;
+    kf_peak = std::max(kf_peak, sample.error_rms_px);
+  }
+  const double kf_error = sim::steadyStateErrorPx(kf, 6.0);
+  std::printf("at 0.1 m/s: KF steady-state error over 6-8 s %.2e px, peak %.1f px; plain IBVS %s\n", kf_error, kf_peak,
+              sim::steadyStateErrorPx(ibvs, 6.0) < 0 ? "lost the tag" : "kept the tag");
+  EXPECT_LT(sim::steadyStateErrorPx(ibvs, 6.0), 0) << "plain IBVS loses the tag";
+  EXPECT_LT(kf_error, 1.0);
+  EXPECT_LT(kf_peak, 100.0);
+}
+
+TEST(ControllerLoop, KalmanConvergesLikeIbvsOnAStaticTarget) {
+  const Vec3 offset(0.01, -0.008, 0.03);
+  const auto ibvs = runController(defaultModel(), configFor(CompensationMode::kNone), 0.0, offset, 6.0, 0.15);
+  const auto kf = runController(defaultModel(), configFor(CompensationMode::kKalman), 0.0, offset, 6.0, 0.15);
+  auto firstBelow = [](const std::vector<sim::LoopSample>& log, double px) {
+    for (const auto& sample : log)
+      if (sample.error_rms_px < px) return sample.t_s;
+    return 1e9;
+  };
+  const double kf_error = sim::steadyStateErrorPx(kf, 5.0);
+  std::printf("static target: error < 1 px after %.2f s (KF) vs %.2f s (IBVS); final KF %.4f px, IBVS %.4f px\n",
+              firstBelow(kf, 1.0), firstBelow(ibvs, 1.0), kf_error, sim::steadyStateErrorPx(ibvs, 5.0));
+  EXPECT_GE(kf_error, 0);
+  EXPECT_LT(kf_error, 0.5);
+  EXPECT_LT(firstBelow(kf, 1.0), 1.25 * firstBelow(ibvs, 1.0));
+  EXPECT_EQ(kf.back().state, ControllerState::kServoing);
 }
 
 // ILVS with GMR tables trained on oracle demonstrations closing this same loop:
@@ -232,6 +285,59 @@ TEST_F(ControllerSteps, ModeChangesOnlyAtRestAndGmrNeedsTables) {
   EXPECT_TRUE(last_.status.fault_bits & fault_bits::kModelUnavailable);
   step(nullptr, {cmd(HostRequest::kSetMode, static_cast<CompensationMode>(9))});
   EXPECT_EQ(last_.status.mode, CompensationMode::kGmr) << "unknown modes are ignored";
+}
+
+TEST_F(ControllerSteps, KalmanModeIsSelectableAtRestAndRestartsWithServoing) {
+  step(nullptr, {cmd(HostRequest::kSetMode, CompensationMode::kKalman), cmd(HostRequest::kEnable)});
+  EXPECT_EQ(last_.status.mode, CompensationMode::kKalman);
+  step(nullptr, {cmd(HostRequest::kSetMode, static_cast<CompensationMode>(kCompensationModeCount))});
+  EXPECT_EQ(last_.status.mode, CompensationMode::kKalman) << "mode 4 does not exist";
+  // Servo on a pattern drifting right by 1 px per frame (~30 px/s): the filter starts at d̂ = 0,
+  // then feeds the drift forward (ρ̂_x > 0: the camera moves right with it).
+  float shift = 20;
+  auto serve = [&](int steps) {
+    int first_servo_step = -1;
+    for (int i = 0; i < steps; ++i) {
+      const bool frame = i % 16 == 0;
+      FeatureSet set = centredSet(frame ? ++sequence_ : sequence_, shift);
+      if (frame) shift += 1;
+      const bool was_servoing = controller_.supervisor().state == ControllerState::kServoing;
+      step(frame ? &set : nullptr);
+      if (!was_servoing && last_.status.state == ControllerState::kServoing && first_servo_step < 0) {
+        first_servo_step = i;
+        EXPECT_TRUE(last_.law.compensation.isZero(0)) << "the filter (re)starts at d̂ = 0";
+      }
+    }
+    return first_servo_step;
+  };
+  ASSERT_GE(serve(400), 0);
+  ASSERT_EQ(last_.status.state, ControllerState::kServoing);
+  EXPECT_GT(last_.law.compensation(0), Scalar(1e-3));
+  step(nullptr, {cmd(HostRequest::kStop)});
+  while (step().status.state == ControllerState::kSafeStop) {}
+  step(nullptr, {cmd(HostRequest::kEnable)});
+  shift = 20;
+  EXPECT_GE(serve(100), 0) << "servoing again, from a restarted filter";
+  EXPECT_EQ(last_.status.mode, CompensationMode::kKalman);
+}
+
+TEST(ControllerInit, BadKalmanConfigIsLatchedInEveryMode) {
+  const Scalar nan = std::numeric_limits<Scalar>::quiet_NaN();
+  for (int field = 0; field < 5; ++field) {
+    ControllerConfig config = configFor(CompensationMode::kNone);  // checked even when not selected
+    KalmanConfig& k = config.kalman;
+    Twist* const fields[] = {&k.process_noise, &k.measurement_variance, &k.initial_epsilon_variance,
+                             &k.initial_disturbance_variance, &k.limit};
+    (*fields[field])(field) = field % 2 == 0 ? Scalar(0) : nan;
+    Controller controller;
+    controller.init(defaultModel(), config);
+    FeatureSet set = centredSet(1, 30);
+    ControllerInputs in;
+    in.features = &set;
+    const ControllerOutputs out = controller.step(0, in);
+    EXPECT_EQ(out.status.state, ControllerState::kSafeStop) << "field " << field;
+    EXPECT_EQ(out.status.reason, StopReason::kBadConfig) << "field " << field;
+  }
 }
 
 TEST(ControllerInit, CorruptModelRefusesToServoForGood) {

@@ -1,6 +1,7 @@
-// No heap inside the real-time path: CanNode::step (decode, law, GMR K = 11, limits, encode) and
-// Controller::step run with a counting global operator new, counting malloc/calloc/realloc, and
-// Eigen's EIGEN_RUNTIME_NO_MALLOC check armed (this target compiles the core with it, asserts on).
+// No heap inside the real-time path: CanNode::step (decode, law in every mode incl. GMR K = 11 and
+// the Kalman filter, limits, encode) and Controller::step run with a counting global operator new,
+// counting malloc/calloc/realloc, and Eigen's EIGEN_RUNTIME_NO_MALLOC check armed (this target
+// compiles the core with it, asserts on).
 #include <gtest/gtest.h>
 
 #include <atomic>
@@ -126,7 +127,8 @@ std::array<can::CanFrame, kCorners> featureFrames(can::E2eSender& sender, std::u
 
 TEST(NoAlloc, CanNodeStepInEveryModeAndState) {
   Fixture f;
-  for (CompensationMode mode : {CompensationMode::kNone, CompensationMode::kGmr, CompensationMode::kIntegral}) {
+  for (CompensationMode mode : {CompensationMode::kNone, CompensationMode::kGmr, CompensationMode::kIntegral,
+                                CompensationMode::kKalman}) {
     CanNodeConfig config;
     config.controller.mode = mode;
     config.controller.start_enabled = true;

@@ -12,3 +12,7 @@ gtest_discover_tests(test_scene TEST_PREFIX "hostsim.")
 add_test(NAME hostsim.cli_run_log_and_plots
          COMMAND ${CMAKE_COMMAND} -DSIM=$<TARGET_FILE:ilvs-sim> -DSCENARIO=${PROJECT_SOURCE_DIR}/hostsim/scenarios/oracle.toml
                  -DOUT=${CMAKE_CURRENT_BINARY_DIR}/cli_run -P ${CMAKE_CURRENT_SOURCE_DIR}/cli_run.cmake)
+
+# The main job's reduced version: experiment 1 with ideal features and the compiled-in model;
+# fails unless ILVS < 2 px and ILVS < plain VS λ = 5 < λ = 2 < λ = 1 (in tracking quality).
+add_test(NAME main_job.reduced_headline_ordering COMMAND ilvs-experiments --quick)

@@ -9,7 +9,7 @@ gtest_discover_tests(test_model_export TEST_PREFIX "model_export.")
 
 # The checked-in tables are what `ilvs-export compile` makes of the checked-in model file.
 add_test(NAME model_export.default_model_reproducible
-         COMMAND ilvs-export check ${ILVS_DEFAULT_MODEL_JSON}
+         COMMAND ilvs-export check ${PROJECT_SOURCE_DIR}/firmware/model/default_model.json
                  --header ${PROJECT_SOURCE_DIR}/firmware/model/default_model_tables.hpp --name default_model)
 
 # A scikit-learn model exported with model_export/scripts/sklearn_to_ilvs.py is read exactly.

@@ -344,8 +344,8 @@ TEST(RoundTrip, Status) {
   for (int i = 0; i < 32; ++i) {
     ControllerStatus status{};
     status.state = static_cast<ControllerState>(i % 4);
-    status.reason = static_cast<StopReason>(i % 8);
-    status.mode = static_cast<CompensationMode>(i % 3);
+    status.reason = static_cast<StopReason>(i % kStopReasonCount);
+    status.mode = static_cast<CompensationMode>(i % kCompensationModeCount);  // incl. 3 Kalman
     status.enabled = (i % 2) != 0;
     status.fault_bits = static_cast<std::uint8_t>(0x55u + 37u * static_cast<unsigned>(i));
     status.rejected_frames = 65530u + static_cast<unsigned>(i);  // wraps on the bus
@@ -510,7 +510,7 @@ TEST(ControllerRx, HostCommandFieldRanges) {
     const CanFrame frame = rawFrame(kIdHostCommand, {0, static_cast<std::uint8_t>(request << 4), 0}, next());
     EXPECT_TRUE(rejectedBy(rx, frame, FrameCheck::kOutOfRange, &RejectCounters::out_of_range)) << int(request);
   }
-  for (int mode : {3, 4, 0x80, 0xFF}) {
+  for (int mode : {4, 5, 0x80, 0xFF}) {
     const CanFrame frame = rawFrame(kIdHostCommand, {0, 0x10, static_cast<std::uint8_t>(mode)}, next());
     EXPECT_TRUE(rejectedBy(rx, frame, FrameCheck::kOutOfRange, &RejectCounters::out_of_range)) << mode;
   }
@@ -529,6 +529,22 @@ TEST(ControllerRx, HostCommandFieldRanges) {
   ASSERT_TRUE(event.has_command);
   EXPECT_EQ(event.command.request, HostRequest::kSetMode);
   EXPECT_EQ(event.command.mode, CompensationMode::kIntegral);
+  // The last mode, 3 Kalman, is accepted; 4 (the first beyond it) was rejected above.
+  const RxEvent kalman = acceptOk(rx, rawFrame(kIdHostCommand, {0, 0x30, 3}, static_cast<std::uint8_t>(counter % 15)));
+  ASSERT_TRUE(kalman.has_command);
+  EXPECT_EQ(kalman.command.request, HostRequest::kSetMode);
+  EXPECT_EQ(kalman.command.mode, CompensationMode::kKalman);
+}
+
+TEST(RoundTrip, SetModeKalman) {
+  E2eSender tx;
+  ControllerRx rx;
+  const CanFrame frame = encodeHostCommand({HostRequest::kSetMode, CompensationMode::kKalman}, tx);
+  EXPECT_EQ(frame.data[2], 3);
+  const RxEvent event = acceptOk(rx, frame);
+  ASSERT_TRUE(event.has_command);
+  EXPECT_EQ(event.command.request, HostRequest::kSetMode);
+  EXPECT_EQ(event.command.mode, CompensationMode::kKalman);
 }
 
 TEST(ControllerRx, CornerOutsideTheImage) {
@@ -794,7 +810,6 @@ TEST(HostRx, StatusFieldRanges) {
         << "reason " << reason;
   }
   EXPECT_TRUE(rejectedBy(rx, variant(3, 0x80), FrameCheck::kOutOfRange, &RejectCounters::out_of_range));  // fault bit 7
-  EXPECT_TRUE(rejectedBy(rx, variant(4, 0x03), FrameCheck::kOutOfRange, &RejectCounters::out_of_range));  // mode 3
   for (int bit = 3; bit < 8; ++bit) {  // bits 35–39
     EXPECT_TRUE(rejectedBy(rx, variant(4, static_cast<std::uint8_t>(1u << bit)), FrameCheck::kOutOfRange,
                            &RejectCounters::out_of_range))
@@ -803,6 +818,26 @@ TEST(HostRx, StatusFieldRanges) {
   const HostRxEvent event = acceptOk(rx, variant(4, 0x06));  // mode 2, enabled
   ASSERT_TRUE(event.has_status);
   EXPECT_EQ(event.status.mode, CompensationMode::kIntegral);
+  EXPECT_TRUE(event.status.enabled);
+  // Every 2-bit mode value is a mode: 3 is Kalman, not out of range.
+  const HostRxEvent kalman = acceptOk(rx, variant(4, 0x03));  // mode 3, not enabled
+  ASSERT_TRUE(kalman.has_status);
+  EXPECT_EQ(kalman.status.mode, CompensationMode::kKalman);
+  EXPECT_FALSE(kalman.status.enabled);
+}
+
+TEST(RoundTrip, StatusCarriesModeKalman) {
+  E2eSender tx;
+  HostRx rx;
+  ControllerStatus status{};
+  status.state = ControllerState::kServoing;
+  status.mode = CompensationMode::kKalman;
+  status.enabled = true;
+  const CanFrame frame = encodeStatus(status, tx);
+  EXPECT_EQ(frame.data[4], 0x07);  // bits 32–33 = 3, bit 34 enabled
+  const HostRxEvent event = acceptOk(rx, frame);
+  ASSERT_TRUE(event.has_status);
+  EXPECT_EQ(event.status.mode, CompensationMode::kKalman);
   EXPECT_TRUE(event.status.enabled);
 }
 

@@ -7,13 +7,25 @@
 //   kNone      ρ̂ = 0
 //   kGmr       ρ̂ = r_GMR(ε)                                (paper eq. 8, gmr.hpp)
 //   kIntegral  ρ̂ = −k_i ∫ ε dt                              (classic PI baseline)
+//   kKalman    ρ̂ = −d̂, d̂ the Kalman estimate of L̂⁺ ∂e/∂t   (paper eq. 4 with an estimated ∂e/∂t;
+//                                                            Chaumette & Santos 1993)
 // L̂⁺ is the constant table of the model (its value at s*, Z*), never recomputed here.
 //
 // PI anti-windup: each axis of k_i ∫ε is clamped to ±integral_limit, and integration is
 // frozen while the output stage is limiting the command and integrating would grow |∫ε|.
 //
-// Real-time: computeLaw() runs in the control loop; no allocation. It returns non-finite
-// values only if its inputs are non-finite; the caller (the controller) checks.
+// Kalman feedforward: per axis i of ε, an independent 2-state filter, state (ε̂ᵢ, d̂ᵢ), model
+//   ε̇ = v + d    v: the twist the controller commanded (its limited output of the previous step)
+//   ḋ = w        d = L̂⁺ ∂e/∂t, the part of ε's motion the target causes; w white, density q
+// predicted every control period dt, updated with the measured ε only in a step where a fresh
+// feature set arrived (the law otherwise holds the last set). The commanded v enters the model, so
+// the camera's own motion is not taken for target motion and output limiting needs no anti-windup.
+// |ρ̂ᵢ| is clamped to `limit`. A filter stage whose result would not be finite (non-finite ε or v)
+// is skipped, so the filter state and ρ̂ stay finite; v = −λ ε + ρ̂ is then non-finite through ε and
+// the controller's check catches it.
+//
+// Real-time: computeLaw() and stepKalman() run in the control loop; no allocation. computeLaw()
+// returns non-finite values only if its inputs are non-finite; the caller (the controller) checks.
 #pragma once
 
 #include "ilvs/gmr.hpp"
@@ -22,15 +34,55 @@
 
 namespace ilvs {
 
+// r per axis: the variance of εᵢ when every corner coordinate has independent noise of standard
+// deviation `corner_noise_px` [px], through the model's L̂⁺. Returns [m², rad²]. Init/host use.
+Twist kalmanMeasurementVariance(const GeometryTables& geometry, Scalar corner_noise_px);
+
+// The default r: kalmanMeasurementVariance(default model, 0.5 px), written out (checked by
+// firmware.Kalman.DefaultMeasurementVarianceIsHalfAPixelThroughTheDefaultLplus).
+inline Twist defaultKalmanMeasurementVariance() {
+  Twist r;
+  r << Scalar(3.833e-7), Scalar(3.833e-7), Scalar(4.916e-9),  // [m²]  (σ_ε = 0.62, 0.62, 0.070 mm)
+      Scalar(4.370e-5), Scalar(4.370e-5), Scalar(5.916e-7);   // [rad²] (σ_ε = 6.6, 6.6, 0.77 mrad)
+  return r;
+}
+
+// Noise model and limit of the kKalman filter, per axis of ε. Rationale in docs/firmware.md.
+struct KalmanConfig {
+  // q: spectral density of ḋ [m²/s³, rad²/s³]. a² T with a = 0.1 m/s² (the belt's 0 → 0.1 m/s ramp
+  // over 1 s) and T = 1/30 s (camera period): velocity changes of ~a T per frame are 1σ events.
+  Twist process_noise = Twist::Constant(Scalar(3.3e-4));
+  // r: variance of the measured ε [m², rad²]; 0.5 px of corner noise through L̂⁺.
+  Twist measurement_variance = defaultKalmanMeasurementVariance();
+  // P₀ of ε̂ [m², rad²]: ε̂ starts at the first measurement, so its uncertainty is r.
+  Twist initial_epsilon_variance = defaultKalmanMeasurementVariance();
+  // P₀ of d̂ [m²/s², rad²/s²]: d̂ starts at 0; the belt's top speed 0.1 m/s as 1σ.
+  Twist initial_disturbance_variance = Twist::Constant(Scalar(0.01));
+  Twist limit = Twist::Constant(Scalar(0.5));  // bound on |ρ̂ᵢ| [m/s, rad/s] (as the PI's integral_limit)
+};
+
 struct LawConfig {
   CompensationMode mode = CompensationMode::kNone;
   Scalar lambda = 2;             // λ [1/s]
   Scalar integral_gain = 1;      // k_i [1/s²]; λ²/4 makes the PI loop critically damped
   Twist integral_limit = Twist::Constant(Scalar(0.5));  // bound on |k_i ∫ε| per axis [m/s, rad/s]
+  KalmanConfig kalman{};         // kKalman
+};
+
+// The 6 filters of kKalman. P = [[p_ee, p_ed], [p_ed, p_dd]] per axis: stored as its 3 distinct
+// entries, so it is symmetric by construction.
+struct KalmanState {
+  bool started = false;                  // false: the next step (re)starts from the measured ε
+  Twist epsilon = Twist::Zero();         // ε̂ [m, rad]
+  Twist disturbance = Twist::Zero();     // d̂ [m/s, rad/s]
+  Twist p_ee = Twist::Zero();            // var ε̂ [m², rad²]
+  Twist p_ed = Twist::Zero();            // cov(ε̂, d̂) [m²/s, rad²/s]
+  Twist p_dd = Twist::Zero();            // var d̂ [m²/s², rad²/s²]
 };
 
 struct LawState {
   Twist integral = Twist::Zero();  // ∫ ε dt [m·s, rad·s]
+  KalmanState kalman{};
 };
 
 struct LawOutput {
@@ -41,9 +93,19 @@ struct LawOutput {
   GmrStatus gmr_status = GmrStatus::kOk;
 };
 
-// One evaluation of the law for features s, updating the PI state over dt [s].
+// One control period of the kKalman filters. Not started: starts at ε̂ = ε, d̂ = 0, P = P₀ (if ε is
+// finite). Otherwise predicts over dt [s] with `command` [m/s, rad/s], the twist commanded for the
+// period that just ended, and, if `fresh`, updates with the measured `epsilon` [m, rad].
+void stepKalman(const KalmanConfig& config, KalmanState& state, const Twist& epsilon, const Twist& command, Scalar dt,
+                bool fresh);
+
+// One evaluation of the law for features s, updating the PI or Kalman state over dt [s].
 // `output_limited` says whether the output stage limited the previous command (anti-windup).
+// `fresh_features`: s is a set that arrived in this step (not a held one); `previous_command`: the
+// limited twist commanded in the previous step [m/s, rad/s]. Only kKalman uses these two; their
+// defaults (a fresh set every call, a camera at rest) suit the other modes' callers.
 LawOutput computeLaw(const FeatureVector& s_px, const GeometryTables& geometry, const GmrView& gmr,
-                     const LawConfig& config, LawState& state, Scalar dt, bool output_limited);
+                     const LawConfig& config, LawState& state, Scalar dt, bool output_limited,
+                     bool fresh_features = true, const Twist& previous_command = Twist::Zero());
 
 }  // namespace ilvs

@@ -30,6 +30,7 @@ struct ControllerConfig {
   Scalar lambda = 0;                            // λ [1/s]; ≤ 0 takes the model's λ
   Scalar integral_gain = 1;                     // k_i for kIntegral [1/s²]
   Twist integral_limit = Twist::Constant(Scalar(0.5));  // [m/s, rad/s]
+  KalmanConfig kalman{};                        // q, r, P₀ and the limit of kKalman (control_law.hpp)
   std::uint32_t feature_timeout_us = 100000;    // watchdog: a 30 Hz camera may miss 2 frames
   OutputLimits limits = pandaCartesianLimits();
   bool start_enabled = false;                   // true: no host enable needed (in-process use)

@@ -60,8 +60,9 @@ enum class CompensationMode : std::uint8_t {
   kNone = 0,      // plain IBVS, paper eq. 1
   kGmr = 1,       // learned ILVS compensation, paper eq. 5 and 8
   kIntegral = 2,  // PI baseline: integral of ε with anti-windup
+  kKalman = 3,    // Kalman-filter feedforward of the target's motion (Chaumette & Santos 1993)
 };
-inline constexpr std::uint8_t kCompensationModeCount = 3;
+inline constexpr std::uint8_t kCompensationModeCount = 4;
 
 // What the host asks of the controller.
 enum class HostRequest : std::uint8_t {

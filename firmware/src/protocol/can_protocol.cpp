@@ -45,7 +45,7 @@ FrameCheck decodeHostCommand(const CanFrame& frame, HostCommand& out) {
   const std::uint8_t mode = frame.data[2];
   bool valid = true;
   valid = valid && (request < kHostRequestCount);    // bits 12–15: HostRequest 0..3
-  valid = valid && (mode < kCompensationModeCount);  // bits 16–23: CompensationMode 0..2
+  valid = valid && (mode < kCompensationModeCount);  // bits 16–23: CompensationMode 0..3
   valid = valid && zeroBytes(frame, 3, 8);           // bytes 3..7: reserved, 0
   out.request = static_cast<HostRequest>(request);
   out.mode = static_cast<CompensationMode>(mode);
@@ -85,6 +85,8 @@ FrameCheck decodeTwistHalf(const CanFrame& frame, TwistHalf& out) {
   return valid ? FrameCheck::kOk : FrameCheck::kOutOfRange;
 }
 
+static_assert(kCompensationModeCount <= 4, "the Status frame's mode field is 2 bits wide");
+
 FrameCheck decodeStatus(const CanFrame& frame, ControllerStatus& out) {
   const std::uint8_t state = highNibble(frame);
   const std::uint8_t reason = frame.data[2];
@@ -94,7 +96,7 @@ FrameCheck decodeStatus(const CanFrame& frame, ControllerStatus& out) {
   valid = valid && (state < kControllerStateCount);    // bits 12–15: ControllerState 0..3
   valid = valid && (reason < kStopReasonCount);        // byte 2: StopReason 0..8
   valid = valid && ((faults & ~kFaultBitsMask) == 0);  // byte 3: fault bits 0–6, bit 7 reserved 0
-  valid = valid && (mode < kCompensationModeCount);    // bits 32–33: CompensationMode 0..2
+  valid = valid && (mode < kCompensationModeCount);    // bits 32–33: CompensationMode 0..3 (all 2-bit values)
   valid = valid && ((frame.data[4] & 0xF8u) == 0);     // bits 35–39: reserved, 0
   out.state = static_cast<ControllerState>(state);
   out.reason = static_cast<StopReason>(reason);

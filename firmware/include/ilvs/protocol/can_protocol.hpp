@@ -143,7 +143,8 @@ inline constexpr std::uint16_t kDefaultImageWidth_px = 1920;
 inline constexpr std::uint16_t kDefaultImageHeight_px = 1080;
 
 // Enum ranges as carried on the bus (values above are out_of_range).
-// (kControllerStateCount, kStopReasonCount and kCompensationModeCount come from types.hpp.)
+// (kControllerStateCount, kStopReasonCount and kCompensationModeCount come from types.hpp; the
+// Status frame's 2-bit mode field holds every CompensationMode 0..3, HostCommand's byte rejects 4..255.)
 inline constexpr std::uint8_t kFaultBitsMask = 0x7F;  // bits 0–6 assigned (fault_bits::*), bit 7 reserved
 
 // Pixel coordinate → raw u16: nearest 1/32 px, clamped to 0..kPxRawMax. NaN → kPxRawMax (outside

@@ -1,0 +1,69 @@
+// ilvs-experiments: runs the paper's experiments on the simulated work cell with the firmware's
+// compiled-in model and writes the report (docs/results.md and its figures).
+//
+//   ilvs-experiments [--out docs/results.md] [--figures docs/results] [--logs DIR] [--demos DEMOS.csv]
+//   ilvs-experiments --quick     experiment 1 with ideal features; exit status 1 if the headline
+//                                ordering (ILVS < 2 px, ILVS < λ5 < λ2 < λ1) does not hold
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+
+#include <CLI/CLI.hpp>
+
+#include "arm_model.hpp"
+#include "experiments.hpp"
+#include "model/default_model.hpp"
+
+int main(int argc, char** argv) {
+  CLI::App app{"ilvs-experiments: the paper's experiments, measured, written up as a report"};
+  ilvs::sim::ExperimentOptions options;
+  options.scenario_dir = ILVS_SCENARIO_DIR;
+  options.plot_script = ILVS_PLOT_SCRIPT;
+  options.urdf_path = ilvs::sim::defaultPandaUrdfPath();
+  std::string out_path;
+  app.add_option("--out", out_path, "report to write (markdown)");
+  app.add_option("--figures", options.figures_dir, "folder for the PNG figures");
+  app.add_option("--logs", options.logs_dir, "folder for the CSV logs of every run");
+  app.add_option("--demos", options.demos_path, "demonstrations to draw in the figures")->check(CLI::ExistingFile);
+  app.add_option("--model-note", options.model_note, "how the compiled-in model was made, for the report");
+  app.add_option("--monte-carlo", options.monte_carlo_runs, "random starts in experiment 6")->check(CLI::Range(1, 10000))->capture_default_str();
+  app.add_option("--monte-carlo-yaw", options.monte_carlo_yaw_deg, "yaw range of the random starts [deg]")->capture_default_str();
+  app.add_option("--seed", options.seed, "seed of the Monte Carlo starts")->capture_default_str();
+  app.add_flag("--quick", options.quick, "experiment 1 only, ideal features (CI)");
+  app.add_flag("--ideal", options.ideal_features, "experiments 1-5 on the ideal projection instead of rendered images");
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
+  try {
+    const ilvs::ModelView model = ilvs::defaultModel();
+    if (options.model_note.empty()) {
+      char crc[16];
+      std::snprintf(crc, sizeof crc, "0x%08X", model.crc32);
+      options.model_note = "the compiled-in tables (K = " + std::to_string(model.gmr.count) + ", CRC-32 " + crc + ").";
+    }
+    for (const std::string& dir : {options.figures_dir, options.logs_dir}) {
+      if (!dir.empty()) std::filesystem::create_directories(dir);
+    }
+    const ilvs::sim::ExperimentReport report = ilvs::sim::runExperiments(model, options, std::cout);
+    if (!out_path.empty()) {
+      std::ofstream out(out_path);
+      out << report.markdown;
+      if (!out) throw std::runtime_error(out_path + ": cannot write");
+      std::printf("wrote %s\n", out_path.c_str());
+    } else {
+      std::cout << report.markdown;
+    }
+    if (report.ordering_violations != 0) {
+      std::fprintf(stderr, "ilvs-experiments: the headline ordering does not hold\n");
+      return 1;
+    }
+    std::printf("headline ordering holds\n");
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "ilvs-experiments: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}

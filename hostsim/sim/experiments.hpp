@@ -1,0 +1,50 @@
+// The paper's experiments (and a few it does not run) on the simulated work cell, measured and
+// written up as docs/results.md. Used by `ilvs-experiments` (the main job) and by its reduced
+// CI version.
+#pragma once
+
+#include <iosfwd>
+#include <limits>
+#include <string>
+
+#include "arm_scene.hpp"
+
+namespace ilvs::sim {
+
+// How a run tracked: lost (and when), or its steady-state error.
+struct TrackingOutcome {
+  bool lost = false;
+  double lost_at_s = std::numeric_limits<double>::infinity();
+  double steady_state_px = std::numeric_limits<double>::infinity();  // mean RMS image error, last 2 s
+  double first_below_5px_s = -1;                                      // -1: never
+};
+TrackingOutcome outcomeOf(const RunResult& result, double duration_s);
+
+// "a tracks better than b": keeping the tag in view beats losing it; between two runs that lose
+// it, the one that keeps it longer is better; between two that keep it, the lower error is.
+bool tracksBetter(const TrackingOutcome& a, const TrackingOutcome& b);
+std::string describe(const TrackingOutcome& outcome);
+
+struct ExperimentOptions {
+  std::string scenario_dir;     // hostsim/scenarios
+  std::string urdf_path;
+  std::string demos_path;       // the demonstrations the model was trained on (drawn in figures)
+  std::string figures_dir;      // PNGs (empty: none)
+  std::string logs_dir;         // CSV logs of every run
+  std::string plot_script;      // hostsim/scripts/plot_run.py
+  std::string model_note;       // how the model was made, for the report
+  bool quick = false;           // CI: experiment 1 only, ideal features
+  bool ideal_features = false;  // experiments 1–5 on the ideal projection instead of rendered images
+  int monte_carlo_runs = 100;
+  double monte_carlo_yaw_deg = 10;  // starts yawed uniformly within ± this about the demonstrated orientation
+  std::uint64_t seed = 7;
+};
+
+struct ExperimentReport {
+  std::string markdown;
+  int ordering_violations = 0;  // headline: ILVS < 2 px and ILVS < λ5 < λ2 < λ1
+};
+
+ExperimentReport runExperiments(const ModelView& model, const ExperimentOptions& options, std::ostream& progress);
+
+}  // namespace ilvs::sim
