@@ -1,6 +1,7 @@
 #include "experiments.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -9,6 +10,7 @@
 #include <ostream>
 #include <random>
 #include <sstream>
+#include <thread>
 #include <vector>
 
 #include "arm_sim.hpp"
@@ -311,51 +313,95 @@ ExperimentReport runExperiments(const ModelView& model, const ExperimentOptions&
   md << "\n";
 
   // --- 6. Monte Carlo ---------------------------------------------------------------------------
-  progress << "Experiment 6: Monte Carlo, " << options.monte_carlo_runs << " random starts\n";
+  progress << "Experiment 6: Monte Carlo, " << options.monte_carlo_runs << " random starts per envelope\n";
   Scenario mc = runner.scenario("similar_start.toml");
   mc.camera.source = FeatureSource::kIdeal;
   mc.camera.pixel_noise_px = 0.3;
-  ArmSim arm(options.urdf_path);
-  std::mt19937_64 rng(options.seed);
-  std::uniform_real_distribution<double> lateral(-0.03, 0.03), height(0.0, 0.05),
-      yaw(-options.monte_carlo_yaw_deg, options.monte_carlo_yaw_deg);
   const Eigen::Vector3d nominal = mc.conveyor.start_m + Eigen::Vector3d(0, 0, depth_m);
-  std::vector<JointVector> starts;
-  while (static_cast<int>(starts.size()) < options.monte_carlo_runs) {
-    const Eigen::Vector3d p = nominal + Eigen::Vector3d(lateral(rng), lateral(rng), height(rng));
-    const Eigen::Isometry3d target = cameraLookingDown(p, (90.0 + yaw(rng)) * kDeg);
-    const Eigen::VectorXd q = solveCameraPose(arm, target, mc.q0);
-    arm.setJointPositions(q);
-    if ((arm.cameraPose().translation() - p).norm() < 1e-6) starts.push_back(q);
-  }
-  md << "## 6. Monte Carlo: " << options.monte_carlo_runs << " random starts\n\n"
-     << "Camera starts uniform in ±3 cm (x, y) and 0–5 cm above Z* around the tag, yaw ±" << options.monte_carlo_yaw_deg
-     << "° about the demonstrated orientation, looking down; ideal "
-     << "projection with 0.3 px Gaussian corner noise (seed " << options.seed << "). Success: the tag never left the "
-     << "view and the last 2 s average below 5 px.\n\n"
-     << "| controller | success | time to < 5 px, median (p90) | steady-state error, median (p90) |\n|---|---|---|---|\n";
-  for (auto [name, kind, lambda] : {std::tuple{"ILVS", ControllerKind::kIlvs, 2.0},
-                                    std::tuple{"PI", ControllerKind::kIntegral, 2.0},
-                                    std::tuple{"Kalman feedforward", ControllerKind::kKalman, 2.0},
-                                    std::tuple{"plain VS, λ = 5", ControllerKind::kIbvs, 5.0}}) {
+  // Random starts (seeded) in an envelope around the demonstrations, solved to joint positions.
+  auto drawStarts = [&](double yaw_deg, std::uint64_t seed) {
+    ArmSim arm(options.urdf_path);
+    std::mt19937_64 rng(seed);
+    std::uniform_real_distribution<double> lateral(-0.03, 0.03), height(0.0, 0.05), yaw(-yaw_deg, yaw_deg);
+    std::vector<JointVector> starts;
+    while (static_cast<int>(starts.size()) < options.monte_carlo_runs) {
+      const Eigen::Vector3d p = nominal + Eigen::Vector3d(lateral(rng), lateral(rng), height(rng));
+      const Eigen::Isometry3d target = cameraLookingDown(p, (90.0 + yaw(rng)) * kDeg);
+      const Eigen::VectorXd q = solveCameraPose(arm, target, mc.q0);
+      arm.setJointPositions(q);
+      if ((arm.cameraPose().translation() - p).norm() < 1e-6) starts.push_back(q);
+    }
+    return starts;
+  };
+  struct Envelope {
+    std::string name;
+    std::vector<JointVector> starts;
+  };
+  const std::vector<Envelope> envelopes = {
+      {"position only (the demonstrated orientation)", drawStarts(0.0, options.seed)},
+      {"position and yaw ±" + fmt("%.0f", options.monte_carlo_yaw_deg) + "°",
+       drawStarts(options.monte_carlo_yaw_deg, options.seed + 1)}};
+  struct Task {
+    const Envelope* envelope;
+    const char* name;
+    ControllerKind kind;
+    double lambda;
     int success = 0;
     std::vector<double> times, errors;
-    const Scenario variant = withController(mc, kind, lambda);
-    ArmScene scene(variant, model, options.urdf_path);
-    for (const JointVector& q0 : starts) {
-      const TrackingOutcome o = outcomeOf(scene.run(q0), variant.duration_s);
-      if (!o.lost && o.steady_state_px < kConvergedPx) {
-        ++success;
-        times.push_back(o.first_below_5px_s);
-        errors.push_back(o.steady_state_px);
+  };
+  std::vector<Task> tasks;
+  for (const Envelope& e : envelopes) {
+    for (auto [name, kind, lambda] : {std::tuple{"ILVS", ControllerKind::kIlvs, 2.0},
+                                      std::tuple{"PI", ControllerKind::kIntegral, 2.0},
+                                      std::tuple{"Kalman feedforward", ControllerKind::kKalman, 2.0},
+                                      std::tuple{"plain VS, λ = 5", ControllerKind::kIbvs, 5.0}}) {
+      tasks.push_back(Task{&e, name, kind, lambda, 0, {}, {}});
+    }
+  }
+  // Independent runs: spread over the cores; each task's result is the same whatever the order.
+  std::atomic<std::size_t> next{0};
+  auto worker = [&] {
+    for (std::size_t t = next++; t < tasks.size(); t = next++) {
+      Task& task = tasks[t];
+      const Scenario variant = withController(mc, task.kind, task.lambda);
+      ArmScene scene(variant, model, options.urdf_path);
+      for (const JointVector& q0 : task.envelope->starts) {
+        const TrackingOutcome o = outcomeOf(scene.run(q0), variant.duration_s);
+        if (!o.lost && o.steady_state_px < kConvergedPx) {
+          ++task.success;
+          task.times.push_back(o.first_below_5px_s);
+          task.errors.push_back(o.steady_state_px);
+        }
       }
     }
-    progress << "  " << name << ": " << success << "/" << starts.size() << "\n" << std::flush;
-    md << "| " << name << " | " << success << " / " << starts.size() << " | "
-       << (times.empty() ? "—" : fmt("%.2f s (%.2f s)", percentile(times, 0.5), percentile(times, 0.9))) << " | "
-       << (errors.empty() ? "—" : fmt("%.3f px (%.3f px)", percentile(errors, 0.5), percentile(errors, 0.9))) << " |\n";
+  };
+  const unsigned threads = std::max(1u, std::min(4u, std::thread::hardware_concurrency()));
+  std::vector<std::thread> pool;
+  for (unsigned i = 0; i < threads; ++i) pool.emplace_back(worker);
+  for (std::thread& th : pool) th.join();
+
+  md << "## 6. Monte Carlo: " << options.monte_carlo_runs << " random starts per envelope\n\n"
+     << "Camera starts uniform in ±3 cm (x, y) and 0–5 cm above Z* around the tag, looking down with the "
+     << "demonstrated orientation or yawed within ±" << fmt("%.0f", options.monte_carlo_yaw_deg) << "° of it; ideal "
+     << "projection with 0.3 px Gaussian corner noise (seeds " << options.seed << ", " << options.seed + 1
+     << "). Success: the tag never left the view and the last 2 s average below 5 px.\n\n"
+     << "| envelope | controller | success | time to < 5 px, median (p90) | steady-state error, median (p90) |\n"
+     << "|---|---|---|---|---|\n";
+  for (const Task& task : tasks) {
+    progress << "  " << task.envelope->name << ", " << task.name << ": " << task.success << "/"
+             << task.envelope->starts.size() << "\n";
+    md << "| " << task.envelope->name << " | " << task.name << " | " << task.success << " / "
+       << task.envelope->starts.size() << " | "
+       << (task.times.empty() ? "—" : fmt("%.2f s (%.2f s)", percentile(task.times, 0.5), percentile(task.times, 0.9)))
+       << " | "
+       << (task.errors.empty() ? "—" : fmt("%.3f px (%.3f px)", percentile(task.errors, 0.5), percentile(task.errors, 0.9)))
+       << " |\n";
   }
-  md << "\n";
+  md << "\nPlain VS with λ = 5 keeps its constant offset of about V/λ (see experiment 1), so it never meets the "
+     << "5 px criterion. A static map ρ̂(ε) only knows what the demonstrations showed: starts yawed away from "
+     << "the demonstrated orientation put ε where the demonstrations never went, and the GMR's local linear "
+     << "models extrapolate there; compare the two envelopes. The paper makes the same point for belt speeds "
+     << "(re-training needed).\n";
   report.markdown = md.str();
   return report;
 }

@@ -321,6 +321,16 @@ TEST_F(ControllerSteps, KalmanModeIsSelectableAtRestAndRestartsWithServoing) {
   EXPECT_EQ(last_.status.mode, CompensationMode::kKalman);
 }
 
+// The first step of a controller initialized with `config` on the default model, fed a set.
+ControllerOutputs firstStepWith(const ControllerConfig& config) {
+  Controller controller;
+  controller.init(defaultModel(), config);
+  FeatureSet set = centredSet(1, 30);
+  ControllerInputs in;
+  in.features = &set;
+  return controller.step(0, in);
+}
+
 TEST(ControllerInit, BadKalmanConfigIsLatchedInEveryMode) {
   const Scalar nan = std::numeric_limits<Scalar>::quiet_NaN();
   for (int field = 0; field < 5; ++field) {
@@ -329,12 +339,7 @@ TEST(ControllerInit, BadKalmanConfigIsLatchedInEveryMode) {
     Twist* const fields[] = {&k.process_noise, &k.measurement_variance, &k.initial_epsilon_variance,
                              &k.initial_disturbance_variance, &k.limit};
     (*fields[field])(field) = field % 2 == 0 ? Scalar(0) : nan;
-    Controller controller;
-    controller.init(defaultModel(), config);
-    FeatureSet set = centredSet(1, 30);
-    ControllerInputs in;
-    in.features = &set;
-    const ControllerOutputs out = controller.step(0, in);
+    const ControllerOutputs out = firstStepWith(config);
     EXPECT_EQ(out.status.state, ControllerState::kSafeStop) << "field " << field;
     EXPECT_EQ(out.status.reason, StopReason::kBadConfig) << "field " << field;
   }
@@ -363,12 +368,7 @@ TEST(ControllerInit, CorruptModelRefusesToServoForGood) {
 TEST(ControllerInit, BadConfigIsLatched) {
   ControllerConfig config = configFor(CompensationMode::kNone);
   config.rate_hz = 0;
-  Controller controller;
-  controller.init(defaultModel(), config);
-  FeatureSet set = centredSet(1, 30);
-  ControllerInputs in;
-  in.features = &set;
-  const ControllerOutputs out = controller.step(0, in);
+  const ControllerOutputs out = firstStepWith(config);
   EXPECT_EQ(out.status.state, ControllerState::kSafeStop);
   EXPECT_EQ(out.status.reason, StopReason::kBadConfig);
 }
