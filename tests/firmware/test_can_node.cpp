@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include "ilvs/can_node.hpp"
+#include "ilvs/supervisor.hpp"
 #include "model/default_model.hpp"
 #include "port/loopback/loopback_bus.hpp"
 
@@ -118,6 +119,100 @@ TEST_F(CanNodeTest, FramesOfOtherNodesAreIgnoredAndNotCounted) {
   can::CanFrame foreign{0x123, 8, {1, 2, 3, 4, 5, 6, 7, 8}};
   step({foreign, foreign});
   EXPECT_EQ(node_.rejects().total(), 0u);
+}
+
+// Bus-synchronous: one step per valid Sync, at its time, and none otherwise.
+class SyncNodeTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    CanNodeConfig config;
+    config.bus_synchronous = true;
+    config.status_period_steps = 1000;
+    ASSERT_EQ(node_.init(defaultModel(), config), ModelCheck::kOk);
+  }
+  std::size_t feed(const std::vector<can::CanFrame>& frames) {
+    can::CanFrame tx[kMaxTxFramesPerStep];
+    return node_.step(999999999, frames.data(), frames.size(), 0, tx, kMaxTxFramesPerStep);
+  }
+  std::vector<can::CanFrame> corners(std::uint8_t sequence, float shift_px) {
+    FeatureSet set{};
+    set.sequence = sequence;
+    for (int i = 0; i < kFeatureDim; ++i) set.corners_px[i] = defaultModel().geometry->desired_px[i] + shift_px;
+    const auto frames = can::encodeFeatureSet(set, tx_);
+    return {frames.begin(), frames.end()};
+  }
+  can::CanFrame sync(std::uint32_t time_us) { return can::encodeSync(time_us, tx_); }
+  CanNode node_;
+  can::E2eSender tx_;
+};
+
+TEST_F(SyncNodeTest, StepsOnlyOnValidSyncFramesAtTheirTime) {
+  EXPECT_EQ(feed({sync(0)}), 4u);  // boot → waiting; twist pair + status + reject counters
+  EXPECT_EQ(feed({can::encodeHostCommand({HostRequest::kEnable, CompensationMode::kNone}, tx_)}), 0u);
+  EXPECT_EQ(node_.steps(), 1u) << "no Sync, no step";
+  EXPECT_EQ(feed(corners(1, 10.0f)), 0u);
+  EXPECT_EQ(node_.steps(), 1u);
+  // The enable and the set wait for the Sync; the step runs at the Sync's time, not the port's.
+  EXPECT_EQ(feed({sync(2000)}), 2u);
+  EXPECT_EQ(node_.steps(), 2u);
+  EXPECT_EQ(node_.lastStepTimeUs(), 2000u);
+  EXPECT_TRUE(node_.lastStepHadFeatures());
+  EXPECT_EQ(node_.outputs().status.state, ControllerState::kServoing);
+  // A corrupted Sync is rejected (bad CRC) and makes no step.
+  can::CanFrame corrupt = sync(4000);
+  corrupt.data[2] ^= 0x01;
+  EXPECT_EQ(feed({corrupt}), 0u);
+  EXPECT_EQ(node_.steps(), 2u);
+  EXPECT_EQ(node_.rejects().bad_crc, 1u);
+  EXPECT_EQ(feed({sync(6000)}), 2u);
+  EXPECT_EQ(node_.lastStepTimeUs(), 6000u);
+  EXPECT_FALSE(node_.lastStepHadFeatures());
+}
+
+TEST_F(SyncNodeTest, HostTimeIsExtendedAcrossTheThirtyTwoBitWrap) {
+  feed({sync(0xFFFFF000u)});
+  EXPECT_EQ(node_.lastStepTimeUs(), 0xFFFFF000u);
+  feed({sync(0x00000800u)});  // wrapped
+  EXPECT_EQ(node_.lastStepTimeUs(), (std::uint64_t{1} << 32) + 0x800u);
+  feed({sync(0x00001000u)});
+  EXPECT_EQ(node_.lastStepTimeUs(), (std::uint64_t{1} << 32) + 0x1000u);
+}
+
+TEST_F(SyncNodeTest, TheWatchdogRunsOnHostTime) {
+  feed({can::encodeHostCommand({HostRequest::kEnable, CompensationMode::kNone}, tx_), sync(0)});
+  auto frames = corners(1, 5.0f);
+  frames.push_back(sync(1000));
+  feed(frames);
+  ASSERT_EQ(node_.outputs().status.state, ControllerState::kServoing) << toString(node_.outputs().status.reason);
+  // No features for longer than the 100 ms timeout of host time: safe stop, however fast the Syncs came.
+  for (std::uint32_t t = 3000; t <= 103000; t += 2000) feed({sync(t)});
+  EXPECT_EQ(node_.outputs().status.state, ControllerState::kSafeStop);
+  EXPECT_EQ(node_.outputs().status.reason, StopReason::kStaleFeatures);
+}
+
+TEST_F(CanNodeTest, AStopRequestRampsTheCommandToRest) {
+  step({can::encodeHostCommand({HostRequest::kEnable, CompensationMode::kNone}, host_tx_)});
+  for (std::uint8_t s = 1; s < 120; ++s) {
+    const auto set = features(s, 30.0f);
+    step({set[0], set[1], set[2], set[3]});
+  }
+  ASSERT_GT(node_.outputs().velocity.norm(), 0.003f) << "moving before the stop";
+  node_.requestStop();
+  int steps = 0;
+  for (std::uint8_t s = 120; steps < 500 && !node_.outputs().velocity.isZero(0); ++s, ++steps) {
+    const auto set = features(s, 30.0f);
+    step({set[0], set[1], set[2], set[3]});  // fresh features keep coming: the stop still holds
+  }
+  EXPECT_TRUE(node_.outputs().velocity.isZero(0));
+  EXPECT_EQ(node_.outputs().status.reason, StopReason::kHostStop);
+  EXPECT_LE(steps * 0.002, 0.1408 + 0.002) << "within the documented stop bound";
+  can::CanFrame tx[2];
+  ASSERT_EQ(node_.encodeZeroTwist(tx, 2), 2u);
+  can::HostRxEvent event;
+  EXPECT_EQ(host_rx_.accept(tx[0], event), can::FrameCheck::kOk);
+  EXPECT_EQ(host_rx_.accept(tx[1], event), can::FrameCheck::kOk) << "the node's own counters";
+  ASSERT_TRUE(event.has_twist);
+  for (float v : event.twist) EXPECT_EQ(v, 0.0f);
 }
 
 }  // namespace

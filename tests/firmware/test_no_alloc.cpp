@@ -125,11 +125,13 @@ std::array<can::CanFrame, kCorners> featureFrames(can::E2eSender& sender, std::u
   return can::encodeFeatureSet(set, sender);
 }
 
-TEST(NoAlloc, CanNodeStepInEveryModeAndState) {
+TEST(NoAlloc, CanNodeStepInEveryModeAndStateFreeRunningAndBusSynchronous) {
   Fixture f;
-  for (CompensationMode mode : {CompensationMode::kNone, CompensationMode::kGmr, CompensationMode::kIntegral,
-                                CompensationMode::kKalman}) {
+  for (int run = 0; run < 8; ++run) {
+    const auto mode = static_cast<CompensationMode>(run % 4);
+    const bool bus_synchronous = run >= 4;
     CanNodeConfig config;
+    config.bus_synchronous = bus_synchronous;
     config.controller.mode = mode;
     config.controller.start_enabled = true;
     CanNode node;
@@ -143,7 +145,7 @@ TEST(NoAlloc, CanNodeStepInEveryModeAndState) {
     {
       AllocationWindow window;
       for (int step = 0; step < 3000; ++step, now_us += 2000) {
-        can::CanFrame rx[6];
+        can::CanFrame rx[7];
         std::size_t rx_count = 0;
         const bool camera_frame = step % 16 == 0 && (step < 1500 || step > 2000);  // a 1 s gap: watchdog
         if (camera_frame) {
@@ -151,14 +153,16 @@ TEST(NoAlloc, CanNodeStepInEveryModeAndState) {
           rx[rx_count] = rx[0];  // a replayed frame: rejected and counted
           rx[rx_count++].data[3] ^= 0x40;  // and corrupted: bad CRC
         }
+        if (bus_synchronous) rx[rx_count++] = can::encodeSync(static_cast<std::uint32_t>(now_us), host);
         node.step(now_us, rx, rx_count, 0, tx, kMaxTxFramesPerStep);
         const ControllerState state = node.outputs().status.state;
         servoing_steps += state == ControllerState::kServoing;
         stopped_steps += state == ControllerState::kSafeStop;
       }
     }
-    EXPECT_EQ(g_new_calls, 0) << "mode " << int(mode);
-    EXPECT_EQ(g_malloc_calls, 0) << "mode " << int(mode);
+    EXPECT_EQ(g_new_calls, 0) << "mode " << int(mode) << (bus_synchronous ? ", bus-synchronous" : "");
+    EXPECT_EQ(g_malloc_calls, 0) << "mode " << int(mode) << (bus_synchronous ? ", bus-synchronous" : "");
+    EXPECT_EQ(node.steps(), 3000u);
     EXPECT_GT(servoing_steps, 1000) << "the test really servoed";
     EXPECT_GT(stopped_steps, 0) << "the test really went through a safe stop";
     EXPECT_GT(node.rejects().bad_crc, 0u);

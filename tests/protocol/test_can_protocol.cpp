@@ -868,3 +868,58 @@ TEST(HostRx, EncoderMasksFieldsToTheirWidth) {
 }
 
 }  // namespace
+
+namespace {
+
+TEST(RoundTrip, SyncCarriesTheHostTimeWithCountersWrapping) {
+  E2eSender tx;
+  ControllerRx rx;
+  const std::uint32_t times[] = {0, 1, 2000, 0x12345678u, 0x7FFFFFFFu, 0x80000000u, 0xFFFFFFFFu};
+  for (int i = 0; i < 30; ++i) {
+    const std::uint32_t time_us = times[i % 7] + static_cast<std::uint32_t>(i);
+    const CanFrame frame = encodeSync(time_us, tx);
+    EXPECT_EQ(frame.id, kIdSync);
+    EXPECT_EQ(counterOf(frame), i % 15);
+    const RxEvent event = acceptOk(rx, frame);
+    ASSERT_TRUE(event.has_sync);
+    EXPECT_FALSE(event.has_command);
+    EXPECT_FALSE(event.has_features);
+    EXPECT_EQ(event.sync_time_us, time_us);
+  }
+}
+
+TEST(ControllerRx, SyncReservedBitsAndCorruptionAreRejected) {
+  ControllerRx rx;
+  std::uint8_t counter = 0;
+  auto next = [&counter] { return static_cast<std::uint8_t>(counter++ % 15); };
+  for (int bit = 12; bit < 16; ++bit) {  // bits 12–15
+    std::array<std::uint8_t, 8> data{};
+    data[1] = static_cast<std::uint8_t>(1u << (bit - 8));
+    EXPECT_TRUE(rejectedBy(rx, rawFrame(kIdSync, data, next()), FrameCheck::kOutOfRange, &RejectCounters::out_of_range))
+        << bit;
+  }
+  for (int byte = 6; byte < 8; ++byte) {  // bytes 6..7
+    std::array<std::uint8_t, 8> data{};
+    data[static_cast<std::size_t>(byte)] = 0x01;
+    EXPECT_TRUE(rejectedBy(rx, rawFrame(kIdSync, data, next()), FrameCheck::kOutOfRange, &RejectCounters::out_of_range))
+        << byte;
+  }
+  E2eSender tx;
+  CanFrame corrupt = encodeSync(1234, tx);
+  corrupt.data[3] ^= 0x10;  // one bit of the time
+  EXPECT_TRUE(rejectedBy(rx, corrupt, FrameCheck::kBadCrc, &RejectCounters::bad_crc));
+  // A Sync is not a HostCommand: the same bytes under 0x080 fail the CRC (data ID in the CRC).
+  CanFrame moved = encodeSync(1234, tx);
+  moved.id = kIdHostCommand;
+  EXPECT_TRUE(rejectedBy(rx, moved, FrameCheck::kBadCrc, &RejectCounters::bad_crc));
+}
+
+TEST(HostRx, IgnoresSyncFramesAsNotItsOwn) {
+  E2eSender tx;
+  HostRx rx;
+  HostRxEvent event;
+  EXPECT_EQ(rx.accept(encodeSync(5, tx), event), FrameCheck::kNotOurs);
+  EXPECT_EQ(rx.rejects().total(), 0u);
+}
+
+}  // namespace

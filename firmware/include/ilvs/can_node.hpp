@@ -6,6 +6,16 @@
 // `status_period_steps`, Status and RejectCounters. Frames that fail the protocol's checks are
 // dropped and counted (can_protocol.hpp); they never reach the controller.
 //
+// Two time sources:
+// - free-running (default): the port's fixed-rate loop calls step() every period with its own
+//   clock; a Sync frame is checked and otherwise ignored.
+// - bus-synchronous (`bus_synchronous`): the controller steps once per valid Sync frame, at the
+//   host's time it carries (extended from 32 to 64 bits across wraps), and at no other time: a
+//   step() call without a valid Sync only takes in its frames (the newest feature set and the
+//   commands wait for the next Sync) and sends nothing. This is the lockstep used for
+//   deterministic hardware-in-the-loop runs; the host's silence still stops the robot, because the
+//   robot side stops on missing twist frames.
+//
 // Real-time: step() does not allocate, block or make OS calls.
 #pragma once
 
@@ -20,6 +30,7 @@ namespace ilvs {
 struct CanNodeConfig {
   ControllerConfig controller{};
   std::uint32_t status_period_steps = 50;  // Status + RejectCounters at 10 Hz at 500 Hz
+  bool bus_synchronous = false;            // step on Sync frames, at their time (see above)
 };
 
 inline constexpr std::size_t kMaxTxFramesPerStep = 4;
@@ -31,11 +42,25 @@ class CanNode {
   // One control period at `now_us`: `rx` are the frames received since the previous step (in
   // arrival order), `overruns` the port's missed deadlines so far. Writes at most
   // min(tx_capacity, kMaxTxFramesPerStep) frames to `tx` and returns how many.
+  // Bus-synchronous: `now_us` is unused; steps only if `rx` holds a valid Sync (see above). A
+  // port passes the frames up to and including each Sync, so that later frames wait for the next.
   std::size_t step(std::uint64_t now_us, const can::CanFrame* rx, std::size_t rx_count, std::uint32_t overruns,
                    can::CanFrame* tx, std::size_t tx_capacity);
 
+  // The port's own stop request (shutdown): taken in by the next step like a host Stop command,
+  // so the command ramps to zero within the limits.
+  void requestStop();
+  // A zero twist pair with the node's own counters, outside any step: the last frames of a
+  // firmware that shuts down (or cannot step). Returns the number of frames written (2).
+  std::size_t encodeZeroTwist(can::CanFrame* tx, std::size_t tx_capacity);
+
   const ControllerOutputs& outputs() const { return outputs_; }
   const RejectCounters& rejects() const { return rx_.rejects(); }
+  std::uint32_t steps() const { return steps_; }
+  // The time of the last control step (the port's clock, or the Sync time when bus-synchronous).
+  std::uint64_t lastStepTimeUs() const { return last_step_us_; }
+  // Whether the last step() call took in a complete feature set (for latency measurements).
+  bool lastStepHadFeatures() const { return last_step_had_features_; }
 
  private:
   CanNodeConfig config_{};
@@ -45,6 +70,14 @@ class CanNode {
   ControllerOutputs outputs_{};
   std::uint32_t steps_ = 0;
   std::uint8_t pair_sequence_ = 0;
+  std::uint64_t last_step_us_ = 0;
+  bool last_step_had_features_ = false;
+  // Bus-synchronous: what arrived since the last Sync, and the Sync time extension.
+  ControllerInputs pending_{};
+  FeatureSet pending_features_{};
+  bool synced_ = false;
+  std::uint32_t last_sync_us_ = 0;
+  std::uint64_t sync_epoch_us_ = 0;  // multiples of 2^32
 };
 
 }  // namespace ilvs

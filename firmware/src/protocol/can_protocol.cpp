@@ -52,6 +52,15 @@ FrameCheck decodeHostCommand(const CanFrame& frame, HostCommand& out) {
   return valid ? FrameCheck::kOk : FrameCheck::kOutOfRange;
 }
 
+FrameCheck decodeSync(const CanFrame& frame, std::uint32_t& time_us) {
+  time_us = static_cast<std::uint32_t>(frame.data[2]) | (static_cast<std::uint32_t>(frame.data[3]) << 8) |
+            (static_cast<std::uint32_t>(frame.data[4]) << 16) | (static_cast<std::uint32_t>(frame.data[5]) << 24);
+  bool valid = true;
+  valid = valid && (highNibble(frame) == 0);  // bits 12–15: reserved, 0
+  valid = valid && zeroBytes(frame, 6, 8);    // bytes 6..7: reserved, 0
+  return valid ? FrameCheck::kOk : FrameCheck::kOutOfRange;
+}
+
 struct Corner {
   std::uint16_t camera_time_ms;
   std::uint8_t sequence;
@@ -236,6 +245,13 @@ CanFrame encodeHostCommand(const HostCommand& command, E2eSender& tx) {
   return frame;
 }
 
+CanFrame encodeSync(std::uint32_t host_time_us, E2eSender& tx) {
+  CanFrame frame = emptyFrame(kIdSync);
+  for (int i = 0; i < 4; ++i) frame.data[2 + i] = static_cast<std::uint8_t>(host_time_us >> (8 * i));
+  protect(frame, tx.next(frame.id));
+  return frame;
+}
+
 // ---------------------------------------------------------------------------------------------
 // Firmware-side receiver
 
@@ -245,24 +261,32 @@ ControllerRx::ControllerRx(std::uint16_t image_width_px, std::uint16_t image_hei
 
 FrameCheck ControllerRx::accept(const CanFrame& frame, RxEvent& out) {
   out = RxEvent{};
+  const bool is_sync = frame.id == kIdSync;
   const bool is_command = frame.id == kIdHostCommand;
   const bool is_corner = frame.id >= kIdFeatureCorner0 && frame.id < featureCornerId(kCorners);
   // 1. Not one of ours: other traffic on the bus is normal, ignore it and count nothing.
-  if (!is_command && !is_corner) return FrameCheck::kNotOurs;
-  CounterState& counter = counters_[messageIndex(frame.id)];
+  const int index = messageIndex(frame.id);
+  if ((!is_sync && !is_command && !is_corner) || index < 0) return FrameCheck::kNotOurs;
+  CounterState& counter = counters_[index];
   // 2.–4. DLC, CRC, alive counter.
   FrameCheck check = checkE2e(frame, counter);
   // 5. Field ranges and reserved bits.
   HostCommand command{};
   Corner corner{};
+  std::uint32_t sync_time_us = 0;
   if (check == FrameCheck::kOk) {
-    check = is_command ? decodeHostCommand(frame, command) : decodeCorner(frame, u_limit_raw_, v_limit_raw_, corner);
+    check = is_sync      ? decodeSync(frame, sync_time_us)
+            : is_command ? decodeHostCommand(frame, command)
+                         : decodeCorner(frame, u_limit_raw_, v_limit_raw_, corner);
   }
   if (check != FrameCheck::kOk) return countReject(check, rejects_);
   // The frame is accepted as a frame: only now does its counter move.
   commitCounter(counter, counterOf(frame));
   // 6. Content rules.
-  if (is_command) {
+  if (is_sync) {
+    out.has_sync = true;
+    out.sync_time_us = sync_time_us;
+  } else if (is_command) {
     out.has_command = true;
     out.command = command;
   } else {

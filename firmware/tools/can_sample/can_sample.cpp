@@ -80,6 +80,19 @@ void hostCommands(E2eSender& tx, Printer& out) {
   }
 }
 
+void syncs(E2eSender& tx, Printer& out, Random& random) {
+  const std::uint32_t edges[] = {0, 1, 255, 256, 65535, 65536, 0x7FFFFFFFu, 0x80000000u, 0xFFFFFFFEu, 0xFFFFFFFFu};
+  for (int i = 0; i < 20; ++i) {
+    const std::uint32_t time_us = i < 10 ? edges[i] : random.below(0xFFFFFFFFu);
+    const CanFrame frame = encodeSync(time_us, tx);
+    out.begin(frame, "Sync");
+    out.integer("Reserved", 0);
+    out.integer("HostTime", time_us);
+    out.integer("ReservedTail", 0);
+    out.end();
+  }
+}
+
 void twists(E2eSender& tx, Printer& out, Random& random) {
   // Edges: 0, ± one step, half steps (round to nearest), ± full scale, beyond full scale (clamped).
   const float edges[] = {0.0f,    1e-4f,    -1e-4f,  0.49e-4f, 0.51e-4f, -0.51e-4f, 1.23456f,
@@ -193,6 +206,7 @@ int main() {
   Printer out;
   Random random;
   hostCommands(tx, out);
+  syncs(tx, out, random);
   twists(tx, out, random);
   featureSets(tx, out, random);
   statuses(tx, out, random);

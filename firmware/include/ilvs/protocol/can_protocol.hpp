@@ -37,6 +37,7 @@ struct CanFrame {
 };
 
 // Lower ID = higher priority on the bus.
+inline constexpr std::uint32_t kIdSync = 0x060;             // host → fw, bus-synchronous mode only
 inline constexpr std::uint32_t kIdHostCommand = 0x080;      // host → fw
 inline constexpr std::uint32_t kIdTwistLinear = 0x0C0;      // fw → host
 inline constexpr std::uint32_t kIdTwistAngular = 0x0C1;     // fw → host
@@ -49,9 +50,10 @@ constexpr std::uint32_t featureCornerId(int corner) {
 }
 
 // Dense index of each ilvs message (per-ID state lives in arrays of kMessageCount).
-inline constexpr int kMessageCount = 9;
+inline constexpr int kMessageCount = 10;
 constexpr int messageIndex(std::uint32_t id) {
   switch (id) {
+    case kIdSync: return 9;
     case kIdHostCommand: return 0;
     case kIdTwistLinear: return 1;
     case kIdTwistAngular: return 2;
@@ -195,6 +197,9 @@ CanFrame encodeRejectCounters(const RejectCounters& counters, E2eSender& tx);
 
 CanFrame encodeHostCommand(const HostCommand& command, E2eSender& tx);
 
+// Sync: one control step of a bus-synchronous controller at host_time_us (sent modulo 2^32).
+CanFrame encodeSync(std::uint32_t host_time_us, E2eSender& tx);
+
 // ---------------------------------------------------------------------------------------------
 // Receivers. Check order for every frame (docs/protocol.md, "Receiver rules"):
 // ID ours → DLC == 8 → CRC → alive counter → field ranges and reserved bits → content rules.
@@ -214,9 +219,11 @@ struct RxEvent {
   FeatureSet features{};
   bool has_command = false;
   HostCommand command{};
+  bool has_sync = false;
+  std::uint32_t sync_time_us = 0;  // the host's step time, modulo 2^32
 };
 
-// Firmware-side receiver: HostCommand and FeatureCorner0..3.
+// Firmware-side receiver: Sync, HostCommand and FeatureCorner0..3.
 // Real-time safe; call accept() from the loop or the CAN interrupt, never from both.
 class ControllerRx {
  public:
