@@ -76,6 +76,16 @@ target_include_directories(ilvs_port INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(ilvs_port INTERFACE ilvs::core)
 add_library(ilvs::port ALIAS ilvs_port)
 
+# Linux port: SocketCAN bus, candump logs and their replay, and the firmware as a process.
+if(CMAKE_SYSTEM_NAME STREQUAL "Linux")
+  add_library(ilvs_port_linux STATIC port/socketcan/socketcan_bus.cpp port/linux/candump_log.cpp
+                                     port/linux/candump_replay.cpp)
+  target_link_libraries(ilvs_port_linux PUBLIC ilvs::port)
+  add_library(ilvs::port_linux ALIAS ilvs_port_linux)
+  add_executable(ilvs-firmware apps/ilvs_firmware.cpp)
+  target_link_libraries(ilvs-firmware PRIVATE ilvs::port_linux ilvs::default_model)
+endif()
+
 if(ILVS_BUILD_HOST)
   add_subdirectory(tools)
 endif()

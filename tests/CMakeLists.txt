@@ -1,4 +1,5 @@
 add_subdirectory(protocol)
+add_subdirectory(port)
 add_subdirectory(firmware)
 add_subdirectory(model_export)
 add_subdirectory(hostsim)

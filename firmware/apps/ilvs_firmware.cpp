@@ -1,0 +1,404 @@
+// ilvs-firmware: the controller firmware as a Linux process on a SocketCAN interface.
+//
+//   ilvs-firmware --can vcan0 [--rate 500] [--mode gmr] [--sync] [--log FW.log] ...
+//   ilvs-firmware --replay FW.log [same controller options]     offline determinism check
+//
+// Free-running (default): a fixed-rate loop on CLOCK_MONOTONIC with absolute deadlines; each
+// period drains the socket, steps the core once and sends its frames. Missed deadlines are counted
+// and reported in the Status frame. --sync: the host's Sync frames pace the steps instead (the
+// lockstep of deterministic hardware-in-the-loop runs, can_node.hpp).
+//
+// SIGINT/SIGTERM: free-running, the core is asked to stop and the loop runs on until the command
+// has ramped to zero within the limits (at most --stop-timeout), then a zero twist is sent and the
+// process exits. Bus-synchronous, where steps need the host's Syncs, a zero twist is sent at once.
+// At exit one line "ilvs-firmware: metrics key=value ..." reports the run.
+//
+// Exit status: 0 after a clean run or replay without mismatches, 1 on an error (no SocketCAN, no
+// such interface, a model that fails its check, a replay mismatch), 2 on bad options.
+#include <getopt.h>
+#include <sched.h>
+#include <sys/mman.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cerrno>
+#include <csignal>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <string>
+#include <vector>
+
+#include "ilvs/can_node.hpp"
+#include "ilvs/supervisor.hpp"
+#include "model/default_model.hpp"
+#include "port/linux/candump_log.hpp"
+#include "port/linux/candump_replay.hpp"
+#include "port/linux/fixed_rate_loop.hpp"
+#include "port/linux/linux_clock.hpp"
+#include "port/socketcan/socketcan_bus.hpp"
+
+namespace {
+
+using ilvs::CompensationMode;
+namespace can = ilvs::can;
+namespace port = ilvs::port;
+
+std::atomic<bool> g_stop{false};
+void onSignal(int) { g_stop.store(true); }
+
+struct Options {
+  std::string interface;
+  std::string replay_path;
+  std::string log_path;
+  double rate_hz = 500;
+  CompensationMode mode = CompensationMode::kGmr;
+  double lambda = 0;  // 0: the model's
+  double integral_gain = 1;
+  bool sync = false;
+  int fifo_priority = 0;
+  bool lock_memory = false;
+  double duration_s = 0;  // 0: until a signal
+  double stop_timeout_s = 1.0;
+  unsigned status_period = 50;
+  bool quiet = false;
+};
+
+const char* const kModeNames[] = {"none", "gmr", "integral", "kalman"};
+
+void usage(std::FILE* out) {
+  std::fprintf(out,
+               "usage: ilvs-firmware --can IFACE [options]      run on a SocketCAN interface\n"
+               "       ilvs-firmware --replay LOG [options]     replay a --log file into the core, compare\n"
+               "options:\n"
+               "  --rate HZ            control rate (default 500)\n"
+               "  --mode M             compensation at start: none, gmr, integral, kalman (default gmr);\n"
+               "                       the host may change it at rest with HostCommand SetMode\n"
+               "  --lambda L           gain [1/s] (default: the model's)\n"
+               "  --ki K               integral gain of the PI mode [1/s^2] (default 1)\n"
+               "  --sync               bus-synchronous: step on the host's Sync frames (lockstep)\n"
+               "  --log FILE           every frame taken in and sent, candump log format\n"
+               "  --status-period N    Status + RejectCounters every N steps (default 50)\n"
+               "  --fifo PRIO          SCHED_FIFO at this priority (1..99; needs the privilege)\n"
+               "  --mlockall           lock all memory (no page faults in the loop)\n"
+               "  --duration S         stop after S seconds (default: on SIGINT/SIGTERM)\n"
+               "  --stop-timeout S     longest ramp to rest at shutdown (default 1)\n"
+               "  --quiet              only errors and the metrics line\n");
+}
+
+bool parseNumber(const char* text, double& out) {
+  char* end = nullptr;
+  out = std::strtod(text, &end);
+  return end != text && *end == '\0';
+}
+
+int parseOptions(int argc, char** argv, Options& o) {
+  enum { kRate = 1, kMode, kLambda, kKi, kSync, kLog, kStatus, kFifo, kLock, kDuration, kStopTimeout, kQuiet, kReplay, kCan, kHelp };
+  const option long_options[] = {{"can", required_argument, nullptr, kCan},         {"replay", required_argument, nullptr, kReplay},
+                                 {"rate", required_argument, nullptr, kRate},       {"mode", required_argument, nullptr, kMode},
+                                 {"lambda", required_argument, nullptr, kLambda},   {"ki", required_argument, nullptr, kKi},
+                                 {"sync", no_argument, nullptr, kSync},             {"log", required_argument, nullptr, kLog},
+                                 {"status-period", required_argument, nullptr, kStatus},
+                                 {"fifo", required_argument, nullptr, kFifo},       {"mlockall", no_argument, nullptr, kLock},
+                                 {"duration", required_argument, nullptr, kDuration},
+                                 {"stop-timeout", required_argument, nullptr, kStopTimeout},
+                                 {"quiet", no_argument, nullptr, kQuiet},           {"help", no_argument, nullptr, kHelp},
+                                 {nullptr, 0, nullptr, 0}};
+  int c;
+  double value = 0;
+  auto bad = [](const char* what, const char* text) {
+    std::fprintf(stderr, "ilvs-firmware: %s: '%s'\n", what, text);
+    return 2;
+  };
+  while ((c = getopt_long(argc, argv, "", long_options, nullptr)) != -1) {
+    switch (c) {
+      case kCan: o.interface = optarg; break;
+      case kReplay: o.replay_path = optarg; break;
+      case kRate:
+        if (!parseNumber(optarg, o.rate_hz) || !(o.rate_hz >= 1 && o.rate_hz <= 10000)) return bad("--rate must be 1..10000 Hz", optarg);
+        break;
+      case kMode: {
+        int found = -1;
+        for (int m = 0; m < 4; ++m) found = std::strcmp(optarg, kModeNames[m]) == 0 ? m : found;
+        if (found < 0) return bad("--mode must be none, gmr, integral or kalman", optarg);
+        o.mode = static_cast<CompensationMode>(found);
+        break;
+      }
+      case kLambda:
+        if (!parseNumber(optarg, o.lambda) || !(o.lambda > 0 && o.lambda < 1000)) return bad("--lambda must be positive", optarg);
+        break;
+      case kKi:
+        if (!parseNumber(optarg, o.integral_gain) || !(o.integral_gain > 0)) return bad("--ki must be positive", optarg);
+        break;
+      case kSync: o.sync = true; break;
+      case kLog: o.log_path = optarg; break;
+      case kStatus:
+        if (!parseNumber(optarg, value) || !(value >= 1 && value <= 100000)) return bad("--status-period must be 1..100000", optarg);
+        o.status_period = static_cast<unsigned>(value);
+        break;
+      case kFifo:
+        if (!parseNumber(optarg, value) || !(value >= 1 && value <= 99)) return bad("--fifo must be 1..99", optarg);
+        o.fifo_priority = static_cast<int>(value);
+        break;
+      case kLock: o.lock_memory = true; break;
+      case kDuration:
+        if (!parseNumber(optarg, o.duration_s) || !(o.duration_s > 0)) return bad("--duration must be positive", optarg);
+        break;
+      case kStopTimeout:
+        if (!parseNumber(optarg, o.stop_timeout_s) || !(o.stop_timeout_s >= 0)) return bad("--stop-timeout must be >= 0", optarg);
+        break;
+      case kQuiet: o.quiet = true; break;
+      case kHelp: usage(stdout); return 0;
+      default: usage(stderr); return 2;
+    }
+  }
+  if (optind < argc) return bad("unexpected argument", argv[optind]);
+  if (o.interface.empty() == o.replay_path.empty()) {
+    std::fprintf(stderr, "ilvs-firmware: give exactly one of --can IFACE and --replay LOG\n");
+    usage(stderr);
+    return 2;
+  }
+  return -1;  // go on
+}
+
+ilvs::CanNodeConfig nodeConfig(const Options& o) {
+  ilvs::CanNodeConfig config;
+  config.controller.rate_hz = static_cast<ilvs::Scalar>(o.rate_hz);
+  config.controller.mode = o.mode;
+  config.controller.lambda = static_cast<ilvs::Scalar>(o.lambda);
+  config.controller.integral_gain = static_cast<ilvs::Scalar>(o.integral_gain);
+  config.status_period_steps = o.status_period;
+  config.bus_synchronous = o.sync;
+  return config;
+}
+
+int replay(const Options& o, const ilvs::ModelView& model) {
+  try {
+    const auto log = port::readCandumpLog(o.replay_path);
+    const port::ReplayReport r = port::replayIntoCore(log, model, nodeConfig(o));
+    std::printf("ilvs-firmware: replay of %s: %zu steps, %zu frames in, %zu frames out compared, %zu foreign, %zu mismatches\n",
+                o.replay_path.c_str(), r.steps, r.frames_in, r.frames_out, r.foreign_frames, r.mismatches);
+    if (r.mismatches != 0) std::printf("  first mismatch: %s\n", r.first_mismatch.c_str());
+    if (r.steps == 0) std::fprintf(stderr, "ilvs-firmware: the log holds no control step\n");
+    return r.mismatches == 0 && r.steps > 0 ? 0 : 1;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "ilvs-firmware: %s\n", e.what());
+    return 1;
+  }
+}
+
+// Percentile of a sorted sample (nearest rank).
+std::uint64_t percentile(const std::vector<std::uint64_t>& sorted, double p) {
+  if (sorted.empty()) return 0;
+  const auto rank = static_cast<std::size_t>(p / 100.0 * static_cast<double>(sorted.size() - 1) + 0.5);
+  return sorted[std::min(rank, sorted.size() - 1)];
+}
+
+class FirmwareProcess {
+ public:
+  FirmwareProcess(const Options& o, const ilvs::ModelView& model) : o_(o), model_(model) {}
+
+  int run() {
+    const ilvs::ModelCheck check = node_.init(model_, nodeConfig(o_));
+    if (check != ilvs::ModelCheck::kOk) {
+      // A firmware that fails its model check stays up and reports the fault over CAN (Status).
+      std::fprintf(stderr, "ilvs-firmware: model check failed (%s): servoing is refused\n", ilvs::toString(check));
+    }
+    std::string error;
+    const std::uint32_t rx_ids[] = {can::kIdSync, can::kIdHostCommand, can::featureCornerId(0), can::featureCornerId(1),
+                                    can::featureCornerId(2), can::featureCornerId(3)};
+    if (!bus_.open(o_.interface, rx_ids, sizeof rx_ids / sizeof rx_ids[0], error)) {
+      std::fprintf(stderr, "ilvs-firmware: %s\n", error.c_str());
+      return 1;
+    }
+    if (!o_.log_path.empty() && !log_.open(o_.log_path, o_.interface, error)) {
+      std::fprintf(stderr, "ilvs-firmware: --log %s\n", error.c_str());
+      return 1;
+    }
+    if (o_.lock_memory && mlockall(MCL_CURRENT | MCL_FUTURE) != 0) {
+      std::fprintf(stderr, "ilvs-firmware: mlockall: %s\n", std::strerror(errno));
+      return 1;
+    }
+    if (o_.fifo_priority > 0) {
+      sched_param param{};
+      param.sched_priority = o_.fifo_priority;
+      if (sched_setscheduler(0, SCHED_FIFO, &param) != 0) {
+        std::fprintf(stderr, "ilvs-firmware: SCHED_FIFO %d: %s\n", o_.fifo_priority, std::strerror(errno));
+        return 1;
+      }
+    }
+    latencies_us_.reserve(1u << 20);  // before the loop: no allocation inside it
+    realtime_minus_monotonic_us_ = static_cast<std::int64_t>(port::realtimeNowUs() - port::monotonicNowUs());
+    if (!o_.quiet) {
+      std::printf("ilvs-firmware: %s on %s, %g Hz, mode %s, lambda %g, model K = %d CRC-32 0x%08X\n",
+                  o_.sync ? "bus-synchronous" : "free-running", o_.interface.c_str(), o_.rate_hz,
+                  kModeNames[static_cast<int>(o_.mode)], o_.lambda > 0 ? o_.lambda : double(model_.geometry->lambda),
+                  model_.gmr.count, model_.crc32);
+      std::fflush(stdout);
+    }
+    if (o_.sync) {
+      runSynchronous();
+    } else {
+      runFreeRunning();
+    }
+    log_.close();
+    report();
+    return 0;
+  }
+
+ private:
+  // The kernel's receive time of a frame, on the control clock.
+  std::uint64_t toMonotonic(std::uint64_t realtime_us) const {
+    return static_cast<std::uint64_t>(static_cast<std::int64_t>(realtime_us) - realtime_minus_monotonic_us_);
+  }
+
+  void takeIn(const can::CanFrame& frame, std::uint64_t kernel_us) {
+    const std::uint64_t mono = kernel_us != 0 ? toMonotonic(kernel_us) : port::monotonicNowUs();
+    if (frame.id >= can::featureCornerId(0) && frame.id <= can::featureCornerId(3)) last_corner_kernel_us_ = kernel_us;
+    if (frame.id == can::kIdSync) last_sync_kernel_us_ = kernel_us;
+    log_.write(mono, frame);
+  }
+
+  void stepAndSend(std::uint64_t now_us, std::uint32_t overruns) {
+    const std::uint64_t begin = port::monotonicNowUs();
+    can::CanFrame tx[ilvs::kMaxTxFramesPerStep];
+    const std::uint32_t steps_before = node_.steps();
+    const std::size_t sent = node_.step(now_us, rx_, rx_count_, overruns, tx, ilvs::kMaxTxFramesPerStep);
+    rx_count_ = 0;
+    for (std::size_t i = 0; i < sent; ++i) {
+      bus_.send(tx[i]);
+      log_.write(o_.sync ? port::monotonicNowUs() : now_us, tx[i]);  // free-running: the step's time
+    }
+    const std::uint64_t end = port::monotonicNowUs();
+    if (node_.steps() == steps_before) return;
+    worst_step_us_ = std::max(worst_step_us_, end - begin);
+    // Latency: the kernel's receive time of what triggered the output → the twist handed to the kernel.
+    const std::uint64_t trigger = o_.sync ? last_sync_kernel_us_ : last_corner_kernel_us_;
+    if ((o_.sync || node_.lastStepHadFeatures()) && trigger != 0 && latencies_us_.size() < latencies_us_.capacity()) {
+      const std::uint64_t sent_at = port::realtimeNowUs();
+      latencies_us_.push_back(sent_at > trigger ? sent_at - trigger : 0);
+    }
+  }
+
+  void drain() {
+    can::CanFrame frame;
+    std::uint64_t kernel_us = 0;
+    while (rx_count_ < kMaxRx && bus_.receive(frame, kernel_us)) {
+      rx_[rx_count_++] = frame;
+      takeIn(frame, kernel_us);
+    }
+  }
+
+  void runFreeRunning() {
+    port::FixedRateLoop loop(static_cast<std::uint64_t>(1e9 / o_.rate_hz + 0.5));
+    const std::uint64_t start = port::monotonicNowUs();
+    std::uint64_t stop_started = 0;
+    for (;;) {
+      bool on_time = true;
+      const std::uint64_t now = loop.waitNext(on_time);
+      const bool time_up = o_.duration_s > 0 && now - start >= static_cast<std::uint64_t>(o_.duration_s * 1e6);
+      if ((g_stop.load() || time_up) && stop_started == 0) {
+        node_.requestStop();
+        stop_started = now;
+      }
+      drain();
+      stepAndSend(now, loop.overruns());
+      overruns_ = loop.overruns();
+      if (stop_started != 0) {
+        const bool at_rest = node_.outputs().velocity.isZero(0);
+        if (at_rest || now - stop_started >= static_cast<std::uint64_t>(o_.stop_timeout_s * 1e6)) {
+          stop_ramp_us_ = now - stop_started;
+          break;
+        }
+      }
+    }
+    sendZeroTwist();
+  }
+
+  void runSynchronous() {
+    const std::uint64_t start = port::monotonicNowUs();
+    while (!g_stop.load()) {
+      if (o_.duration_s > 0 && port::monotonicNowUs() - start >= static_cast<std::uint64_t>(o_.duration_s * 1e6)) break;
+      if (!bus_.waitReadable(100000)) continue;  // wakes on signals and timeouts to check the flags
+      can::CanFrame frame;
+      std::uint64_t kernel_us = 0;
+      while (bus_.receive(frame, kernel_us)) {
+        rx_[rx_count_++] = frame;
+        takeIn(frame, kernel_us);
+        // Frames up to and including a Sync make one step; a full buffer is handed over too.
+        if (frame.id == can::kIdSync || rx_count_ == kMaxRx) stepAndSend(0, 0);
+      }
+    }
+    sendZeroTwist();
+  }
+
+  void sendZeroTwist() {
+    can::CanFrame tx[2];
+    const std::size_t n = node_.encodeZeroTwist(tx, 2);
+    for (std::size_t i = 0; i < n; ++i) bus_.send(tx[i]);  // not a control step: not in the --log
+  }
+
+  void report() const {
+    std::vector<std::uint64_t> sorted = latencies_us_;
+    std::sort(sorted.begin(), sorted.end());
+    const ilvs::RejectCounters& r = node_.rejects();
+    const port::SocketCanStats& s = bus_.stats();
+    const ilvs::ControllerStatus& status = node_.outputs().status;
+    std::printf(
+        "ilvs-firmware: metrics steps=%u overruns=%u rx_frames=%llu rejected=%u wrong_dlc=%u bad_crc=%u bad_counter=%u "
+        "incomplete_set=%u mixed_set=%u stale_set=%u out_of_range=%u error_frames=%llu kernel_drops=%llu "
+        "rx_ignored=%llu tx_frames=%llu tx_dropped=%llu latency_samples=%zu latency_p50_us=%llu latency_p99_us=%llu "
+        "latency_max_us=%llu worst_step_us=%llu stop_ramp_ms=%.1f final_state=%s final_reason=%s\n",
+        node_.steps(), overruns_, static_cast<unsigned long long>(s.rx_frames), r.total(), r.wrong_dlc, r.bad_crc,
+        r.bad_counter, r.incomplete_set, r.mixed_set, r.stale_set, r.out_of_range,
+        static_cast<unsigned long long>(s.error_frames), static_cast<unsigned long long>(s.rx_kernel_drops),
+        static_cast<unsigned long long>(s.rx_ignored), static_cast<unsigned long long>(s.tx_frames),
+        static_cast<unsigned long long>(s.tx_dropped), sorted.size(),
+        static_cast<unsigned long long>(percentile(sorted, 50)), static_cast<unsigned long long>(percentile(sorted, 99)),
+        static_cast<unsigned long long>(sorted.empty() ? 0 : sorted.back()),
+        static_cast<unsigned long long>(worst_step_us_), stop_ramp_us_ / 1000.0, ilvs::toString(status.state),
+        ilvs::toString(status.reason));
+    std::fflush(stdout);
+  }
+
+  static constexpr std::size_t kMaxRx = 64;
+  const Options& o_;
+  ilvs::ModelView model_;
+  ilvs::CanNode node_;
+  port::SocketCanBus bus_;
+  port::CandumpWriter log_;
+  can::CanFrame rx_[kMaxRx] = {};
+  std::size_t rx_count_ = 0;
+  std::vector<std::uint64_t> latencies_us_;
+  std::int64_t realtime_minus_monotonic_us_ = 0;
+  std::uint64_t last_corner_kernel_us_ = 0;
+  std::uint64_t last_sync_kernel_us_ = 0;
+  std::uint64_t worst_step_us_ = 0;
+  std::uint64_t stop_ramp_us_ = 0;
+  std::uint32_t overruns_ = 0;
+};
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Options options;
+  const int parsed = parseOptions(argc, argv, options);
+  if (parsed >= 0) return parsed;
+  const ilvs::ModelView model = ilvs::defaultModel();
+  if (!options.replay_path.empty()) return replay(options, model);
+
+  struct sigaction action {};
+  action.sa_handler = onSignal;
+  sigemptyset(&action.sa_mask);
+  action.sa_flags = 0;  // no SA_RESTART: a signal wakes the sleeping loop
+  sigaction(SIGINT, &action, nullptr);
+  sigaction(SIGTERM, &action, nullptr);
+
+  std::string reason;
+  if (!port::SocketCanBus::kernelHasSocketCan(reason)) {
+    std::fprintf(stderr, "ilvs-firmware: %s\n", reason.c_str());
+    return 1;
+  }
+  FirmwareProcess process(options, model);
+  return process.run();
+}

@@ -1,0 +1,68 @@
+// SocketCAN (Linux raw CAN socket) as the firmware's CanBus, and as the host simulator's.
+//
+// - Receive filters: only the given standard IDs reach the socket (the kernel drops the rest),
+//   plus error frames, which are counted and never returned as data.
+// - Non-blocking: receive() returns false when nothing is pending; waitReadable() polls with a
+//   timeout for loops that want to sleep until a frame arrives.
+// - A full transmit queue (ENOBUFS, EAGAIN) drops the frame and counts it: the loop never blocks.
+// - Kernel receive timestamps (SO_TIMESTAMP, CLOCK_REALTIME) come with every frame; the kernel's
+//   own receive-queue drops (SO_RXQ_OVFL) are counted.
+//
+// Error contract: open() returns false and fills `error` (errno text, and for EAFNOSUPPORT the
+// plain reason "this kernel has no SocketCAN"). After a successful open(), receive() and send()
+// make one system call each, do not allocate and never throw.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <string>
+
+#include "port/can_bus.hpp"
+
+namespace ilvs::port {
+
+struct SocketCanStats {
+  std::uint64_t rx_frames = 0;        // data frames returned by receive()
+  std::uint64_t rx_ignored = 0;       // extended-ID, remote or CAN FD frames (not ilvs frames)
+  std::uint64_t rx_kernel_drops = 0;  // frames the kernel dropped on a full receive queue
+  std::uint64_t error_frames = 0;     // CAN error frames (bus errors, controller problems, bus-off)
+  std::uint32_t last_error_class = 0; // CAN_ERR_* class bits of the last error frame
+  std::uint64_t tx_frames = 0;
+  std::uint64_t tx_dropped = 0;       // transmit queue full (ENOBUFS/EAGAIN) or another write error
+  int last_tx_errno = 0;
+};
+
+class SocketCanBus final : public CanBus {
+ public:
+  SocketCanBus() = default;
+  SocketCanBus(const SocketCanBus&) = delete;
+  SocketCanBus& operator=(const SocketCanBus&) = delete;
+  ~SocketCanBus();
+
+  // Opens a raw socket on `interface`, receiving only `rx_ids` (standard 11-bit IDs) and error
+  // frames. `rx_ids` empty: receive every standard-ID frame.
+  bool open(const std::string& interface, const std::uint32_t* rx_ids, std::size_t rx_id_count, std::string& error);
+  void close();
+  bool isOpen() const { return fd_ >= 0; }
+
+  bool receive(can::CanFrame& frame) override;
+  // The same, with the kernel's receive time in µs since the epoch (CLOCK_REALTIME).
+  bool receive(can::CanFrame& frame, std::uint64_t& kernel_time_us);
+  bool send(const can::CanFrame& frame) override;
+
+  // Sleeps until a frame (or an error frame) is pending or `timeout_us` passed; true if readable.
+  bool waitReadable(std::int64_t timeout_us);
+
+  const SocketCanStats& stats() const { return stats_; }
+  const std::string& interface() const { return interface_; }
+
+  // Whether this kernel can open CAN sockets at all; `reason` says why not.
+  static bool kernelHasSocketCan(std::string& reason);
+
+ private:
+  int fd_ = -1;
+  std::string interface_;
+  SocketCanStats stats_{};
+};
+
+}  // namespace ilvs::port

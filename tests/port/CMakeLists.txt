@@ -1,0 +1,12 @@
+# Linux port tests: candump logs and replay, the fixed-rate loop, SocketCAN. Names start "port.".
+include(GoogleTest)
+
+add_executable(test_candump test_candump.cpp)
+target_link_libraries(test_candump PRIVATE ilvs::port_linux ilvs::default_model GTest::gtest_main)
+gtest_discover_tests(test_candump TEST_PREFIX "port.")
+
+# Also run inside the hardware-in-the-loop VM, where the kernel has vcan (tests/hil/).
+add_executable(test_socketcan test_socketcan.cpp)
+target_link_libraries(test_socketcan PRIVATE ilvs::port_linux GTest::gtest_main)
+# A skip (no SocketCAN here) shows as "Skipped" in CTest, with the reason in the output.
+gtest_discover_tests(test_socketcan TEST_PREFIX "port." PROPERTIES SKIP_REGULAR_EXPRESSION "\\[  SKIPPED \\]")

@@ -1,0 +1,132 @@
+// The SocketCAN bus on a real kernel interface (vcan0 by default, ILVS_TEST_CAN_INTERFACE to
+// change it). Where the kernel has no SocketCAN or no such interface, every test reports a skip
+// with the reason; the hardware-in-the-loop VM (tests/hil/) runs them for real and fails on a skip.
+#include <gtest/gtest.h>
+
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <string>
+
+#include "ilvs/protocol/can_protocol.hpp"
+#include "port/linux/linux_clock.hpp"
+#include "port/socketcan/socketcan_bus.hpp"
+
+namespace ilvs::port {
+namespace {
+
+std::string testInterface() {
+  const char* name = std::getenv("ILVS_TEST_CAN_INTERFACE");
+  return name != nullptr && *name != '\0' ? name : "vcan0";
+}
+
+#define REQUIRE_SOCKETCAN()                                                                       \
+  do {                                                                                            \
+    std::string reason;                                                                           \
+    if (!SocketCanBus::kernelHasSocketCan(reason)) GTEST_SKIP() << "SocketCAN test skipped: " << reason; \
+    SocketCanBus probe;                                                                           \
+    if (!probe.open(testInterface(), nullptr, 0, reason))                                         \
+      GTEST_SKIP() << "SocketCAN test skipped: " << reason << " (ip link add dev vcan0 type vcan)"; \
+  } while (0)
+
+void openOrFail(SocketCanBus& bus, const std::uint32_t* ids, std::size_t count) {
+  std::string error;
+  ASSERT_TRUE(bus.open(testInterface(), ids, count, error)) << error;
+}
+
+TEST(SocketCan, FiltersKeepOnlyOurIdsAndFramesCarryKernelTimestamps) {
+  REQUIRE_SOCKETCAN();
+  SocketCanBus sender, receiver;
+  openOrFail(sender, nullptr, 0);
+  const std::uint32_t ours[] = {can::kIdTwistLinear, can::kIdTwistAngular};
+  openOrFail(receiver, ours, 2);
+  can::E2eSender e2e;
+  const float twist[kTwistDim] = {0.1f, -0.2f, 0.3f, 0.01f, -0.02f, 0.03f};
+  const auto frames = can::encodeTwist(twist, 5, e2e);
+  const std::uint64_t before = realtimeNowUs();
+  ASSERT_TRUE(sender.send(can::CanFrame{0x3A5, 8, {1, 2, 3, 4, 5, 6, 7, 8}}));  // foreign: filtered out
+  ASSERT_TRUE(sender.send(frames[0]));
+  ASSERT_TRUE(sender.send(can::CanFrame{0x0C2, 2, {9, 9}}));                  // a neighbour ID: filtered out
+  ASSERT_TRUE(sender.send(frames[1]));
+  ASSERT_TRUE(receiver.waitReadable(1000000));
+  can::CanFrame got{};
+  std::uint64_t stamp = 0;
+  ASSERT_TRUE(receiver.receive(got, stamp));
+  EXPECT_EQ(got.id, can::kIdTwistLinear);
+  EXPECT_EQ(got.dlc, 8);
+  for (int i = 0; i < 8; ++i) EXPECT_EQ(got.data[i], frames[0].data[i]);
+  EXPECT_GE(stamp + 1000, before) << "kernel timestamp on CLOCK_REALTIME";
+  EXPECT_LE(stamp, realtimeNowUs() + 1000);
+  receiver.waitReadable(1000000);
+  ASSERT_TRUE(receiver.receive(got));
+  EXPECT_EQ(got.id, can::kIdTwistAngular);
+  EXPECT_FALSE(receiver.receive(got)) << "the foreign frames never reached the socket";
+  EXPECT_EQ(receiver.stats().rx_frames, 2u);
+  EXPECT_EQ(sender.stats().tx_frames, 4u);
+}
+
+TEST(SocketCan, ReceiveIsNonBlockingAndWaitTimesOut) {
+  REQUIRE_SOCKETCAN();
+  SocketCanBus bus;
+  const std::uint32_t ids[] = {0x7F0};
+  openOrFail(bus, ids, 1);
+  can::CanFrame frame{};
+  const auto start = std::chrono::steady_clock::now();
+  EXPECT_FALSE(bus.receive(frame));
+  EXPECT_FALSE(bus.waitReadable(50000));
+  const double waited = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  EXPECT_GE(waited, 0.045);
+  EXPECT_LT(waited, 5.0);
+}
+
+TEST(SocketCan, AFullReceiveQueueIsCountedNotFatal) {
+  REQUIRE_SOCKETCAN();
+  SocketCanBus sender, receiver;
+  openOrFail(sender, nullptr, 0);
+  const std::uint32_t ids[] = {0x123};
+  openOrFail(receiver, ids, 1);
+  // The receiver does not read while 5000 frames arrive: its queue overflows.
+  int sent = 0;
+  for (int i = 0; i < 5000; ++i) {
+    sent += sender.send(can::CanFrame{0x123, 8, {static_cast<std::uint8_t>(i), 0, 0, 0, 0, 0, 0, 0}}) ? 1 : 0;
+  }
+  can::CanFrame frame{};
+  std::uint64_t received = 0;
+  while (receiver.receive(frame)) ++received;
+  EXPECT_GT(received, 0u);
+  EXPECT_EQ(received + receiver.stats().rx_kernel_drops, static_cast<std::uint64_t>(sent))
+      << "every frame is either received or counted as dropped by the kernel";
+  EXPECT_GT(receiver.stats().rx_kernel_drops, 0u);
+  EXPECT_EQ(static_cast<std::uint64_t>(sent) + sender.stats().tx_dropped, 5000u);
+}
+
+TEST(SocketCan, OpeningAMissingInterfaceSaysWhich) {
+  REQUIRE_SOCKETCAN();
+  SocketCanBus bus;
+  std::string error;
+  EXPECT_FALSE(bus.open("nosuchcan9", nullptr, 0, error));
+  EXPECT_NE(error.find("nosuchcan9"), std::string::npos) << error;
+  EXPECT_FALSE(bus.isOpen());
+  can::CanFrame frame{};
+  EXPECT_FALSE(bus.send(frame));
+  EXPECT_FALSE(bus.receive(frame));
+}
+
+TEST(SocketCanAbsent, TheKernelCheckGivesAReason) {
+  std::string reason;
+  const bool present = SocketCanBus::kernelHasSocketCan(reason);
+  if (!present) {
+    EXPECT_NE(reason.find("no SocketCAN"), std::string::npos) << reason;
+    SocketCanBus bus;
+    std::string error;
+    EXPECT_FALSE(bus.open("vcan0", nullptr, 0, error));
+    EXPECT_NE(error.find("no SocketCAN"), std::string::npos) << error;
+  } else {
+    EXPECT_TRUE(reason.empty());
+  }
+}
+
+}  // namespace
+}  // namespace ilvs::port
