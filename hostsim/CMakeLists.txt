@@ -13,10 +13,11 @@ add_executable(ilvs-demo apps/ilvs_demo.cpp)
 target_link_libraries(ilvs-demo PRIVATE ilvs_kinematic_sim ilvs::default_model CLI11::CLI11)
 
 # The Simbody work cell and ilvs-sim.
-add_library(ilvs_sim_scene STATIC sim/scenario.cpp sim/arm_scene.cpp sim/experiments.cpp)
-target_include_directories(ilvs_sim_scene PUBLIC sim)
+add_library(ilvs_sim_scene STATIC sim/scenario.cpp sim/arm_scene.cpp sim/experiments.cpp sim/run_log_compare.cpp link/can_link.cpp
+                               link/firmware_process.cpp)
+target_include_directories(ilvs_sim_scene PUBLIC sim link)
 target_link_libraries(ilvs_sim_scene PUBLIC ilvs_kinematic_sim ilvs_sim_arm ilvs_sim_camera ilvs_export
-                      tomlplusplus::tomlplusplus)
+                      ilvs::port_linux tomlplusplus::tomlplusplus)
 
 add_executable(ilvs-sim apps/ilvs_sim.cpp)
 target_link_libraries(ilvs-sim PRIVATE ilvs_sim_scene ilvs::default_model CLI11::CLI11)

@@ -14,6 +14,7 @@
 #include "arm_model.hpp"
 #include "experiments.hpp"
 #include "model/default_model.hpp"
+#include "port/socketcan/socketcan_bus.hpp"
 
 int main(int argc, char** argv) {
   CLI::App app{"ilvs-experiments: the paper's experiments, measured, written up as a report"};
@@ -32,6 +33,9 @@ int main(int argc, char** argv) {
   app.add_option("--seed", options.seed, "seed of the Monte Carlo starts")->capture_default_str();
   app.add_flag("--quick", options.quick, "experiment 1 only, ideal features (CI)");
   app.add_flag("--ideal", options.ideal_features, "experiments 1-5 on the ideal projection instead of rendered images");
+  app.add_option("--can", options.link.can_interface,
+                 "run the firmware as ilvs-firmware processes on this SocketCAN interface (default: in-process, loopback bus)");
+  app.add_option("--firmware", options.link.firmware_binary, "ilvs-firmware to start with --can")->check(CLI::ExistingFile);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -39,6 +43,12 @@ int main(int argc, char** argv) {
   }
   try {
     const ilvs::ModelView model = ilvs::defaultModel();
+    if (!options.link.can_interface.empty()) {
+      if (options.link.firmware_binary.empty()) throw std::runtime_error("--can needs --firmware PATH (ilvs-firmware)");
+      std::string reason;
+      if (!ilvs::port::SocketCanBus::kernelHasSocketCan(reason)) throw std::runtime_error("--can: " + reason);
+      if (!options.logs_dir.empty()) options.link.output_dir = options.logs_dir;
+    }
     if (options.model_note.empty()) {
       char crc[16];
       std::snprintf(crc, sizeof crc, "0x%08X", model.crc32);

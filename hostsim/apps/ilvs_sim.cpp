@@ -2,6 +2,10 @@
 // firmware core (in-process) or the oracle.
 //
 //   ilvs-sim run SCENARIO.toml [--log RUN.csv] [--plot PREFIX [--demos DEMOS.csv]]
+//   ilvs-sim run SCENARIO.toml --can vcan0 [--sync] [--can-log HOST.log]   the firmware is another
+//                                              process (ilvs-firmware) on a SocketCAN bus
+//   ilvs-sim run SCENARIO.toml --loopback      the same frames to the core in-process (lockstep)
+//   ilvs-sim compare A.csv B.csv [--twist-tolerance T]   two run logs, command by command
 //   ilvs-sim record-demos SCENARIO.toml -o DEMOS.csv
 //   ilvs-sim bench [SCENARIO.toml]            real-time factor, ideal and rendered features
 #include <chrono>
@@ -12,10 +16,13 @@
 #include <CLI/CLI.hpp>
 
 #include "arm_model.hpp"
+#include "arm_scene.hpp"
 #include "arm_sim.hpp"
 #include "camera_ik.hpp"
-#include "arm_scene.hpp"
+#include "can_link.hpp"
 #include "compile.hpp"
+#include "port/socketcan/socketcan_bus.hpp"
+#include "run_log_compare.hpp"
 #include "model/default_model.hpp"
 #include "model_file.hpp"
 
@@ -83,6 +90,22 @@ int main(int argc, char** argv) {
   run->add_option("--demos", demos_path, "demonstrations to draw in the feature plot")->check(CLI::ExistingFile);
   run->add_option("--source", source_override, "override camera.source")->check(CLI::IsMember({"ideal", "rendered"}));
   run->add_option("--duration", duration_override, "override duration_s")->check(CLI::PositiveNumber);
+  std::string can_interface, can_log_path;
+  bool can_sync = false, loopback = false;
+  double link_timeout_ms = 100;
+  run->add_option("--can", can_interface, "run against ilvs-firmware on this SocketCAN interface");
+  run->add_flag("--sync", can_sync, "with --can: lockstep, the host's Sync frames pace the firmware (ilvs-firmware --sync)");
+  run->add_flag("--loopback", loopback, "the firmware core in-process behind a loopback bus, lockstep (the frames of --can --sync)");
+  run->add_option("--can-log", can_log_path, "with --can or --loopback: every frame the host sent and received (candump format)");
+  run->add_option("--link-timeout-ms", link_timeout_ms, "no twist for this long: the robot stops")
+      ->check(CLI::PositiveNumber)->capture_default_str();
+
+  std::string compare_a, compare_b;
+  double twist_tolerance = -1;
+  CLI::App* compare = app.add_subcommand("compare", "compare two run logs (--log) command by command");
+  compare->add_option("a", compare_a, "run log")->required()->check(CLI::ExistingFile);
+  compare->add_option("b", compare_b, "run log")->required()->check(CLI::ExistingFile);
+  compare->add_option("--twist-tolerance", twist_tolerance, "exit 1 if any twist component differs by more [m/s, rad/s]");
 
   CLI::App* record = app.add_subcommand("record-demos", "record the oracle's demonstrations (paper eq. 3)");
   record->add_option("scenario", scenario_path, "scenario with [[demonstrations]] starts")->required()->check(CLI::ExistingFile);
@@ -109,6 +132,22 @@ int main(int argc, char** argv) {
   }
 
   try {
+    if (compare->parsed()) {
+      const ilvs::sim::RunLogComparison c = ilvs::sim::compareRunLogs(compare_a, compare_b);
+      std::printf("compare: %zu common steps (%zu and %zu), twist max |diff| %.3g (%s at t = %.3f s), "
+                  "%zu steps differ, image error max |diff| %.3g px\n",
+                  c.steps, c.steps_a, c.steps_b, c.max_twist_diff, c.max_twist_component.c_str(), c.max_twist_diff_t_s,
+                  c.twist_steps_differing, c.max_error_diff_px);
+      if (c.steps_a != c.steps_b || c.steps == 0) {
+        std::fprintf(stderr, "ilvs-sim compare: the logs do not have the same steps\n");
+        return 1;
+      }
+      if (twist_tolerance >= 0 && c.max_twist_diff > twist_tolerance) {
+        std::fprintf(stderr, "ilvs-sim compare: twist differs by %.3g > %.3g\n", c.max_twist_diff, twist_tolerance);
+        return 1;
+      }
+      return 0;
+    }
     if (ik->parsed()) {
       ilvs::sim::ArmSim arm(urdf_path);
       constexpr double kDeg = 3.14159265358979323846 / 180.0;
@@ -161,9 +200,36 @@ int main(int argc, char** argv) {
       return 0;
     }
     if (run->parsed()) {
+      if (!can_interface.empty() && loopback) throw ilvs::sim::ScenarioError("--can and --loopback exclude each other");
       ilvs::sim::ArmScene scene(sc, model, urdf_path);
+      ilvs::sim::CanLinkConfig link_config;
+      link_config.bus_synchronous = can_sync || loopback;
+      link_config.link_timeout_s = link_timeout_ms / 1000.0;
+      link_config.log_path = can_log_path;
+      link_config.log_interface = loopback ? "loopback" : can_interface;
+      ilvs::port::SocketCanBus socket_can;
+      std::unique_ptr<ilvs::sim::LoopbackFirmware> loopback_firmware;
+      std::unique_ptr<ilvs::sim::CanLink> link;
+      if (!can_interface.empty()) {
+        std::string error;
+        const std::uint32_t rx_ids[] = {ilvs::can::kIdTwistLinear, ilvs::can::kIdTwistAngular, ilvs::can::kIdStatus,
+                                        ilvs::can::kIdRejectCounters};
+        if (!socket_can.open(can_interface, rx_ids, 4, error)) throw ilvs::sim::ScenarioError(error);
+        link = std::make_unique<ilvs::sim::CanLink>(
+            socket_can, [&socket_can](std::int64_t timeout_us) { return socket_can.waitReadable(timeout_us); },
+            link_config);
+      } else if (loopback) {
+        loopback_firmware = std::make_unique<ilvs::sim::LoopbackFirmware>(model, sc.controller);
+        auto* fw = loopback_firmware.get();
+        link = std::make_unique<ilvs::sim::CanLink>(
+            fw->hostEndpoint(), [fw](std::int64_t timeout_us) { return fw->pump(timeout_us); }, link_config);
+      } else if (!can_log_path.empty() || can_sync) {
+        throw ilvs::sim::ScenarioError("--sync and --can-log need --can or --loopback");
+      }
+      if (link) scene.setExternalController(link.get());
       const ilvs::sim::RunResult result = scene.run(sc.q0);
       printSummary(sc, result);
+      if (link) std::printf("ilvs-sim: link metrics %s\n", link->metricsLine().c_str());
       if (!log_path.empty()) ilvs::sim::writeRunLog(log_path, result, *model.geometry, sc);
       if (!plot_prefix.empty()) {
         if (log_path.empty()) throw ilvs::sim::ScenarioError("--plot needs --log");

@@ -82,7 +82,10 @@ RunResult ArmScene::run(const JointVector& q0) {
   };
   Controller controller;
   Policy policy;
-  if (sc.controller.kind == ControllerKind::kOracle) {
+  ExternalController* external = sc.controller.kind == ControllerKind::kOracle ? nullptr : external_;
+  if (external != nullptr) {
+    external->beginRun(sc);
+  } else if (sc.controller.kind == ControllerKind::kOracle) {
     policy = oraclePolicy(target_feature_rate, s.model, sc.controller.lambda, sc.controller.rate_hz);
   } else {
     ControllerConfig config;
@@ -138,6 +141,10 @@ RunResult ArmScene::run(const JointVector& q0) {
       }
     }
 
+    const auto now_us = static_cast<std::uint64_t>(std::llround(now_s * 1e6));
+    if (external != nullptr && k % control_every != 0) {
+      twist = external->tick(now_us, false, nullptr, nullptr);  // a bus peer may answer at any tick
+    }
     if (k % control_every == 0) {
       std::optional<FeatureSet> delivered;
       while (!in_flight.empty() && in_flight.front().first <= now_s + 1e-9) {
@@ -146,8 +153,9 @@ RunResult ArmScene::run(const JointVector& q0) {
       }
       RunSample sample;
       sample.t_s = now_s;
-      twist = policy(static_cast<std::uint64_t>(std::llround(now_s * 1e6)), delivered ? &*delivered : nullptr,
-                     &sample.state);
+      const FeatureSet* features = delivered ? &*delivered : nullptr;
+      twist = external != nullptr ? external->tick(now_us, true, features, &sample.state)
+                                  : policy(now_us, features, &sample.state);
       result.frames_sent += delivered ? 1 : 0;
       sample.visible = visible;
       sample.frame = delivered.has_value();

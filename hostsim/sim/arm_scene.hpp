@@ -45,18 +45,30 @@ struct RunResult {
   double first_lost_s = -1;        // first time the tag left the view, -1 if never
 };
 
+// A controller outside the simulation, reached over a bus (hostsim/link/can_link.hpp). The scene
+// calls it on every 1 ms tick; `features` is the set delivered at a control tick, else nullptr.
+class ExternalController {
+ public:
+  virtual ~ExternalController() = default;
+  virtual void beginRun(const Scenario& scenario) = 0;
+  virtual Twist6d tick(std::uint64_t now_us, bool control_tick, const FeatureSet* features, ControllerState* state) = 0;
+};
+
 // Loads the URDF (hostsim/models/panda.urdf by default).
 class ArmScene {
  public:
   ArmScene(const Scenario& scenario, const ModelView& model, const std::string& urdf_path);
   ~ArmScene();
 
-  // Runs the scenario from joint configuration q0 with the scenario's controller.
+  // Runs the scenario from joint configuration q0 with the scenario's controller: in-process, or
+  // the external one if set (the oracle always runs in-process: it needs the simulation's truth).
   RunResult run(const JointVector& q0);
+  void setExternalController(ExternalController* controller) { external_ = controller; }
 
  private:
   struct Impl;
   std::unique_ptr<Impl> impl_;
+  ExternalController* external_ = nullptr;
 };
 
 // A camera pose looking down (cam z = −world z) with cam x = world x rotated by `yaw` about

@@ -79,7 +79,7 @@ class Runner {
   RunResult run(const Scenario& sc, const std::string& tag, bool figure) {
     const auto start = std::chrono::steady_clock::now();
     ArmScene scene(sc, model_, options_.urdf_path);
-    RunResult result = scene.run(sc.q0);
+    RunResult result = runOverLink(scene, sc, model_, options_.link, sc.q0);
     const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     progress_ << "  " << tag << ": " << describe(outcomeOf(result, sc.duration_s)) << " (" << fmt("%.1f", wall)
               << " s)\n"
@@ -164,7 +164,11 @@ ExperimentReport runExperiments(const ModelView& model, const ExperimentOptions&
      << "Written by `ilvs-experiments` (the main job, README). Every number below comes from that run; "
      << "the simulation is deterministic, so the same command gives the same numbers.\n\n"
      << "Set-up: Simbody Panda at 1 kHz, belt 0 → 0.1 m/s in 1 s then constant, camera 1920 × 1080 at 30 Hz, "
-     << "firmware core at 500 Hz in-process, λ = 2 unless said. "
+     << "firmware core at 500 Hz "
+     << (options.link.can_interface.empty()
+             ? std::string("in-process behind the loopback CAN bus (the protocol's frames, lockstep)")
+             : "as separate `ilvs-firmware --sync` processes over SocketCAN " + options.link.can_interface)
+     << ", λ = 2 unless said. "
      << (options.quick ? "Reduced run (CI): ideal features."
          : options.ideal_features ? "Experiments 1–5 use the ideal projection of the corners (no detection noise)."
                                   : "Experiments 1–5 use rendered images and AprilTag detection.")
@@ -366,7 +370,7 @@ ExperimentReport runExperiments(const ModelView& model, const ExperimentOptions&
       const Scenario variant = withController(mc, task.kind, task.lambda);
       ArmScene scene(variant, model, options.urdf_path);
       for (const JointVector& q0 : task.envelope->starts) {
-        const TrackingOutcome o = outcomeOf(scene.run(q0), variant.duration_s);
+        const TrackingOutcome o = outcomeOf(runOverLink(scene, variant, model, options.link, q0), variant.duration_s);
         if (!o.lost && o.steady_state_px < kConvergedPx) {
           ++task.success;
           task.times.push_back(o.first_below_5px_s);
@@ -375,7 +379,10 @@ ExperimentReport runExperiments(const ModelView& model, const ExperimentOptions&
       }
     }
   };
-  const unsigned threads = std::max(1u, std::min(4u, std::thread::hardware_concurrency()));
+  // One firmware process per run on a shared bus: those runs go one at a time.
+  const unsigned threads = options.link.can_interface.empty()
+                               ? std::max(1u, std::min(4u, std::thread::hardware_concurrency()))
+                               : 1u;
   std::vector<std::thread> pool;
   for (unsigned i = 0; i < threads; ++i) pool.emplace_back(worker);
   for (std::thread& th : pool) th.join();

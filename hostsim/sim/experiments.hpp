@@ -8,6 +8,7 @@
 #include <string>
 
 #include "arm_scene.hpp"
+#include "can_link.hpp"
 
 namespace ilvs::sim {
 
@@ -38,6 +39,7 @@ struct ExperimentOptions {
   int monte_carlo_runs = 100;
   double monte_carlo_yaw_deg = 10;  // starts yawed uniformly within ± this about the demonstrated orientation
   std::uint64_t seed = 7;
+  LinkOptions link;             // the firmware core behind the loopback bus, or ilvs-firmware over SocketCAN
 };
 
 struct ExperimentReport {

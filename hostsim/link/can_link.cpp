@@ -1,0 +1,238 @@
+#include "can_link.hpp"
+
+#include <algorithm>
+#include <cstdio>
+#include <stdexcept>
+#include <vector>
+
+#include "port/linux/candump_log.hpp"
+#include "port/linux/linux_clock.hpp"
+#include "port/loopback/loopback_bus.hpp"
+
+namespace ilvs::sim {
+
+CompensationMode compensationModeOf(ControllerKind kind) {
+  switch (kind) {
+    case ControllerKind::kIbvs: return CompensationMode::kNone;
+    case ControllerKind::kIntegral: return CompensationMode::kIntegral;
+    case ControllerKind::kKalman: return CompensationMode::kKalman;
+    case ControllerKind::kIlvs:
+    case ControllerKind::kOracle: break;
+  }
+  return CompensationMode::kGmr;
+}
+
+CanNodeConfig firmwareConfigFor(const ControllerSettings& settings, bool bus_synchronous) {
+  CanNodeConfig config;
+  config.controller.rate_hz = static_cast<Scalar>(settings.rate_hz);
+  config.controller.lambda = static_cast<Scalar>(settings.lambda);
+  config.controller.integral_gain = static_cast<Scalar>(settings.integral_gain);
+  config.controller.mode = compensationModeOf(settings.kind);
+  config.bus_synchronous = bus_synchronous;
+  return config;
+}
+
+CanLink::CanLink(port::CanBus& bus, std::function<bool(std::int64_t)> wait_readable, const CanLinkConfig& config)
+    : bus_(bus), wait_readable_(std::move(wait_readable)), config_(config) {
+  if (!config.log_path.empty()) {
+    log_ = std::make_unique<port::CandumpWriter>();
+    std::string error;
+    if (!log_->open(config.log_path, config.log_interface, error)) throw std::runtime_error("--can-log " + error);
+  }
+}
+
+CanLink::~CanLink() = default;
+
+void CanLink::send(const can::CanFrame& frame) {
+  if (log_) log_->write(port::monotonicNowUs(), frame);
+  if (bus_.send(frame)) {
+    ++stats_.frames_sent;
+  } else {
+    ++stats_.send_failures;
+  }
+}
+
+CanLink::Received CanLink::receiveOne() {
+  can::CanFrame frame;
+  if (!bus_.receive(frame)) return Received::kNothing;
+  if (log_) log_->write(port::monotonicNowUs(), frame);
+  can::HostRxEvent event;
+  if (receiver_.accept(frame, event) != can::FrameCheck::kOk) return Received::kOther;
+  if (event.has_status) {
+    stats_.have_status = true;
+    stats_.last_status = event.status;
+  }
+  if (event.has_controller_rejects) stats_.controller_rejects = event.controller_rejects;
+  if (!event.has_twist) return Received::kOther;
+  for (int j = 0; j < kTwistDim; ++j) twist_(j) = event.twist[j];
+  ++stats_.twists_received;
+  last_twist_wall_us_ = port::monotonicNowUs();
+  return Received::kTwist;
+}
+
+void CanLink::beginRun(const Scenario& scenario) {
+  twist_.setZero();
+  stopped_for_loss_ = false;
+  // The mode first (honoured at rest), then enable.
+  send(can::encodeHostCommand({HostRequest::kSetMode, compensationModeOf(scenario.controller.kind)}, sender_));
+  send(can::encodeHostCommand({HostRequest::kEnable, CompensationMode::kNone}, sender_));
+  wall_start_us_ = port::monotonicNowUs();
+  last_twist_wall_us_ = wall_start_us_;
+}
+
+Twist6d CanLink::tick(std::uint64_t now_us, bool control_tick, const FeatureSet* features, ControllerState* state) {
+  const Twist6d twist =
+      config_.bus_synchronous ? tickSynchronous(now_us, control_tick, features) : tickFreeRunning(now_us, features);
+  if (state != nullptr) *state = stats_.have_status ? stats_.last_status.state : ControllerState::kBoot;
+  return twist;
+}
+
+Twist6d CanLink::tickSynchronous(std::uint64_t now_us, bool control_tick, const FeatureSet* features) {
+  if (!control_tick) return twist_;
+  if (features != nullptr) {
+    for (const can::CanFrame& frame : can::encodeFeatureSet(*features, sender_)) send(frame);
+  }
+  send(can::encodeSync(static_cast<std::uint32_t>(now_us), sender_));
+  const std::uint64_t sent_at = port::monotonicNowUs();
+  const auto timeout_us = static_cast<std::int64_t>(config_.link_timeout_s * 1e6);
+  for (;;) {
+    // Status frames may come before the pair: read until the step's twist is complete.
+    Received got = Received::kOther;
+    while (got == Received::kOther) got = receiveOne();
+    if (got == Received::kTwist) {
+      stats_.max_reply_wait_ms = std::max(stats_.max_reply_wait_ms, (port::monotonicNowUs() - sent_at) / 1000.0);
+      stopped_for_loss_ = false;
+      return twist_;
+    }
+    const auto waited = static_cast<std::int64_t>(port::monotonicNowUs() - sent_at);
+    if (waited >= timeout_us) {
+      ++stats_.steps_without_reply;
+      if (!stopped_for_loss_) ++stats_.link_losses;
+      stopped_for_loss_ = true;
+      twist_.setZero();  // no answer: the robot stops
+      return twist_;
+    }
+    wait_readable_(timeout_us - waited);
+  }
+}
+
+Twist6d CanLink::tickFreeRunning(std::uint64_t now_us, const FeatureSet* features) {
+  // Wall-clock pace: tick k happens at start + k ms.
+  const std::uint64_t due = wall_start_us_ + now_us;
+  const std::uint64_t wall = port::monotonicNowUs();
+  if (wall < due) {
+    timespec until{static_cast<time_t>(due / 1000000u), static_cast<long>((due % 1000000u) * 1000u)};
+    clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &until, nullptr);
+  } else if (wall - due > 1000) {
+    ++stats_.late_ticks;
+    stats_.max_lateness_ms = std::max(stats_.max_lateness_ms, (wall - due) / 1000.0);
+  }
+  if (features != nullptr) {
+    for (const can::CanFrame& frame : can::encodeFeatureSet(*features, sender_)) send(frame);
+  }
+  while (receiveOne() != Received::kNothing) {  // everything pending: the newest twist wins
+  }
+  const std::uint64_t silent_us = port::monotonicNowUs() - last_twist_wall_us_;
+  if (silent_us > static_cast<std::uint64_t>(config_.link_timeout_s * 1e6)) {
+    if (!stopped_for_loss_) ++stats_.link_losses;
+    stopped_for_loss_ = true;
+    return Twist6d::Zero();  // communication lost: the robot stops
+  }
+  stopped_for_loss_ = false;
+  return twist_;
+}
+
+std::string CanLink::metricsLine() const {
+  const auto& s = stats_;
+  const auto& c = s.controller_rejects;
+  char text[768];
+  std::snprintf(text, sizeof text,
+                "frames_sent=%llu send_failures=%llu twists_received=%llu link_losses=%llu steps_without_reply=%llu "
+                "late_ticks=%llu max_lateness_ms=%.2f max_reply_wait_ms=%.2f host_rejected=%u "
+                "fw_state=%s fw_reason=%s fw_rejected=%u fw_overruns=%u fw_wrong_dlc=%u fw_bad_crc=%u fw_bad_counter=%u "
+                "fw_broken_set=%u fw_stale_set=%u fw_out_of_range=%u",
+                static_cast<unsigned long long>(s.frames_sent), static_cast<unsigned long long>(s.send_failures),
+                static_cast<unsigned long long>(s.twists_received), static_cast<unsigned long long>(s.link_losses),
+                static_cast<unsigned long long>(s.steps_without_reply), static_cast<unsigned long long>(s.late_ticks),
+                s.max_lateness_ms, s.max_reply_wait_ms, s.host_rejects.total(),
+                s.have_status ? toString(s.last_status.state) : "none",
+                s.have_status ? toString(s.last_status.reason) : "none", s.last_status.rejected_frames,
+                s.last_status.overruns, c.wrong_dlc, c.bad_crc, c.bad_counter, c.broken_set, c.stale_set, c.out_of_range);
+  return text;
+}
+
+LoopbackFirmware::LoopbackFirmware(const ModelView& model, const ControllerSettings& settings)
+    : bus_(std::make_unique<port::LoopbackBus>()) {
+  const ModelCheck check = node_.init(model, firmwareConfigFor(settings, true));
+  if (check != ModelCheck::kOk) throw std::runtime_error(std::string("the firmware rejected the model: ") + toString(check));
+}
+
+LoopbackFirmware::~LoopbackFirmware() = default;
+
+port::CanBus& LoopbackFirmware::hostEndpoint() { return bus_->host(); }
+
+bool LoopbackFirmware::pump(std::int64_t) {
+  // As ilvs-firmware --sync does: frames up to and including each Sync make one step.
+  port::CanBus& fw = bus_->firmware();
+  std::vector<can::CanFrame> rx;
+  can::CanFrame frame;
+  bool stepped = false;
+  while (fw.receive(frame)) {
+    rx.push_back(frame);
+    if (frame.id == can::kIdSync) {
+      can::CanFrame tx[kMaxTxFramesPerStep];
+      const std::size_t n = node_.step(0, rx.data(), rx.size(), 0, tx, kMaxTxFramesPerStep);
+      for (std::size_t i = 0; i < n; ++i) fw.send(tx[i]);
+      rx.clear();
+      stepped = true;
+    }
+  }
+  if (!rx.empty()) node_.step(0, rx.data(), rx.size(), 0, nullptr, 0);  // taken in, no Sync: no step
+  return stepped;
+}
+
+}  // namespace ilvs::sim
+
+#include "firmware_process.hpp"
+#include "port/socketcan/socketcan_bus.hpp"
+
+namespace ilvs::sim {
+
+RunResult runOverLink(ArmScene& scene, const Scenario& scenario, const ModelView& model, const LinkOptions& link,
+                      const JointVector& q0) {
+  if (scenario.controller.kind == ControllerKind::kOracle) {
+    scene.setExternalController(nullptr);
+    return scene.run(q0);
+  }
+  CanLinkConfig config;
+  config.bus_synchronous = true;
+  RunResult result;
+  if (link.can_interface.empty()) {
+    LoopbackFirmware firmware(model, scenario.controller);
+    CanLink can_link(firmware.hostEndpoint(), [&firmware](std::int64_t t) { return firmware.pump(t); }, config);
+    scene.setExternalController(&can_link);
+    result = scene.run(q0);
+    scene.setExternalController(nullptr);
+    return result;
+  }
+  port::SocketCanBus bus;
+  std::string error;
+  const std::uint32_t rx_ids[] = {can::kIdTwistLinear, can::kIdTwistAngular, can::kIdStatus, can::kIdRejectCounters};
+  if (!bus.open(link.can_interface, rx_ids, 4, error)) throw std::runtime_error(error);
+  const std::string output = link.output_dir + "/ilvs-firmware-" + scenario.name + ".out";
+  FirmwareProcess firmware(link.firmware_binary, link.can_interface, scenario.controller, true, output);
+  config.link_timeout_s = 1.0;  // a loaded machine: lockstep waits rather than stopping the robot
+  CanLink can_link(bus, [&bus](std::int64_t t) { return bus.waitReadable(t); }, config);
+  scene.setExternalController(&can_link);
+  result = scene.run(q0);
+  scene.setExternalController(nullptr);
+  const int status = firmware.stop();
+  if (status != 0) throw std::runtime_error("ilvs-firmware exited with " + std::to_string(status) + ": " + readTextFile(output));
+  if (can_link.stats().steps_without_reply != 0) {
+    throw std::runtime_error(scenario.name + ": " + std::to_string(can_link.stats().steps_without_reply) +
+                             " steps got no reply from ilvs-firmware over " + link.can_interface);
+  }
+  return result;
+}
+
+}  // namespace ilvs::sim

@@ -1,0 +1,127 @@
+// The simulated robot's side of the CAN link: feature sets go out as frames, the velocity frames
+// that come back drive the robot, as on a real cell where the controller is another computer.
+//
+// Two pacings, matching the firmware's two time sources (firmware/include/ilvs/can_node.hpp):
+// - free-running: the simulation runs at wall-clock pace (1 ms ticks), sends each feature set as
+//   it is delivered and applies the newest complete twist whenever it arrives. If no twist has
+//   arrived for `link_timeout_s`, the robot is commanded to stop, as a real robot does on
+//   communication loss, until twists arrive again.
+// - bus-synchronous (lockstep): at every control step the host sends the step's feature frames,
+//   then a Sync carrying the step time, and waits (at most `link_timeout_s`) for the twist pair
+//   that step produced. Deterministic whatever the machine's speed: the same frames as an
+//   in-process run; a missing reply stops the robot for that step.
+//
+// The bus is any port::CanBus: SocketCAN to a firmware process, or the in-process loopback bus
+// with the core behind it (LoopbackFirmware), which gives the same frames without a kernel.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+
+#include "arm_scene.hpp"
+#include "ilvs/can_node.hpp"
+#include "ilvs/protocol/can_protocol.hpp"
+#include "port/can_bus.hpp"
+
+namespace ilvs::port {
+class CandumpWriter;
+class LoopbackBus;
+}  // namespace ilvs::port
+
+namespace ilvs::sim {
+
+struct CanLinkConfig {
+  bool bus_synchronous = false;
+  double link_timeout_s = 0.1;  // no twist for this long: the robot stops
+  std::string log_path;         // candump log of every frame the host sent and received
+  std::string log_interface = "can0";
+};
+
+struct CanLinkStats {
+  std::uint64_t frames_sent = 0;
+  std::uint64_t send_failures = 0;       // the bus refused a frame (full queue)
+  std::uint64_t twists_received = 0;
+  std::uint64_t link_losses = 0;         // times the robot stopped for want of twists
+  std::uint64_t steps_without_reply = 0; // bus-synchronous: Syncs not answered in time
+  std::uint64_t late_ticks = 0;          // free-running: ticks the simulation ran behind the wall clock
+  double max_lateness_ms = 0;
+  double max_reply_wait_ms = 0;          // bus-synchronous: Sync sent → twist pair back
+  bool have_status = false;
+  ControllerStatus last_status{};        // as the controller reported it
+  can::BusRejectCounters controller_rejects{};  // the controller's receive rejects, as reported
+  RejectCounters host_rejects{};         // what the host's receiver dropped
+};
+
+class CanLink final : public ExternalController {
+ public:
+  // `wait_readable(timeout_us)` sleeps until the bus has a frame or the time passed (SocketCAN:
+  // poll; loopback: steps the in-process firmware).
+  CanLink(port::CanBus& bus, std::function<bool(std::int64_t)> wait_readable, const CanLinkConfig& config);
+  ~CanLink() override;
+
+  void beginRun(const Scenario& scenario) override;
+  Twist6d tick(std::uint64_t now_us, bool control_tick, const FeatureSet* features, ControllerState* state) override;
+
+  const CanLinkStats& stats() const { return stats_; }
+  std::string metricsLine() const;  // "key=value ..." for logs and tests
+
+ private:
+  void send(const can::CanFrame& frame);
+  enum class Received { kNothing, kOther, kTwist };
+  Received receiveOne();
+  Twist6d tickSynchronous(std::uint64_t now_us, bool control_tick, const FeatureSet* features);
+  Twist6d tickFreeRunning(std::uint64_t now_us, const FeatureSet* features);
+
+  port::CanBus& bus_;
+  std::function<bool(std::int64_t)> wait_readable_;
+  CanLinkConfig config_;
+  std::unique_ptr<port::CandumpWriter> log_;
+  can::E2eSender sender_;
+  can::HostRx receiver_;
+  CanLinkStats stats_{};
+  Twist6d twist_ = Twist6d::Zero();     // the newest complete twist received
+  std::uint64_t wall_start_us_ = 0;
+  std::uint64_t last_twist_wall_us_ = 0;
+  bool stopped_for_loss_ = false;
+};
+
+// The firmware core behind an in-process loopback bus, bus-synchronous: the reference the
+// SocketCAN runs are compared with, and the link's own tests.
+class LoopbackFirmware {
+ public:
+  LoopbackFirmware(const ModelView& model, const ControllerSettings& settings);
+  ~LoopbackFirmware();
+  port::CanBus& hostEndpoint();
+  // Steps the core on every Sync it has received; true if the host has frames waiting.
+  bool pump(std::int64_t timeout_us);
+  const CanNode& node() const { return node_; }
+
+ private:
+  std::unique_ptr<port::LoopbackBus> bus_;
+  CanNode node_;
+};
+
+// The firmware's configuration for a scenario's controller settings (mode, λ, k_i, rate).
+CanNodeConfig firmwareConfigFor(const ControllerSettings& settings, bool bus_synchronous);
+CompensationMode compensationModeOf(ControllerKind kind);
+
+}  // namespace ilvs::sim
+
+namespace ilvs::sim {
+
+// How a run reaches the firmware: the core in-process behind the loopback bus (default), or an
+// ilvs-firmware process on a SocketCAN interface, started for the run (both lockstep).
+struct LinkOptions {
+  std::string can_interface;    // empty: loopback
+  std::string firmware_binary;  // ilvs-firmware, with can_interface
+  std::string output_dir = "/tmp";  // the firmware processes' output
+};
+
+// Runs `scene` (built for `scenario`) from q0 over the link; the oracle runs in-process.
+// Throws std::runtime_error if the link cannot be set up or the firmware process fails.
+RunResult runOverLink(ArmScene& scene, const Scenario& scenario, const ModelView& model, const LinkOptions& link,
+                      const JointVector& q0);
+
+}  // namespace ilvs::sim
