@@ -16,3 +16,8 @@ add_test(NAME hostsim.cli_run_log_and_plots
 # The main job's reduced version: experiment 1 with ideal features and the compiled-in model;
 # fails unless ILVS < 2 px and ILVS < plain VS λ = 5 < λ = 2 < λ = 1 (in tracking quality).
 add_test(NAME main_job.reduced_headline_ordering COMMAND ilvs-experiments --quick)
+
+add_executable(test_can_link test_can_link.cpp)
+target_link_libraries(test_can_link PRIVATE ilvs_sim_scene ilvs::default_model GTest::gtest_main)
+target_compile_definitions(test_can_link PRIVATE ILVS_SCENARIO_DIR="${PROJECT_SOURCE_DIR}/hostsim/scenarios")
+gtest_discover_tests(test_can_link TEST_PREFIX "hostsim.")

@@ -1,0 +1,104 @@
+// The simulated robot's side of the CAN link (hostsim/link/can_link.hpp), over the in-process
+// loopback bus: lockstep runs with the firmware core behind real frames, communication loss.
+#include <gtest/gtest.h>
+
+#include <cstdio>
+
+#include "arm_model.hpp"
+#include "arm_scene.hpp"
+#include "can_link.hpp"
+#include "model/default_model.hpp"
+#include "port/loopback/loopback_bus.hpp"
+#include "run_log_compare.hpp"
+#include "scenario.hpp"
+
+namespace ilvs::sim {
+namespace {
+
+Scenario similarStart(double duration_s) {
+  Scenario sc = readScenario(std::string(ILVS_SCENARIO_DIR) + "/similar_start.toml");
+  sc.camera.source = FeatureSource::kIdeal;
+  sc.duration_s = duration_s;
+  return sc;
+}
+
+TEST(CanLink, LockstepOverTheLoopbackBusServoesWithEveryStepAnswered) {
+  const Scenario sc = similarStart(3.0);
+  ArmScene scene(sc, defaultModel(), defaultPandaUrdfPath());
+  LoopbackFirmware firmware(defaultModel(), sc.controller);
+  CanLinkConfig config;
+  config.bus_synchronous = true;
+  CanLink link(firmware.hostEndpoint(), [&](std::int64_t t) { return firmware.pump(t); }, config);
+  scene.setExternalController(&link);
+  const RunResult result = scene.run(sc.q0);
+  const std::size_t steps = result.samples.size();
+  EXPECT_EQ(steps, 1500u);
+  EXPECT_EQ(link.stats().twists_received, steps) << "one twist pair per Sync";
+  EXPECT_EQ(link.stats().steps_without_reply, 0u);
+  EXPECT_EQ(link.stats().host_rejects.total(), 0u);
+  EXPECT_EQ(firmware.node().rejects().total(), 0u);
+  EXPECT_EQ(firmware.node().steps(), steps);
+  ASSERT_TRUE(link.stats().have_status);
+  EXPECT_EQ(link.stats().last_status.state, ControllerState::kServoing);
+  EXPECT_EQ(link.stats().last_status.mode, CompensationMode::kGmr) << "the scenario's mode, set over the bus";
+  EXPECT_LT(result.samples.back().error_rms_px, 30.0) << "converging";
+}
+
+TEST(CanLink, LockstepRunsAreDeterministicCommandForCommand) {
+  const Scenario sc = similarStart(2.0);
+  const std::string a = ::testing::TempDir() + "/link_a.csv", b = ::testing::TempDir() + "/link_b.csv";
+  for (const std::string& path : {a, b}) {
+    ArmScene scene(sc, defaultModel(), defaultPandaUrdfPath());
+    const RunResult r = runOverLink(scene, sc, defaultModel(), LinkOptions{}, sc.q0);
+    writeRunLog(path, r, *defaultModel().geometry, sc);
+  }
+  const RunLogComparison same = compareRunLogs(a, b);
+  EXPECT_EQ(same.steps, 1000u);
+  EXPECT_EQ(same.max_twist_diff, 0.0);
+  EXPECT_EQ(same.twist_steps_differing, 0u);
+  // The comparison sees a changed command.
+  Scenario other = sc;
+  other.controller.lambda = 2.5;
+  ArmScene scene(other, defaultModel(), defaultPandaUrdfPath());
+  writeRunLog(b, runOverLink(scene, other, defaultModel(), LinkOptions{}, other.q0), *defaultModel().geometry, other);
+  EXPECT_GT(compareRunLogs(a, b).max_twist_diff, 1e-3);
+}
+
+TEST(CanLink, LockstepWithoutRepliesStopsTheRobot) {
+  const Scenario sc = similarStart(1.5);
+  ArmScene scene(sc, defaultModel(), defaultPandaUrdfPath());
+  LoopbackFirmware firmware(defaultModel(), sc.controller);
+  CanLinkConfig config;
+  config.bus_synchronous = true;
+  config.link_timeout_s = 0.002;
+  int pumps = 0;
+  // The firmware answers the first 400 steps (0.8 s), then goes silent.
+  CanLink link(firmware.hostEndpoint(), [&](std::int64_t t) { return ++pumps <= 400 ? firmware.pump(t) : false; },
+               config);
+  scene.setExternalController(&link);
+  const RunResult result = scene.run(sc.q0);
+  EXPECT_GT(link.stats().steps_without_reply, 300u);
+  EXPECT_EQ(link.stats().link_losses, 1u);
+  bool moved = false;
+  for (const RunSample& s : result.samples) moved = moved || (s.t_s < 0.8 && s.twist.norm() > 1e-3);
+  EXPECT_TRUE(moved);
+  EXPECT_EQ(result.samples.back().twist.norm(), 0.0) << "no answer: the robot is commanded to stop";
+}
+
+TEST(CanLink, FreeRunningWithASilentControllerNeverMovesTheRobot) {
+  const Scenario sc = similarStart(0.3);  // 0.3 s at wall-clock pace
+  ArmScene scene(sc, defaultModel(), defaultPandaUrdfPath());
+  port::LoopbackBus bus;  // nobody on the firmware's end
+  CanLinkConfig config;
+  config.link_timeout_s = 0.05;
+  CanLink link(bus.host(), [](std::int64_t) { return false; }, config);
+  scene.setExternalController(&link);
+  const RunResult result = scene.run(sc.q0);
+  for (const RunSample& s : result.samples) ASSERT_EQ(s.twist.norm(), 0.0) << "at t = " << s.t_s;
+  EXPECT_EQ(link.stats().link_losses, 1u);
+  EXPECT_EQ(link.stats().twists_received, 0u);
+  EXPECT_GT(link.stats().frames_sent, 4u) << "the feature frames still went out";
+}
+
+}  // namespace
+}  // namespace ilvs::sim
