@@ -15,6 +15,9 @@ packages=(
   # Python peers used through /usr/bin/python3: DBC reader (protocol cross-check),
   # scikit-learn (GMM cross-check, model import), numpy
   python3 python3-canmatrix python3-sklearn python3-numpy python3-matplotlib
+  # hardware-in-the-loop tests: a VM with Debian's kernel and vcan
+  # (tests/hil/vm_kernel.sh fetches the kernel .deb itself; xz unpacks its payload)
+  qemu-system-x86 busybox-static cpio can-utils iproute2 xz-utils
 )
 
 missing=()

@@ -96,6 +96,12 @@ TEST(SocketCan, AFullReceiveQueueIsCountedNotFatal) {
   std::uint64_t received = 0;
   while (receiver.receive(frame)) ++received;
   EXPECT_GT(received, 0u);
+  // The kernel stamps its drop count on each frame it queues: one more frame after the burst
+  // carries the whole count.
+  ASSERT_TRUE(sender.send(can::CanFrame{0x123, 8, {0xFF, 0, 0, 0, 0, 0, 0, 0}}));
+  ASSERT_TRUE(receiver.waitReadable(1000000));
+  ASSERT_TRUE(receiver.receive(frame));
+  EXPECT_EQ(frame.data[0], 0xFF);
   EXPECT_EQ(received + receiver.stats().rx_kernel_drops, static_cast<std::uint64_t>(sent))
       << "every frame is either received or counted as dropped by the kernel";
   EXPECT_GT(receiver.stats().rx_kernel_drops, 0u);

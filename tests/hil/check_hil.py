@@ -1,0 +1,103 @@
+#!/usr/bin/python3
+"""Asserts the metrics the HIL guest (ilvs_hil_guest.sh) printed over the serial console.
+Usage: check_hil.py SERIAL.log
+Prints each check and a summary (latency, overruns, errors); exits 1 if any check fails."""
+import re
+import sys
+
+
+def parse(path):
+    results = {}
+    for line in open(path, errors="replace"):
+        line = line.strip().replace("\r", "")
+        if not line.startswith("HIL-RESULT "):
+            continue
+        name, _, rest = line[len("HIL-RESULT "):].partition(" ")
+        values = {}
+        for key, value in re.findall(r"(\w+)=(\S*)", rest):
+            values.setdefault(key, value)  # the first of a repeated key (sim and firmware both say rc)
+        results[name] = values
+    return results
+
+
+def main():
+    results = parse(sys.argv[1])
+    failures = []
+
+    def get(name, key, cast=float):
+        try:
+            return cast(results[name][key])
+        except (KeyError, ValueError):
+            return None
+
+    def check(what, ok, detail):
+        print("%-4s %s: %s" % ("ok" if ok else "FAIL", what, detail))
+        if not ok:
+            failures.append(what)
+
+    def expect(name, key, predicate, text, cast=float):
+        value = get(name, key, cast)
+        check("%s.%s %s" % (name, key, text), value is not None and predicate(value), "%s" % value)
+
+    # 1. SocketCAN unit tests run for real here: no skips.
+    expect("socketcan_tests", "rc", lambda v: v == 0, "== 0")
+    expect("socketcan_tests", "skipped", lambda v: v == 0, "== 0 (they run, here)")
+    expect("socketcan_tests", "passed", lambda v: v >= 5, ">= 5")
+    # 2. Lockstep over vcan0 gives exactly the in-process commands, and the firmware log replays.
+    expect("loopback", "rc", lambda v: v == 0, "== 0")
+    expect("sync_run", "rc", lambda v: v == 0, "== 0")
+    expect("sync_run", "steps_without_reply", lambda v: v == 0, "== 0")
+    expect("sync_run", "host_rejected", lambda v: v == 0, "== 0")
+    expect("sync_run", "fw_rejected", lambda v: v == 0, "== 0 (no valid frame rejected)")
+    expect("sync_compare", "rc", lambda v: v == 0, "== 0")
+    expect("sync_compare", "steps", lambda v: v == 5000, "== 5000")
+    expect("sync_compare", "max_twist_diff", lambda v: v == 0, "== 0 (vcan = in-process, command for command)")
+    expect("sync_compare", "steps_differ", lambda v: v == 0, "== 0")
+    expect("sync_replay", "rc", lambda v: v == 0, "== 0")
+    expect("sync_replay", "steps", lambda v: v >= 5000, ">= 5000")
+    expect("sync_replay", "mismatches", lambda v: v == 0, "== 0")
+    # 3. Free-running at 500 Hz, foreign traffic on the bus.
+    expect("free_run", "rc", lambda v: v == 0, "== 0")
+    expect("free_run", "steady_px", lambda v: v < 1.0, "< 1 px (converged and tracking)")
+    expect("free_run", "final_state", lambda v: v == "servoing", "== servoing", str)
+    expect("free_run", "host_rejected", lambda v: v == 0, "== 0")
+    expect("free_run", "link_losses", lambda v: v == 0, "== 0")
+    expect("free_firmware", "rejected", lambda v: v == 0, "== 0 (no valid frame rejected)")
+    expect("free_firmware", "kernel_drops", lambda v: v == 0, "== 0")
+    expect("free_firmware", "tx_dropped", lambda v: v == 0, "== 0")
+    steps = get("free_firmware", "steps") or 0
+    expect("free_firmware", "steps", lambda v: v >= 4500, ">= 4500 (10 s at 500 Hz)")
+    expect("free_firmware", "overruns", lambda v: v <= max(10, steps / 100), "<= max(10, 1 % of steps)")
+    expect("free_firmware", "latency_samples", lambda v: v >= 250, ">= 250 feature sets timed")
+    expect("free_firmware", "final_state", lambda v: v in ("safe-stop", "waiting-for-features"), "at rest after SIGTERM", str)
+    expect("bus", "foreign_frames", lambda v: v >= 1000, ">= 1000 (cangen really ran)")
+    expect("free_replay", "rc", lambda v: v == 0, "== 0")
+    expect("free_replay", "mismatches", lambda v: v == 0, "== 0")
+    # 4. Communication loss.
+    expect("loss", "rc", lambda v: v == 0, "== 0")
+    expect("loss", "link_losses", lambda v: v >= 1, ">= 1")
+    expect("loss", "moving_steps_after_loss", lambda v: v == 0, "== 0 (the robot stopped)")
+    # 5. The main job's option: experiments with firmware processes over vcan0.
+    expect("experiments", "rc_loopback", lambda v: v == 0, "== 0 (headline ordering holds)")
+    expect("experiments", "rc_vcan", lambda v: v == 0, "== 0 (headline ordering holds)")
+    expect("experiments", "rows", lambda v: v == 4, "== 4")
+    expect("experiments", "same_as_loopback", lambda v: v == 1, "== 1 (the same table as in-process)")
+
+    print("latency (feature set complete -> twist frames sent, kernel timestamps, free-running 500 Hz): "
+          "p50 %s us, p99 %s us, max %s us over %s sets; lockstep Sync -> twist: p50 %s us, p99 %s us"
+          % (get("free_firmware", "latency_p50_us", str), get("free_firmware", "latency_p99_us", str),
+             get("free_firmware", "latency_max_us", str), get("free_firmware", "latency_samples", str),
+             get("sync_firmware", "latency_p50_us", str), get("sync_firmware", "latency_p99_us", str)))
+    print("overruns %s in %s steps; worst step %s us; shutdown ramp %s ms; sim late ticks %s (max %s ms)"
+          % (get("free_firmware", "overruns", str), get("free_firmware", "steps", str),
+             get("free_firmware", "worst_step_us", str), get("free_firmware", "stop_ramp_ms", str),
+             get("free_run", "late_ticks", str), get("free_run", "max_lateness_ms", str)))
+    if failures:
+        print("HIL: %d checks FAILED" % len(failures))
+        return 1
+    print("HIL: all checks passed")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,103 @@
+#!/bin/sh
+# Runs inside the HIL VM (vcan0 is up): the firmware and the simulation as separate processes
+# over vcan0. Prints "HIL-RESULT <name> key=value ..." lines that check_hil.py asserts on the host.
+set -u
+S=/hil/scenarios/similar_start.toml
+U=/hil/panda.urdf
+T=/tmp
+SIM="ilvs-sim --urdf $U"
+FW_ARGS="--mode gmr --lambda 2 --ki 1 --rate 500"
+
+# Waits until a firmware has opened the bus (its banner), at most 20 s.
+wait_up() {
+  i=0
+  while ! grep -q " on vcan0" "$1" 2>/dev/null; do
+    i=$((i + 1))
+    [ $i -gt 200 ] && { echo "HIL-ERROR: ilvs-firmware did not come up"; cat "$1"; return 1; }
+    sleep 0.1
+  done
+}
+metrics() { grep "$2" "$1" | tail -n1 | sed "s/.*$2 //"; }
+start=$(date +%s)
+elapsed() { echo "HIL: ... $(( $(date +%s) - start )) s"; }
+
+echo "HIL: 1/5 SocketCAN unit tests on a real kernel"
+test_socketcan > $T/socketcan.txt 2>&1
+rc=$?
+grep -A8 'Failure' $T/socketcan.txt | head -n 40
+tail -n 3 $T/socketcan.txt
+echo "HIL-RESULT socketcan_tests rc=$rc passed=$(grep -c '^\[       OK \]' $T/socketcan.txt) skipped=$(grep -c '^\[  SKIPPED \]' $T/socketcan.txt)"
+
+elapsed
+echo "HIL: 2/5 lockstep: ilvs-firmware --sync over vcan0 against the core in-process (loopback bus)"
+$SIM run $S --source ideal --loopback --log $T/loopback.csv > $T/loopback.out 2>&1
+echo "HIL-RESULT loopback rc=$? $(metrics $T/loopback.out 'link metrics')"
+ilvs-firmware --can vcan0 --sync $FW_ARGS --log $T/fw_sync.log > $T/fw_sync.out 2>&1 &
+fw=$!
+wait_up $T/fw_sync.out || exit 1
+$SIM run $S --source ideal --can vcan0 --sync --link-timeout-ms 2000 --log $T/vcan_sync.csv > $T/vcan_sync.out 2>&1
+sim_rc=$?
+kill -TERM $fw; wait $fw
+echo "HIL-RESULT sync_run rc=$sim_rc fw_rc=$? $(metrics $T/vcan_sync.out 'link metrics')"
+echo "HIL-RESULT sync_firmware $(metrics $T/fw_sync.out 'metrics')"
+cmp=$(ilvs-sim compare $T/loopback.csv $T/vcan_sync.csv 2>&1)
+echo "HIL-RESULT sync_compare rc=$? $(echo "$cmp" | sed -n 's/.*twist max |diff| \([^ ]*\).* \([0-9]*\) steps differ.*/max_twist_diff=\1 steps_differ=\2/p') $(echo "$cmp" | sed -n 's/compare: \([0-9]*\) common steps.*/steps=\1/p')"
+rep=$(ilvs-firmware --replay $T/fw_sync.log --sync $FW_ARGS 2>&1)
+echo "HIL-RESULT sync_replay rc=$? $(echo "$rep" | sed -n 's/.*: \([0-9]*\) steps, .* \([0-9]*\) mismatches/steps=\1 mismatches=\2/p')"
+
+elapsed
+echo "HIL: 3/5 free-running at 500 Hz with foreign traffic (cangen) on the bus"
+candump -L vcan0 > $T/bus.log &
+dump=$!
+# A real-time controller: SCHED_FIFO above the simulation and the traffic generators, memory locked.
+ilvs-firmware --can vcan0 $FW_ARGS --fifo 80 --mlockall --log $T/fw_free.log > $T/fw_free.out 2>&1 &
+fw=$!
+wait_up $T/fw_free.out || exit 1
+cangen vcan0 -I 3A5 -L 8 -D i -g 2 > /dev/null 2>&1 &
+gen1=$!
+cangen vcan0 -I 050 -L 8 -D r -g 10 > /dev/null 2>&1 &
+gen2=$!
+$SIM run $S --source ideal --can vcan0 --log $T/vcan_free.csv > $T/vcan_free.out 2>&1
+sim_rc=$?
+kill $gen1 $gen2
+kill -TERM $fw; wait $fw
+fw_rc=$?
+sleep 0.2
+kill $dump
+steady=$(sed -n 's/.*steady-state image error (last 2 s): \([0-9.]*\) px.*/\1/p' $T/vcan_free.out)
+state=$(sed -n 's/.*final state: \([a-z-]*\).*/\1/p' $T/vcan_free.out)
+echo "HIL-RESULT free_run rc=$sim_rc fw_rc=$fw_rc steady_px=${steady:-none} final_state=${state:-none} $(metrics $T/vcan_free.out 'link metrics')"
+echo "HIL-RESULT free_firmware $(metrics $T/fw_free.out 'metrics')"
+foreign=$(grep -c -E ' (3A5|050)#' $T/bus.log)
+ours=$(grep -c -E ' (060|080|0C0|0C1|101|102|103|104|200|201)#' $T/bus.log)
+echo "HIL-RESULT bus foreign_frames=$foreign ilvs_frames=$ours"
+rep=$(ilvs-firmware --replay $T/fw_free.log $FW_ARGS 2>&1)
+echo "HIL-RESULT free_replay rc=$? $(echo "$rep" | sed -n 's/.*: \([0-9]*\) steps, .* \([0-9]*\) mismatches/steps=\1 mismatches=\2/p')"
+
+elapsed
+echo "HIL: 4/5 communication loss: the firmware is killed mid-run, the robot stops"
+ilvs-firmware --can vcan0 $FW_ARGS > $T/fw_kill.out 2>&1 &
+fw=$!
+wait_up $T/fw_kill.out || exit 1
+( sleep 4; kill -KILL $fw ) &
+$SIM run $S --source ideal --can vcan0 --duration 6 --log $T/vcan_kill.csv > $T/vcan_kill.out 2>&1
+sim_rc=$?
+wait $fw 2>/dev/null
+# The commanded twist in the last second (well after the loss): all zero?
+moving_after=$(awk -F, '!/^#/ && $1+0 >= 5.0 && NR > 4 { for (i = 21; i <= 26; i++) if ($i != 0) { n++; break } } END { print n + 0 }' $T/vcan_kill.csv)
+echo "HIL-RESULT loss rc=$sim_rc moving_steps_after_loss=$moving_after $(metrics $T/vcan_kill.out 'link metrics')"
+
+elapsed
+echo "HIL: 5/5 the main job's experiments with ilvs-firmware processes over vcan0 (reduced: experiment 1)"
+ilvs-experiments --quick > $T/quick_loopback.md 2>&1
+rc_loop=$?
+ilvs-experiments --quick --can vcan0 --firmware /usr/bin/ilvs-firmware > $T/quick_vcan.md 2>&1
+rc_vcan=$?
+grep -E '^\| (plain VS|ILVS)' $T/quick_vcan.md
+grep -E '^\| (plain VS|ILVS)' $T/quick_loopback.md > $T/rows_loopback.txt
+grep -E '^\| (plain VS|ILVS)' $T/quick_vcan.md > $T/rows_vcan.txt
+rows=$(wc -l < $T/rows_vcan.txt)
+if cmp -s $T/rows_loopback.txt $T/rows_vcan.txt; then same=1; else same=0; fi
+echo "HIL-RESULT experiments rc_loopback=$rc_loop rc_vcan=$rc_vcan rows=$rows same_as_loopback=$same"
+elapsed
+exit 0

@@ -1,0 +1,64 @@
+#!/usr/bin/env bash
+# Usage: run_vm.sh --kernel VMLINUZ --initrd initrd.gz --timeout SECONDS --log SERIAL.log
+#                  [--mem MB] [--smp N]
+# Boots the initramfs in QEMU, writes the serial console to SERIAL.log and stdout, and
+# exits with the guest script's status from its "HIL-VM-EXIT <status>" line.
+# 124: QEMU was killed at the timeout. 125: the guest never reported a status.
+set -euo pipefail
+
+die() { echo "run_vm: ERROR: $*" >&2; exit 2; }
+
+kernel="" initrd="" tmo="" log="" mem=1024 smp=2
+while [ $# -gt 0 ]; do
+  case $1 in
+    --kernel) kernel=$2; shift 2 ;;
+    --initrd) initrd=$2; shift 2 ;;
+    --timeout) tmo=$2; shift 2 ;;
+    --log) log=$2; shift 2 ;;
+    --mem) mem=$2; shift 2 ;;
+    --smp) smp=$2; shift 2 ;;
+    *) die "unknown argument: $1" ;;
+  esac
+done
+[ -n "$kernel" ] && [ -n "$initrd" ] && [ -n "$tmo" ] && [ -n "$log" ] ||
+  die "usage: $0 --kernel VMLINUZ --initrd initrd.gz --timeout SECONDS --log SERIAL.log [--mem MB] [--smp N]"
+[ -f "$kernel" ] || die "no kernel $kernel: run tests/hil/vm_kernel.sh CACHE_DIR first"
+[ -f "$initrd" ] || die "no initramfs $initrd: run tests/hil/build_initramfs.sh first"
+command -v qemu-system-x86_64 >/dev/null || die "qemu-system-x86_64 not found (apt-get install qemu-system-x86)"
+
+# QEMU tries the accelerators in order: KVM where it opens, else TCG (software).
+accel=(-accel tcg)
+if [ -r /dev/kvm ] && [ -w /dev/kvm ]; then accel=(-accel kvm -accel tcg); fi
+
+mkdir -p "$(dirname "$log")"
+: > "$log"
+# -cpu max: TCG's default CPU lacks SSE4/AVX, which host-built programs may use.
+# No monitor and stdin from /dev/null: QEMU never touches the caller's terminal and
+# behaves the same with no tty at all (CI). --foreground keeps QEMU in the caller's
+# process group, so a test runner that kills the group also ends the VM.
+timeout --foreground -k 5 "$tmo" qemu-system-x86_64 \
+  "${accel[@]}" -cpu max -smp "$smp" -m "$mem" \
+  -nodefaults -no-user-config -display none -monitor none -serial stdio -no-reboot \
+  -kernel "$kernel" -initrd "$initrd" \
+  -append "console=ttyS0 quiet panic=-1" \
+  </dev/null >"$log" 2>&1 &
+qpid=$!
+tail -s 0.1 -n +1 -f --pid="$qpid" "$log" &
+tpid=$!
+trap 'kill -TERM "$qpid" 2>/dev/null || true; wait "$qpid" || true; kill "$tpid" 2>/dev/null || true; exit 143' TERM INT HUP
+rc=0
+wait "$qpid" || rc=$?
+wait "$tpid" || true
+trap - TERM INT HUP
+
+if [ "$rc" -eq 124 ] || [ "$rc" -eq 137 ]; then
+  echo "run_vm: ERROR: guest did not finish within ${tmo}s, QEMU killed (log: $log)" >&2
+  exit 124
+fi
+status=$(tr -d '\r' < "$log" | sed -n 's/^HIL-VM-EXIT \([0-9][0-9]*\)$/\1/p' | tail -n1)
+if [ -z "$status" ]; then
+  err=$(tr -d '\r' < "$log" | grep -a '^HIL-VM-ERROR:' | tail -n1 || true)
+  echo "run_vm: ERROR: no 'HIL-VM-EXIT <status>' line from the guest (QEMU exit $rc)${err:+; $err} (log: $log)" >&2
+  exit 125
+fi
+exit "$status"
