@@ -60,6 +60,7 @@ struct Options {
   bool lock_memory = false;
   double duration_s = 0;  // 0: until a signal
   double stop_timeout_s = 1.0;
+  double time_scale = 1.0;  // > 1: slow motion (emulated targets), see --help
   unsigned status_period = 50;
   bool quiet = false;
 };
@@ -83,6 +84,9 @@ void usage(std::FILE* out) {
                "  --mlockall           lock all memory (no page faults in the loop)\n"
                "  --duration S         stop after S seconds (default: on SIGINT/SIGTERM)\n"
                "  --stop-timeout S     longest ramp to rest at shutdown (default 1)\n"
+               "  --time-scale K       slow motion: each period lasts K times longer on the wall clock and the\n"
+               "                       controller's clock runs K times slower (a simulation that cannot keep\n"
+               "                       up with real time, e.g. under emulation; the peer uses the same K)\n"
                "  --quiet              only errors and the metrics line\n");
 }
 
@@ -93,7 +97,7 @@ bool parseNumber(const char* text, double& out) {
 }
 
 int parseOptions(int argc, char** argv, Options& o) {
-  enum { kRate = 1, kMode, kLambda, kKi, kSync, kLog, kStatus, kFifo, kLock, kDuration, kStopTimeout, kQuiet, kReplay, kCan, kHelp };
+  enum { kRate = 1, kMode, kLambda, kKi, kSync, kLog, kStatus, kFifo, kLock, kDuration, kStopTimeout, kQuiet, kReplay, kCan, kHelp, kTimeScale };
   const option long_options[] = {{"can", required_argument, nullptr, kCan},         {"replay", required_argument, nullptr, kReplay},
                                  {"rate", required_argument, nullptr, kRate},       {"mode", required_argument, nullptr, kMode},
                                  {"lambda", required_argument, nullptr, kLambda},   {"ki", required_argument, nullptr, kKi},
@@ -102,6 +106,7 @@ int parseOptions(int argc, char** argv, Options& o) {
                                  {"fifo", required_argument, nullptr, kFifo},       {"mlockall", no_argument, nullptr, kLock},
                                  {"duration", required_argument, nullptr, kDuration},
                                  {"stop-timeout", required_argument, nullptr, kStopTimeout},
+                                 {"time-scale", required_argument, nullptr, kTimeScale},
                                  {"quiet", no_argument, nullptr, kQuiet},           {"help", no_argument, nullptr, kHelp},
                                  {nullptr, 0, nullptr, 0}};
   int c;
@@ -146,6 +151,9 @@ int parseOptions(int argc, char** argv, Options& o) {
         break;
       case kStopTimeout:
         if (!parseNumber(optarg, o.stop_timeout_s) || !(o.stop_timeout_s >= 0)) return bad("--stop-timeout must be >= 0", optarg);
+        break;
+      case kTimeScale:
+        if (!parseNumber(optarg, o.time_scale) || !(o.time_scale >= 1 && o.time_scale <= 100)) return bad("--time-scale must be 1..100", optarg);
         break;
       case kQuiet: o.quiet = true; break;
       case kHelp: usage(stdout); return 0;
@@ -230,8 +238,9 @@ class FirmwareProcess {
     latencies_us_.reserve(1u << 20);  // before the loop: no allocation inside it
     realtime_minus_monotonic_us_ = static_cast<std::int64_t>(port::realtimeNowUs() - port::monotonicNowUs());
     if (!o_.quiet) {
-      std::printf("ilvs-firmware: %s on %s, %g Hz, mode %s, lambda %g, model K = %d CRC-32 0x%08X\n",
+      std::printf("ilvs-firmware: %s on %s, %g Hz%s, mode %s, lambda %g, model K = %d CRC-32 0x%08X\n",
                   o_.sync ? "bus-synchronous" : "free-running", o_.interface.c_str(), o_.rate_hz,
+                  o_.time_scale > 1 ? (" (slow motion x" + std::to_string(o_.time_scale).substr(0, 4) + ")").c_str() : "",
                   kModeNames[static_cast<int>(o_.mode)], o_.lambda > 0 ? o_.lambda : double(model_.geometry->lambda),
                   model_.gmr.count, model_.crc32);
       std::fflush(stdout);
@@ -290,16 +299,19 @@ class FirmwareProcess {
   }
 
   void runFreeRunning() {
-    port::FixedRateLoop loop(static_cast<std::uint64_t>(1e9 / o_.rate_hz + 0.5));
+    port::FixedRateLoop loop(static_cast<std::uint64_t>(1e9 * o_.time_scale / o_.rate_hz + 0.5));
     const std::uint64_t start = port::monotonicNowUs();
     std::uint64_t stop_started = 0;
     for (;;) {
       bool on_time = true;
-      const std::uint64_t now = loop.waitNext(on_time);
+      const std::uint64_t wall = loop.waitNext(on_time);
+      // The controller's clock: the wall clock, slowed down by the time scale.
+      const std::uint64_t now = start + static_cast<std::uint64_t>(static_cast<double>(wall - start) / o_.time_scale);
       const bool time_up = o_.duration_s > 0 && now - start >= static_cast<std::uint64_t>(o_.duration_s * 1e6);
       if ((g_stop.load() || time_up) && stop_started == 0) {
         node_.requestStop();
         stop_started = now;
+        log_.close();  // the log holds the control steps up to the shutdown, which a replay cannot know of
       }
       drain();
       stepAndSend(now, loop.overruns());

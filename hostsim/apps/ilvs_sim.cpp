@@ -99,6 +99,9 @@ int main(int argc, char** argv) {
   run->add_option("--can-log", can_log_path, "with --can or --loopback: every frame the host sent and received (candump format)");
   run->add_option("--link-timeout-ms", link_timeout_ms, "no twist for this long: the robot stops")
       ->check(CLI::PositiveNumber)->capture_default_str();
+  double time_scale = 1;
+  run->add_option("--time-scale", time_scale, "with --can, free-running: slow motion, K wall seconds per simulated second (as ilvs-firmware --time-scale)")
+      ->check(CLI::Range(1.0, 100.0))->capture_default_str();
 
   std::string compare_a, compare_b;
   double twist_tolerance = -1;
@@ -207,6 +210,7 @@ int main(int argc, char** argv) {
       link_config.link_timeout_s = link_timeout_ms / 1000.0;
       link_config.log_path = can_log_path;
       link_config.log_interface = loopback ? "loopback" : can_interface;
+      link_config.time_scale = time_scale;
       ilvs::port::SocketCanBus socket_can;
       std::unique_ptr<ilvs::sim::LoopbackFirmware> loopback_firmware;
       std::unique_ptr<ilvs::sim::CanLink> link;

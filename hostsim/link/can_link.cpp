@@ -117,8 +117,8 @@ Twist6d CanLink::tickSynchronous(std::uint64_t now_us, bool control_tick, const 
 }
 
 Twist6d CanLink::tickFreeRunning(std::uint64_t now_us, const FeatureSet* features) {
-  // Wall-clock pace: tick k happens at start + k ms.
-  const std::uint64_t due = wall_start_us_ + now_us;
+  // Wall-clock pace: tick k happens at start + k ms (times the slow-motion scale).
+  const std::uint64_t due = wall_start_us_ + static_cast<std::uint64_t>(static_cast<double>(now_us) * config_.time_scale);
   const std::uint64_t wall = port::monotonicNowUs();
   if (wall < due) {
     timespec until{static_cast<time_t>(due / 1000000u), static_cast<long>((due % 1000000u) * 1000u)};
@@ -133,7 +133,7 @@ Twist6d CanLink::tickFreeRunning(std::uint64_t now_us, const FeatureSet* feature
   while (receiveOne() != Received::kNothing) {  // everything pending: the newest twist wins
   }
   const std::uint64_t silent_us = port::monotonicNowUs() - last_twist_wall_us_;
-  if (silent_us > static_cast<std::uint64_t>(config_.link_timeout_s * 1e6)) {
+  if (silent_us > static_cast<std::uint64_t>(config_.link_timeout_s * config_.time_scale * 1e6)) {
     if (!stopped_for_loss_) ++stats_.link_losses;
     stopped_for_loss_ = true;
     return Twist6d::Zero();  // communication lost: the robot stops

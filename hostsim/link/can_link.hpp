@@ -37,6 +37,7 @@ struct CanLinkConfig {
   double link_timeout_s = 0.1;  // no twist for this long: the robot stops
   std::string log_path;         // candump log of every frame the host sent and received
   std::string log_interface = "can0";
+  double time_scale = 1.0;      // free-running: K wall seconds per simulated second (ilvs-firmware --time-scale)
 };
 
 struct CanLinkStats {

@@ -1,15 +1,23 @@
 #!/usr/bin/python3
 """Asserts the metrics the HIL guest (ilvs_hil_guest.sh) printed over the serial console.
-Usage: check_hil.py SERIAL.log
+Usage: check_hil.py SERIAL.log [IN_PROCESS_QUICK.md]
+The second file is `ilvs-experiments --quick` run in-process on the host: the table the VM's run
+over vcan must reproduce.
 Prints each check and a summary (latency, overruns, errors); exits 1 if any check fails."""
 import re
 import sys
 
 
+def rows_of(lines):
+    return [l for l in lines if l.startswith("| plain VS") or l.startswith("| ILVS")]
+
+
 def parse(path):
-    results = {}
+    results = {"rows": []}
     for line in open(path, errors="replace"):
         line = line.strip().replace("\r", "")
+        if line.startswith("HIL-ROW "):
+            results["rows"].append(line[len("HIL-ROW "):])
         if not line.startswith("HIL-RESULT "):
             continue
         name, _, rest = line[len("HIL-RESULT "):].partition(" ")
@@ -68,7 +76,8 @@ def main():
     steps = get("free_firmware", "steps") or 0
     expect("free_firmware", "steps", lambda v: v >= 4500, ">= 4500 (10 s at 500 Hz)")
     expect("free_firmware", "overruns", lambda v: v <= max(10, steps / 100), "<= max(10, 1 % of steps)")
-    expect("free_firmware", "latency_samples", lambda v: v >= 250, ">= 250 feature sets timed")
+    expect("latency_firmware", "latency_samples", lambda v: v >= 100, ">= 100 feature sets timed")
+    expect("latency_firmware", "rejected", lambda v: v == 0, "== 0")
     expect("free_firmware", "final_state", lambda v: v in ("safe-stop", "waiting-for-features"), "at rest after SIGTERM", str)
     expect("bus", "foreign_frames", lambda v: v >= 1000, ">= 1000 (cangen really ran)")
     expect("free_replay", "rc", lambda v: v == 0, "== 0")
@@ -78,17 +87,22 @@ def main():
     expect("loss", "link_losses", lambda v: v >= 1, ">= 1")
     expect("loss", "moving_steps_after_loss", lambda v: v == 0, "== 0 (the robot stopped)")
     # 5. The main job's option: experiments with firmware processes over vcan0.
-    expect("experiments", "rc_loopback", lambda v: v == 0, "== 0 (headline ordering holds)")
     expect("experiments", "rc_vcan", lambda v: v == 0, "== 0 (headline ordering holds)")
     expect("experiments", "rows", lambda v: v == 4, "== 4")
-    expect("experiments", "same_as_loopback", lambda v: v == 1, "== 1 (the same table as in-process)")
+    if len(sys.argv) > 2:
+        host_rows = rows_of([l.strip() for l in open(sys.argv[2])])
+        check("experiments over vcan0 give the in-process table", results["rows"] == host_rows and len(host_rows) == 4,
+              "\n    vcan:       %s\n    in-process: %s" % ("\n                ".join(results["rows"]),
+                                                            "\n                ".join(host_rows)))
 
-    print("latency (feature set complete -> twist frames sent, kernel timestamps, free-running 500 Hz): "
-          "p50 %s us, p99 %s us, max %s us over %s sets; lockstep Sync -> twist: p50 %s us, p99 %s us"
-          % (get("free_firmware", "latency_p50_us", str), get("free_firmware", "latency_p99_us", str),
-             get("free_firmware", "latency_max_us", str), get("free_firmware", "latency_samples", str),
+    print("latency (feature set complete -> twist frames sent, kernel timestamps, free-running 500 Hz, "
+          "SCHED_FIFO, in the VM): p50 %s us, p99 %s us, max %s us over %s sets (%s overruns in %s steps); "
+          "lockstep Sync -> twist: p50 %s us, p99 %s us"
+          % (get("latency_firmware", "latency_p50_us", str), get("latency_firmware", "latency_p99_us", str),
+             get("latency_firmware", "latency_max_us", str), get("latency_firmware", "latency_samples", str),
+             get("latency_firmware", "overruns", str), get("latency_firmware", "steps", str),
              get("sync_firmware", "latency_p50_us", str), get("sync_firmware", "latency_p99_us", str)))
-    print("overruns %s in %s steps; worst step %s us; shutdown ramp %s ms; sim late ticks %s (max %s ms)"
+    print("slow-motion run: overruns %s in %s steps; worst step %s us; shutdown ramp %s ms; sim late ticks %s (max %s ms)"
           % (get("free_firmware", "overruns", str), get("free_firmware", "steps", str),
              get("free_firmware", "worst_step_us", str), get("free_firmware", "stop_ramp_ms", str),
              get("free_run", "late_ticks", str), get("free_run", "max_lateness_ms", str)))

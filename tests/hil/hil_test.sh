@@ -29,4 +29,6 @@ if [ "$rc" -ne 0 ]; then
   echo "HIL: the VM run failed (status $rc); serial log: $out/hil-serial.log" >&2
   exit 1
 fi
-/usr/bin/python3 "$here/check_hil.py" "$out/hil-serial.log"
+# The same experiment in-process, here: the table the VM's run over vcan must reproduce.
+"$build/bin/ilvs-experiments" --quick > "$out/quick-in-process.md"
+/usr/bin/python3 "$here/check_hil.py" "$out/hil-serial.log" "$out/quick-in-process.md"

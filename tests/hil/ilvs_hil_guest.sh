@@ -7,6 +7,7 @@ U=/hil/panda.urdf
 T=/tmp
 SIM="ilvs-sim --urdf $U"
 FW_ARGS="--mode gmr --lambda 2 --ki 1 --rate 500"
+K=4
 
 # Waits until a firmware has opened the bus (its banner), at most 20 s.
 wait_up() {
@@ -21,7 +22,7 @@ metrics() { grep "$2" "$1" | tail -n1 | sed "s/.*$2 //"; }
 start=$(date +%s)
 elapsed() { echo "HIL: ... $(( $(date +%s) - start )) s"; }
 
-echo "HIL: 1/5 SocketCAN unit tests on a real kernel"
+echo "HIL: 1/6 SocketCAN unit tests on a real kernel"
 test_socketcan > $T/socketcan.txt 2>&1
 rc=$?
 grep -A8 'Failure' $T/socketcan.txt | head -n 40
@@ -29,7 +30,7 @@ tail -n 3 $T/socketcan.txt
 echo "HIL-RESULT socketcan_tests rc=$rc passed=$(grep -c '^\[       OK \]' $T/socketcan.txt) skipped=$(grep -c '^\[  SKIPPED \]' $T/socketcan.txt)"
 
 elapsed
-echo "HIL: 2/5 lockstep: ilvs-firmware --sync over vcan0 against the core in-process (loopback bus)"
+echo "HIL: 2/6 lockstep: ilvs-firmware --sync over vcan0 against the core in-process (loopback bus)"
 $SIM run $S --source ideal --loopback --log $T/loopback.csv > $T/loopback.out 2>&1
 echo "HIL-RESULT loopback rc=$? $(metrics $T/loopback.out 'link metrics')"
 ilvs-firmware --can vcan0 --sync $FW_ARGS --log $T/fw_sync.log > $T/fw_sync.out 2>&1 &
@@ -46,18 +47,21 @@ rep=$(ilvs-firmware --replay $T/fw_sync.log --sync $FW_ARGS 2>&1)
 echo "HIL-RESULT sync_replay rc=$? $(echo "$rep" | sed -n 's/.*: \([0-9]*\) steps, .* \([0-9]*\) mismatches/steps=\1 mismatches=\2/p')"
 
 elapsed
-echo "HIL: 3/5 free-running at 500 Hz with foreign traffic (cangen) on the bus"
+echo "HIL: 3/6 free-running with foreign traffic (cangen) on the bus, in slow motion x$K"
+# Under emulation Simbody runs 25-40x slower than natively, too slow for a 1 kHz simulation in real
+# time: firmware and simulation both run K times slower than the wall clock (--time-scale), so the
+# controller still sees its 500 Hz and the simulation keeps pace.
 candump -L vcan0 > $T/bus.log &
 dump=$!
 # A real-time controller: SCHED_FIFO above the simulation and the traffic generators, memory locked.
-ilvs-firmware --can vcan0 $FW_ARGS --fifo 80 --mlockall --log $T/fw_free.log > $T/fw_free.out 2>&1 &
+ilvs-firmware --can vcan0 $FW_ARGS --time-scale $K --fifo 80 --mlockall --log $T/fw_free.log > $T/fw_free.out 2>&1 &
 fw=$!
 wait_up $T/fw_free.out || exit 1
 cangen vcan0 -I 3A5 -L 8 -D i -g 2 > /dev/null 2>&1 &
 gen1=$!
 cangen vcan0 -I 050 -L 8 -D r -g 10 > /dev/null 2>&1 &
 gen2=$!
-$SIM run $S --source ideal --can vcan0 --log $T/vcan_free.csv > $T/vcan_free.out 2>&1
+$SIM run $S --source ideal --can vcan0 --time-scale $K --log $T/vcan_free.csv > $T/vcan_free.out 2>&1
 sim_rc=$?
 kill $gen1 $gen2
 kill -TERM $fw; wait $fw
@@ -73,9 +77,19 @@ ours=$(grep -c -E ' (060|080|0C0|0C1|101|102|103|104|200|201)#' $T/bus.log)
 echo "HIL-RESULT bus foreign_frames=$foreign ilvs_frames=$ours"
 rep=$(ilvs-firmware --replay $T/fw_free.log $FW_ARGS 2>&1)
 echo "HIL-RESULT free_replay rc=$? $(echo "$rep" | sed -n 's/.*: \([0-9]*\) steps, .* \([0-9]*\) mismatches/steps=\1 mismatches=\2/p')"
+echo "$rep" | grep "first mismatch"
 
 elapsed
-echo "HIL: 4/5 communication loss: the firmware is killed mid-run, the robot stops"
+echo "HIL: 4/6 latency benchmark: 500 Hz in real time (SCHED_FIFO), feature set complete -> twist frames sent"
+ilvs-firmware --can vcan0 $FW_ARGS --fifo 80 --mlockall > $T/fw_latency.out 2>&1 &
+fw=$!
+wait_up $T/fw_latency.out || exit 1
+$SIM run $S --source ideal --can vcan0 --duration 6 > $T/vcan_latency.out 2>&1
+kill -TERM $fw; wait $fw
+echo "HIL-RESULT latency_firmware $(metrics $T/fw_latency.out 'metrics')"
+
+elapsed
+echo "HIL: 5/6 communication loss: the firmware is killed mid-run, the robot stops"
 ilvs-firmware --can vcan0 $FW_ARGS > $T/fw_kill.out 2>&1 &
 fw=$!
 wait_up $T/fw_kill.out || exit 1
@@ -88,16 +102,10 @@ moving_after=$(awk -F, '!/^#/ && $1+0 >= 5.0 && NR > 4 { for (i = 21; i <= 26; i
 echo "HIL-RESULT loss rc=$sim_rc moving_steps_after_loss=$moving_after $(metrics $T/vcan_kill.out 'link metrics')"
 
 elapsed
-echo "HIL: 5/5 the main job's experiments with ilvs-firmware processes over vcan0 (reduced: experiment 1)"
-ilvs-experiments --quick > $T/quick_loopback.md 2>&1
-rc_loop=$?
+echo "HIL: 6/6 the main job's experiments with ilvs-firmware processes over vcan0 (reduced: experiment 1)"
 ilvs-experiments --quick --can vcan0 --firmware /usr/bin/ilvs-firmware > $T/quick_vcan.md 2>&1
 rc_vcan=$?
-grep -E '^\| (plain VS|ILVS)' $T/quick_vcan.md
-grep -E '^\| (plain VS|ILVS)' $T/quick_loopback.md > $T/rows_loopback.txt
-grep -E '^\| (plain VS|ILVS)' $T/quick_vcan.md > $T/rows_vcan.txt
-rows=$(wc -l < $T/rows_vcan.txt)
-if cmp -s $T/rows_loopback.txt $T/rows_vcan.txt; then same=1; else same=0; fi
-echo "HIL-RESULT experiments rc_loopback=$rc_loop rc_vcan=$rc_vcan rows=$rows same_as_loopback=$same"
+grep -E '^\| (plain VS|ILVS)' $T/quick_vcan.md | sed 's/^/HIL-ROW /'
+echo "HIL-RESULT experiments rc_vcan=$rc_vcan rows=$(grep -c -E '^\| (plain VS|ILVS)' $T/quick_vcan.md)"
 elapsed
 exit 0
