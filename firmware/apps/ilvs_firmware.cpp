@@ -20,6 +20,7 @@
 #include <sys/mman.h>
 
 #include <algorithm>
+#include <iterator>
 #include <atomic>
 #include <cerrno>
 #include <csignal>
@@ -65,7 +66,6 @@ struct Options {
   bool quiet = false;
 };
 
-const char* const kModeNames[] = {"none", "gmr", "integral", "kalman"};
 
 void usage(std::FILE* out) {
   std::fprintf(out,
@@ -124,7 +124,9 @@ int parseOptions(int argc, char** argv, Options& o) {
         break;
       case kMode: {
         int found = -1;
-        for (int m = 0; m < 4; ++m) found = std::strcmp(optarg, kModeNames[m]) == 0 ? m : found;
+        for (int m = 0; m < ilvs::kCompensationModeCount; ++m) {
+          if (std::strcmp(optarg, ilvs::compensationModeName(static_cast<CompensationMode>(m))) == 0) found = m;
+        }
         if (found < 0) return bad("--mode must be none, gmr, integral or kalman", optarg);
         o.mode = static_cast<CompensationMode>(found);
         break;
@@ -213,9 +215,7 @@ class FirmwareProcess {
       std::fprintf(stderr, "ilvs-firmware: model check failed (%s): servoing is refused\n", ilvs::toString(check));
     }
     std::string error;
-    const std::uint32_t rx_ids[] = {can::kIdSync, can::kIdHostCommand, can::featureCornerId(0), can::featureCornerId(1),
-                                    can::featureCornerId(2), can::featureCornerId(3)};
-    if (!bus_.open(o_.interface, rx_ids, sizeof rx_ids / sizeof rx_ids[0], error)) {
+    if (!bus_.open(o_.interface, can::kFirmwareRxIds, std::size(can::kFirmwareRxIds), error)) {
       std::fprintf(stderr, "ilvs-firmware: %s\n", error.c_str());
       return 1;
     }
@@ -241,7 +241,7 @@ class FirmwareProcess {
       std::printf("ilvs-firmware: %s on %s, %g Hz%s, mode %s, lambda %g, model K = %d CRC-32 0x%08X\n",
                   o_.sync ? "bus-synchronous" : "free-running", o_.interface.c_str(), o_.rate_hz,
                   o_.time_scale > 1 ? (" (slow motion x" + std::to_string(o_.time_scale).substr(0, 4) + ")").c_str() : "",
-                  kModeNames[static_cast<int>(o_.mode)], o_.lambda > 0 ? o_.lambda : double(model_.geometry->lambda),
+                  ilvs::compensationModeName(o_.mode), o_.lambda > 0 ? o_.lambda : double(model_.geometry->lambda),
                   model_.gmr.count, model_.crc32);
       std::fflush(stdout);
     }

@@ -10,6 +10,7 @@
 //   ilvs-sim bench [SCENARIO.toml]            real-time factor, ideal and rendered features
 #include <chrono>
 #include <cstdio>
+#include <iterator>
 #include <cstdlib>
 #include <string>
 
@@ -216,9 +217,7 @@ int main(int argc, char** argv) {
       std::unique_ptr<ilvs::sim::CanLink> link;
       if (!can_interface.empty()) {
         std::string error;
-        const std::uint32_t rx_ids[] = {ilvs::can::kIdTwistLinear, ilvs::can::kIdTwistAngular, ilvs::can::kIdStatus,
-                                        ilvs::can::kIdRejectCounters};
-        if (!socket_can.open(can_interface, rx_ids, 4, error)) throw ilvs::sim::ScenarioError(error);
+        if (!socket_can.open(can_interface, ilvs::can::kHostRxIds, std::size(ilvs::can::kHostRxIds), error)) throw ilvs::sim::ScenarioError(error);
         link = std::make_unique<ilvs::sim::CanLink>(
             socket_can, [&socket_can](std::int64_t timeout_us) { return socket_can.waitReadable(timeout_us); },
             link_config);

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cstdio>
+#include <iterator>
 #include <stdexcept>
 #include <vector>
 
@@ -217,8 +218,7 @@ RunResult runOverLink(ArmScene& scene, const Scenario& scenario, const ModelView
   }
   port::SocketCanBus bus;
   std::string error;
-  const std::uint32_t rx_ids[] = {can::kIdTwistLinear, can::kIdTwistAngular, can::kIdStatus, can::kIdRejectCounters};
-  if (!bus.open(link.can_interface, rx_ids, 4, error)) throw std::runtime_error(error);
+  if (!bus.open(link.can_interface, can::kHostRxIds, std::size(can::kHostRxIds), error)) throw std::runtime_error(error);
   const std::string output = link.output_dir + "/ilvs-firmware-" + scenario.name + ".out";
   FirmwareProcess firmware(link.firmware_binary, link.can_interface, scenario.controller, true, output);
   config.link_timeout_s = 1.0;  // a loaded machine: lockstep waits rather than stopping the robot

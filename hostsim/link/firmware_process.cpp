@@ -1,5 +1,7 @@
 #include "firmware_process.hpp"
 
+#include "can_link.hpp"
+
 #include <fcntl.h>
 #include <signal.h>
 #include <sys/wait.h>
@@ -16,16 +18,6 @@
 namespace ilvs::sim {
 
 namespace {
-const char* modeName(ControllerKind kind) {
-  switch (kind) {
-    case ControllerKind::kIbvs: return "none";
-    case ControllerKind::kIntegral: return "integral";
-    case ControllerKind::kKalman: return "kalman";
-    case ControllerKind::kIlvs:
-    case ControllerKind::kOracle: break;
-  }
-  return "gmr";
-}
 std::string number(double value) {
   char text[32];
   std::snprintf(text, sizeof text, "%.17g", value);
@@ -44,7 +36,7 @@ FirmwareProcess::FirmwareProcess(const std::string& binary, const std::string& i
                                  const ControllerSettings& settings, bool bus_synchronous,
                                  const std::string& output_path)
     : output_path_(output_path) {
-  std::vector<std::string> args = {binary,   "--can",  interface,   "--mode", modeName(settings.kind),
+  std::vector<std::string> args = {binary,   "--can",  interface,   "--mode", compensationModeName(compensationModeOf(settings.kind)),
                                    "--lambda", number(settings.lambda), "--ki", number(settings.integral_gain),
                                    "--rate", number(settings.rate_hz)};
   if (bus_synchronous) args.push_back("--sync");

@@ -923,3 +923,22 @@ TEST(HostRx, IgnoresSyncFramesAsNotItsOwn) {
 }
 
 }  // namespace
+
+namespace {
+
+// The bus filters (kFirmwareRxIds, kHostRxIds) are exactly what each receiver takes as its own.
+TEST(ReceiveIds, FiltersMatchWhatEachReceiverAccepts) {
+  for (std::uint32_t id = 0; id <= 0x7FF; ++id) {
+    ControllerRx fw;
+    HostRx host;
+    const CanFrame frame{id, 8, {}};
+    RxEvent fw_event;
+    HostRxEvent host_event;
+    EXPECT_EQ(fw.accept(frame, fw_event) != FrameCheck::kNotOurs, receivedByFirmware(id)) << std::hex << id;
+    EXPECT_EQ(host.accept(frame, host_event) != FrameCheck::kNotOurs, receivedByHost(id)) << std::hex << id;
+    EXPECT_FALSE(receivedByFirmware(id) && receivedByHost(id)) << "one direction per ID";
+    EXPECT_EQ(messageIndex(id) >= 0, receivedByFirmware(id) || receivedByHost(id)) << std::hex << id;
+  }
+}
+
+}  // namespace

@@ -63,6 +63,16 @@ enum class CompensationMode : std::uint8_t {
   kKalman = 3,    // Kalman-filter feedforward of the target's motion (Chaumette & Santos 1993)
 };
 inline constexpr std::uint8_t kCompensationModeCount = 4;
+// Lower-case names, as command lines and logs spell the modes.
+constexpr const char* compensationModeName(CompensationMode mode) {
+  switch (mode) {
+    case CompensationMode::kNone: return "none";
+    case CompensationMode::kGmr: return "gmr";
+    case CompensationMode::kIntegral: return "integral";
+    case CompensationMode::kKalman: return "kalman";
+  }
+  return "unknown";
+}
 
 // What the host asks of the controller.
 enum class HostRequest : std::uint8_t {

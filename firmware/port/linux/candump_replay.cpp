@@ -9,15 +9,6 @@ namespace ilvs::port {
 
 namespace {
 
-bool takenInByFirmware(std::uint32_t id) {
-  return id == can::kIdSync || id == can::kIdHostCommand ||
-         (id >= can::kIdFeatureCorner0 && id < can::featureCornerId(kCorners));
-}
-bool sentByFirmware(std::uint32_t id) {
-  return id == can::kIdTwistLinear || id == can::kIdTwistAngular || id == can::kIdStatus ||
-         id == can::kIdRejectCounters;
-}
-
 std::string hexOf(const can::CanFrame& frame) {
   char text[can::kDlc * 2 + 8];
   int n = std::snprintf(text, sizeof text, "%03X#", static_cast<unsigned>(frame.id));
@@ -69,12 +60,12 @@ ReplayReport replayIntoCore(const std::vector<CandumpEntry>& log, const ModelVie
   };
   for (std::size_t i = 0; i < log.size(); ++i) {
     const can::CanFrame& frame = log[i].frame;
-    if (takenInByFirmware(frame.id)) {
+    if (can::receivedByFirmware(frame.id)) {
       pending.push_back(frame);
       ++report.frames_in;
       continue;
     }
-    if (!sentByFirmware(frame.id)) {
+    if (!can::receivedByHost(frame.id)) {
       ++report.foreign_frames;
       continue;
     }

@@ -49,6 +49,23 @@ constexpr std::uint32_t featureCornerId(int corner) {
   return kIdFeatureCorner0 + static_cast<std::uint32_t>(corner);
 }
 
+// The IDs each side receives: the firmware's bus filter, the host's, and the direction of a logged frame.
+inline constexpr std::uint32_t kFirmwareRxIds[] = {kIdSync, kIdHostCommand, featureCornerId(0), featureCornerId(1),
+                                                   featureCornerId(2), featureCornerId(3)};
+inline constexpr std::uint32_t kHostRxIds[] = {kIdTwistLinear, kIdTwistAngular, kIdStatus, kIdRejectCounters};
+constexpr bool receivedByFirmware(std::uint32_t id) {
+  for (std::uint32_t ours : kFirmwareRxIds) {
+    if (id == ours) return true;
+  }
+  return false;
+}
+constexpr bool receivedByHost(std::uint32_t id) {
+  for (std::uint32_t ours : kHostRxIds) {
+    if (id == ours) return true;
+  }
+  return false;
+}
+
 // Dense index of each ilvs message (per-ID state lives in arrays of kMessageCount).
 inline constexpr int kMessageCount = 10;
 constexpr int messageIndex(std::uint32_t id) {
