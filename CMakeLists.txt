@@ -1,8 +1,10 @@
 cmake_minimum_required(VERSION 3.22)
 project(ilvs VERSION 0.1.0 LANGUAGES C CXX)
 
-# Host builds get the tools, tests and benchmarks; a cross build of the firmware turns this off.
+# Host builds get the tools, tests and benchmarks; a cross build of the firmware turns this off
+# and may keep the firmware's own tests (the aarch64 preset runs them under qemu-user).
 option(ILVS_BUILD_HOST "Build host tools, hostsim, tests and benchmarks" ON)
+option(ILVS_BUILD_FIRMWARE_TESTS "Build the firmware, protocol and port tests (also in cross builds)" ${ILVS_BUILD_HOST})
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -20,8 +22,19 @@ find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 
 add_compile_options(-Wall -Wextra -Wpedantic)
 
-if(ILVS_BUILD_HOST)
+if(ILVS_BUILD_FIRMWARE_TESTS)
   enable_testing()
+endif()
+if(ILVS_BUILD_FIRMWARE_TESTS AND NOT ILVS_BUILD_HOST)
+  # Cross builds: GoogleTest from Debian's sources, built with the cross compiler.
+  add_subdirectory(/usr/src/googletest ${CMAKE_BINARY_DIR}/googletest EXCLUDE_FROM_ALL)
+  foreach(lib gtest gtest_main gmock)
+    if(NOT TARGET GTest::${lib})
+      add_library(GTest::${lib} ALIAS ${lib})
+    endif()
+  endforeach()
+endif()
+if(ILVS_BUILD_HOST)
   find_package(GTest REQUIRED)
   find_package(benchmark REQUIRED)
   find_package(nlohmann_json 3 REQUIRED)
@@ -39,4 +52,10 @@ if(ILVS_BUILD_HOST)
   add_subdirectory(hostsim)
   add_subdirectory(model_export)
   add_subdirectory(tests)
+elseif(ILVS_BUILD_FIRMWARE_TESTS)
+  include(hostsim/kinematic/plant.cmake)
+  add_subdirectory(tests/protocol)
+  add_subdirectory(tests/port)
+  add_subdirectory(tests/firmware)
 endif()
+

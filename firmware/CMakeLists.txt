@@ -86,6 +86,6 @@ if(CMAKE_SYSTEM_NAME STREQUAL "Linux")
   target_link_libraries(ilvs-firmware PRIVATE ilvs::port_linux ilvs::default_model)
 endif()
 
-if(ILVS_BUILD_HOST)
-  add_subdirectory(tools)
+if(ILVS_BUILD_HOST OR ILVS_BUILD_FIRMWARE_TESTS)
+  add_subdirectory(tools)  # the table generator, which the tests use too
 endif()

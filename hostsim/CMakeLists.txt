@@ -2,12 +2,11 @@
 include(arm/arm.cmake OPTIONAL)        # Panda: URDF → Simbody, joint control, camera-twist IK
 include(camera/camera.cmake OPTIONAL)  # camera: ideal projection, rendering, AprilTag detection
 
-# Host-side simulation. For now: the kinematic camera plant and closed loop used by the
-# firmware's tests and by the built-in demo scenario.
-add_library(ilvs_kinematic_sim STATIC kinematic/kinematic_camera.cpp kinematic/kinematic_loop.cpp
-                                      kinematic/oracle_demos.cpp scene/conveyor.cpp scene/policies.cpp)
-target_include_directories(ilvs_kinematic_sim PUBLIC kinematic scene)
-target_link_libraries(ilvs_kinematic_sim PUBLIC ilvs::core ilvs::port ilvs_export)
+# The kinematic camera plant and closed loop used by the firmware's tests and by the built-in
+# demo scenario, plus its oracle demonstrations (model_export's format).
+include(kinematic/plant.cmake)
+add_library(ilvs_kinematic_sim STATIC kinematic/oracle_demos.cpp)
+target_link_libraries(ilvs_kinematic_sim PUBLIC ilvs_kinematic_plant ilvs_export)
 
 add_executable(ilvs-demo apps/ilvs_demo.cpp)
 target_link_libraries(ilvs-demo PRIVATE ilvs_kinematic_sim ilvs::default_model CLI11::CLI11)

@@ -7,7 +7,7 @@ target_link_libraries(ilvs_test_support PUBLIC ilvs_model_codegen)
 
 function(ilvs_firmware_test name)
   add_executable(${name} ${name}.cpp ${ARGN})
-  target_link_libraries(${name} PRIVATE ilvs::core ilvs::default_model ilvs_test_support ilvs_kinematic_sim
+  target_link_libraries(${name} PRIVATE ilvs::core ilvs::default_model ilvs_test_support ilvs_kinematic_plant
                         GTest::gtest_main)
   gtest_discover_tests(${name} TEST_PREFIX "firmware.")
 endfunction()
@@ -24,9 +24,11 @@ ilvs_firmware_test(test_kalman)
 ilvs_add_core(ilvs_core_nomalloc DEFINITIONS EIGEN_RUNTIME_NO_MALLOC OPTIONS -UNDEBUG)
 add_executable(test_no_alloc test_no_alloc.cpp ${PROJECT_SOURCE_DIR}/firmware/model/default_model.cpp
                ../support/random_gmm.cpp ${PROJECT_SOURCE_DIR}/firmware/tools/model_codegen/model_codegen.cpp)
-target_include_directories(test_no_alloc BEFORE PRIVATE ${ILVS_GENERATED_DIR})  # the default model as built
+if(ILVS_BUILD_HOST)  # the default model as built; cross builds use the checked-in tables
+  target_include_directories(test_no_alloc BEFORE PRIVATE ${ILVS_GENERATED_DIR})
+  add_dependencies(test_no_alloc ilvs_default_model_tables)
+endif()
 target_include_directories(test_no_alloc PRIVATE ../support ${PROJECT_SOURCE_DIR}/firmware/tools/model_codegen)
-add_dependencies(test_no_alloc ilvs_default_model_tables)
 target_compile_options(test_no_alloc PRIVATE -UNDEBUG)
 target_link_libraries(test_no_alloc PRIVATE ilvs_core_nomalloc GTest::gtest_main)
 gtest_discover_tests(test_no_alloc TEST_PREFIX "firmware.")

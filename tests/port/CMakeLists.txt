@@ -11,7 +11,9 @@ target_link_libraries(test_socketcan PRIVATE ilvs::port_linux GTest::gtest_main)
 # A skip (no SocketCAN here) shows as "Skipped" in CTest, with the reason in the output.
 gtest_discover_tests(test_socketcan TEST_PREFIX "port." PROPERTIES SKIP_REGULAR_EXPRESSION "\\[  SKIPPED \\]")
 
+if(ILVS_BUILD_HOST)  # needs ilvs-sim
 add_test(NAME port.firmware_cli
          COMMAND ${CMAKE_COMMAND} -DFIRMWARE=$<TARGET_FILE:ilvs-firmware> -DSIM=$<TARGET_FILE:ilvs-sim>
                  -DSCENARIO=${PROJECT_SOURCE_DIR}/hostsim/scenarios/similar_start.toml
                  -DOUT=${CMAKE_CURRENT_BINARY_DIR}/firmware_cli -P ${CMAKE_CURRENT_SOURCE_DIR}/firmware_cli.cmake)
+endif()

@@ -5,7 +5,9 @@ add_executable(test_can_protocol test_can_protocol.cpp)
 target_link_libraries(test_can_protocol PRIVATE ilvs::protocol GTest::gtest_main)
 gtest_discover_tests(test_can_protocol TEST_PREFIX "protocol.")
 
-# The DBC cross-check decodes what the C++ encoders produce with an independent DBC reader.
-add_test(NAME protocol.dbc_canmatrix
-         COMMAND ${ILVS_DEBIAN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_dbc.py
-                 $<TARGET_FILE:ilvs-can-sample> ${PROJECT_SOURCE_DIR}/docs/ilvs.dbc)
+# The DBC cross-check decodes what the C++ encoders produce with an independent DBC reader (host).
+if(ILVS_BUILD_HOST)
+  add_test(NAME protocol.dbc_canmatrix
+           COMMAND ${ILVS_DEBIAN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_dbc.py
+                   $<TARGET_FILE:ilvs-can-sample> ${PROJECT_SOURCE_DIR}/docs/ilvs.dbc)
+endif()

@@ -1,0 +1,17 @@
+# Cross-compiling the firmware for aarch64 Linux controllers (Debian's g++-aarch64-linux-gnu).
+# CTest runs the test programs under qemu-user: `cmake --preset aarch64 && cmake --build --preset
+# aarch64 && ctest --preset aarch64`.
+set(CMAKE_SYSTEM_NAME Linux)
+set(CMAKE_SYSTEM_PROCESSOR aarch64)
+set(CMAKE_C_COMPILER aarch64-linux-gnu-gcc)
+set(CMAKE_CXX_COMPILER aarch64-linux-gnu-g++)
+
+set(CMAKE_FIND_ROOT_PATH /usr/aarch64-linux-gnu)
+set(CMAKE_FIND_ROOT_PATH_MODE_PROGRAM NEVER)
+set(CMAKE_FIND_ROOT_PATH_MODE_LIBRARY ONLY)
+set(CMAKE_FIND_ROOT_PATH_MODE_INCLUDE ONLY)
+set(CMAKE_FIND_ROOT_PATH_MODE_PACKAGE ONLY)
+# Eigen is header-only and architecture-independent: the host's package serves.
+set(Eigen3_DIR /usr/share/eigen3/cmake CACHE PATH "Eigen's CMake package")
+
+set(CMAKE_CROSSCOMPILING_EMULATOR qemu-aarch64;-L;/usr/aarch64-linux-gnu)
