@@ -15,6 +15,9 @@ packages=(
   # Python peers used through /usr/bin/python3: DBC reader (protocol cross-check),
   # scikit-learn (GMM cross-check, model import), numpy
   python3 python3-canmatrix python3-sklearn python3-numpy python3-matplotlib
+  # cross-compiled firmware: aarch64 Linux under qemu-user, bare-metal Cortex-M7 under qemu-system-arm
+  g++-aarch64-linux-gnu qemu-user googletest
+  gcc-arm-none-eabi libnewlib-arm-none-eabi libstdc++-arm-none-eabi-newlib qemu-system-arm
   # hardware-in-the-loop tests: a VM with Debian's kernel and vcan
   # (tests/hil/vm_kernel.sh fetches the kernel .deb itself; xz unpacks its payload)
   qemu-system-x86 busybox-static cpio can-utils iproute2 xz-utils

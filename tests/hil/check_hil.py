@@ -50,7 +50,7 @@ def main():
     # 1. SocketCAN unit tests run for real here: no skips.
     expect("socketcan_tests", "rc", lambda v: v == 0, "== 0")
     expect("socketcan_tests", "skipped", lambda v: v == 0, "== 0 (they run, here)")
-    expect("socketcan_tests", "passed", lambda v: v >= 5, ">= 5")
+    expect("socketcan_tests", "passed", lambda v: v >= 6, ">= 6")
     # 2. Lockstep over vcan0 gives exactly the in-process commands, and the firmware log replays.
     expect("loopback", "rc", lambda v: v == 0, "== 0")
     expect("sync_run", "rc", lambda v: v == 0, "== 0")

@@ -108,6 +108,30 @@ TEST(SocketCan, AFullReceiveQueueIsCountedNotFatal) {
   EXPECT_EQ(static_cast<std::uint64_t>(sent) + sender.stats().tx_dropped, 5000u);
 }
 
+// A send that the kernel refuses (here: the interface is down) is counted and returns at once.
+TEST(SocketCan, ARefusedSendIsCountedAndDoesNotBlock) {
+  REQUIRE_SOCKETCAN();
+  if (geteuid() != 0 || std::system("/usr/sbin/ip link add dev ilvstest0 type vcan 2>/dev/null") != 0) {
+    GTEST_SKIP() << "SocketCAN test skipped: cannot create a vcan interface (needs root and iproute2)";
+  }
+  std::system("/usr/sbin/ip link set up ilvstest0");
+  SocketCanBus bus;
+  std::string error;
+  ASSERT_TRUE(bus.open("ilvstest0", nullptr, 0, error)) << error;
+  const can::CanFrame frame{0x123, 8, {1, 2, 3, 4, 5, 6, 7, 8}};
+  EXPECT_TRUE(bus.send(frame));
+  std::system("/usr/sbin/ip link set down ilvstest0");
+  const auto start = std::chrono::steady_clock::now();
+  for (int i = 0; i < 100; ++i) EXPECT_FALSE(bus.send(frame));
+  const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  EXPECT_EQ(bus.stats().tx_dropped, 100u);
+  EXPECT_EQ(bus.stats().tx_frames, 1u);
+  EXPECT_NE(bus.stats().last_tx_errno, 0);
+  EXPECT_LT(took, 1.0) << "100 refused sends return at once";
+  bus.close();
+  std::system("/usr/sbin/ip link del dev ilvstest0");
+}
+
 TEST(SocketCan, OpeningAMissingInterfaceSaysWhich) {
   REQUIRE_SOCKETCAN();
   SocketCanBus bus;
