@@ -59,3 +59,8 @@ elseif(ILVS_BUILD_FIRMWARE_TESTS)
   add_subdirectory(tests/firmware)
 endif()
 
+# Bare-metal Cortex-M7: startup, linker script, the test and control images (toolchain/arm-none-eabi-cortex-m7.cmake).
+if(CMAKE_SYSTEM_PROCESSOR STREQUAL "cortex-m7")
+  enable_testing()
+  add_subdirectory(firmware/targets/cortex_m7)
+endif()

@@ -76,6 +76,12 @@ target_include_directories(ilvs_port INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(ilvs_port INTERFACE ilvs::core)
 add_library(ilvs::port ALIAS ilvs_port)
 
+# Replay of a recorded lockstep run through the core (portable: host, aarch64, Cortex-M7).
+add_library(ilvs_port_replay STATIC port/replay/frame_replay.cpp)
+target_link_libraries(ilvs_port_replay PUBLIC ilvs::port)
+target_compile_options(ilvs_port_replay PRIVATE ${ILVS_CORE_FLAGS})
+add_library(ilvs::port_replay ALIAS ilvs_port_replay)
+
 # Linux port: SocketCAN bus, candump logs and their replay, and the firmware as a process.
 if(CMAKE_SYSTEM_NAME STREQUAL "Linux")
   add_library(ilvs_port_linux STATIC port/socketcan/socketcan_bus.cpp port/linux/candump_log.cpp

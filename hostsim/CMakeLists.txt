@@ -16,7 +16,7 @@ add_library(ilvs_sim_scene STATIC sim/scenario.cpp sim/arm_scene.cpp sim/experim
                                link/firmware_process.cpp)
 target_include_directories(ilvs_sim_scene PUBLIC sim link)
 target_link_libraries(ilvs_sim_scene PUBLIC ilvs_kinematic_sim ilvs_sim_arm ilvs_sim_camera ilvs_export
-                      ilvs::port_linux tomlplusplus::tomlplusplus)
+                      ilvs::port_linux ilvs::port_replay tomlplusplus::tomlplusplus)
 
 add_executable(ilvs-sim apps/ilvs_sim.cpp)
 target_link_libraries(ilvs-sim PRIVATE ilvs_sim_scene ilvs::default_model CLI11::CLI11)

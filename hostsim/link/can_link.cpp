@@ -9,6 +9,7 @@
 #include "port/linux/candump_log.hpp"
 #include "port/linux/linux_clock.hpp"
 #include "port/loopback/loopback_bus.hpp"
+#include "port/replay/frame_replay.hpp"
 
 namespace ilvs::sim {
 
@@ -24,11 +25,9 @@ CompensationMode compensationModeOf(ControllerKind kind) {
 }
 
 CanNodeConfig firmwareConfigFor(const ControllerSettings& settings, bool bus_synchronous) {
-  CanNodeConfig config;
-  config.controller.rate_hz = static_cast<Scalar>(settings.rate_hz);
-  config.controller.lambda = static_cast<Scalar>(settings.lambda);
+  CanNodeConfig config = port::lockstepConfig(compensationModeOf(settings.kind), static_cast<Scalar>(settings.lambda),
+                                              static_cast<Scalar>(settings.rate_hz));
   config.controller.integral_gain = static_cast<Scalar>(settings.integral_gain);
-  config.controller.mode = compensationModeOf(settings.kind);
   config.bus_synchronous = bus_synchronous;
   return config;
 }

@@ -17,3 +17,9 @@ add_test(NAME port.firmware_cli
                  -DSCENARIO=${PROJECT_SOURCE_DIR}/hostsim/scenarios/similar_start.toml
                  -DOUT=${CMAKE_CURRENT_BINARY_DIR}/firmware_cli -P ${CMAKE_CURRENT_SOURCE_DIR}/firmware_cli.cmake)
 endif()
+
+# The recorded lockstep run replayed through this build (host and aarch64; the Cortex-M7 images do the same).
+add_executable(test_recorded_replay test_recorded_replay.cpp)
+target_include_directories(test_recorded_replay PRIVATE ${PROJECT_SOURCE_DIR}/firmware)
+target_link_libraries(test_recorded_replay PRIVATE ilvs::port_replay ilvs::default_model GTest::gtest_main)
+gtest_discover_tests(test_recorded_replay TEST_PREFIX "port.")

@@ -1,0 +1,203 @@
+// ilvs-m7-control: the firmware application as it runs on the target (CanNode, the default model,
+// a CAN driver), with the driver playing the recorded lockstep run from flash. No stdio: reports
+// over direct semihosting. Exit status 0 only if every frame sent matched the recording.
+//
+// Each CanNode::step that steps (a batch ending in a Sync) is timed with SysTick. Under QEMU's
+// -icount shift=N virtual time advances 2^N ns per guest instruction, so SysTick ticks convert to
+// instructions; the ratio is calibrated against a loop of known instruction count. Without
+// -icount ticks follow the host's clock: no instruction counts are reported then.
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <utility>
+
+#include "cortex_m7.h"
+#include "ilvs/can_node.hpp"
+#include "model/default_model.hpp"
+#include "model/default_model_tables.hpp"
+#include "port/replay/frame_replay.hpp"
+#include "semihosting.h"
+#include "targets/replay/recorded_similar_start.hpp"
+
+namespace {
+
+using namespace ilvs;
+namespace gen = generated::default_model;
+
+constexpr float kTolerance = 1.5e-4f;  // 1.5 LSB of the twist encoding
+constexpr std::size_t kMaxSteps = 512;
+
+// K = 11 models for timing only (their twists differ from the recording):
+// - cycled: the default model's components cycled to 11; responsibilities follow the default
+//   model's, so about as many components are negligible (skipped in pass 2) as in it;
+// - all active: component 0 eleven times, so no component is ever negligible: the GMR's worst
+//   case for any K = 11 model.
+constexpr int kTimingComponents = 11;
+template <std::size_t... k>
+constexpr std::array<GmrComponent, sizeof...(k)> cycledComponents(std::index_sequence<k...>) {
+  return {{gen::kGmrComponents[k % gen::kComponents]...}};
+}
+template <std::size_t... k>
+constexpr std::array<GmrComponent, sizeof...(k)> repeatedComponent(std::index_sequence<k...>) {
+  return {{gen::kGmrComponents[k * 0]...}};
+}
+__attribute__((section(".test_data.gmr11c"))) const std::array<GmrComponent, kTimingComponents> kCycledGmr =
+    cycledComponents(std::make_index_sequence<kTimingComponents>{});
+__attribute__((section(".test_data.gmr11a"))) const std::array<GmrComponent, kTimingComponents> kAllActiveGmr =
+    repeatedComponent(std::make_index_sequence<kTimingComponents>{});
+
+// Timing buffer (instrumentation, reported apart from the application's RAM).
+__attribute__((section(".measure"))) std::uint32_t g_step_ticks[kMaxSteps];
+
+CanNode g_node;
+
+struct Calibration {
+  double ticks_per_instruction = 0;
+  std::uint32_t overhead_ticks = 0;  // two back-to-back SysTick reads
+  bool linear = false;               // ticks proportional to instructions: running under -icount
+};
+
+std::uint32_t spinTicks(std::uint32_t iterations) {
+  const std::uint32_t start = m7_systick_now();
+  m7_spin(iterations);
+  return m7_systick_elapsed(start, m7_systick_now());
+}
+
+Calibration calibrate() {
+  Calibration c;
+  const std::uint32_t start = m7_systick_now();
+  c.overhead_ticks = m7_systick_elapsed(start, m7_systick_now());
+  constexpr std::uint32_t kShort = 1000, kMid = 51000, kLong = 101000;  // 2 instructions per iteration
+  const std::uint32_t short_ticks = spinTicks(kShort);
+  const std::uint32_t mid_ticks = spinTicks(kMid);
+  const std::uint32_t long_ticks = spinTicks(kLong);
+  c.ticks_per_instruction = double(long_ticks - short_ticks) / (2.0 * (kLong - kShort));
+  const double mid_expected = short_ticks + c.ticks_per_instruction * 2.0 * (kMid - kShort);
+  const double off = double(mid_ticks) - mid_expected;
+  const double allowed = 2.0 + 1e-4 * mid_ticks;  // tick rounding; QEMU's tick period is not exact
+  c.linear = c.ticks_per_instruction > 0 && off * off <= allowed * allowed;
+  return c;
+}
+
+double instructions(std::uint32_t ticks, const Calibration& c) {
+  const double net = ticks > c.overhead_ticks ? double(ticks - c.overhead_ticks) : 0.0;
+  return c.ticks_per_instruction > 0 ? net / c.ticks_per_instruction : 0.0;
+}
+
+// The port's main loop: drain the driver, step on each Sync (lockstep), send what the step made.
+std::uint32_t runReplay(port::FlashReplayBus& bus, const ModelView& model, ModelCheck& check) {
+  check = g_node.init(model, port::lockstepConfig(CompensationMode::kGmr, 2.0f, 500.0f));
+  constexpr std::size_t kBatch = 16;
+  can::CanFrame rx[kBatch];
+  std::size_t batched = 0;
+  std::uint32_t timed = 0;
+  can::CanFrame frame;
+  while (bus.receive(frame)) {
+    rx[batched++] = frame;
+    const bool sync = frame.id == can::kIdSync;
+    if (!sync && batched < kBatch) continue;
+    can::CanFrame tx[kMaxTxFramesPerStep];
+    const std::uint32_t start = m7_systick_now();
+    const std::size_t sent = g_node.step(0, rx, batched, 0, tx, kMaxTxFramesPerStep);
+    const std::uint32_t ticks = m7_systick_elapsed(start, m7_systick_now());
+    if (sync && timed < kMaxSteps) g_step_ticks[timed++] = ticks;
+    for (std::size_t i = 0; i < sent; ++i) bus.send(tx[i]);
+    batched = 0;
+  }
+  if (batched > 0) g_node.step(0, rx, batched, 0, nullptr, 0);
+  return timed;
+}
+
+void sortTicks(std::uint32_t count) {  // insertion sort: small, no library code
+  for (std::uint32_t i = 1; i < count; ++i) {
+    const std::uint32_t value = g_step_ticks[i];
+    std::uint32_t j = i;
+    for (; j > 0 && g_step_ticks[j - 1] > value; --j) g_step_ticks[j] = g_step_ticks[j - 1];
+    g_step_ticks[j] = value;
+  }
+}
+
+void reportSteps(int components, const char* variant, std::uint32_t count, const Calibration& c) {
+  sortTicks(count);
+  sh_write0("ilvs-m7-control: step_instructions K=");
+  sh_write_i32(components);
+  sh_write0(" model=");
+  sh_write0(variant);
+  sh_write0(" steps=");
+  sh_write_u32(count);
+  if (count == 0 || !c.linear) {
+    sh_write0("\n");
+    return;
+  }
+  sh_write0(" min=");
+  sh_write_fixed(instructions(g_step_ticks[0], c), 0);
+  sh_write0(" median=");
+  sh_write_fixed(instructions(g_step_ticks[count / 2], c), 0);
+  sh_write0(" max=");
+  sh_write_fixed(instructions(g_step_ticks[count - 1], c), 0);
+  sh_write0(" (ticks min=");
+  sh_write_u32(g_step_ticks[0]);
+  sh_write0(" median=");
+  sh_write_u32(g_step_ticks[count / 2]);
+  sh_write0(" max=");
+  sh_write_u32(g_step_ticks[count - 1]);
+  sh_write0(")\n");
+}
+
+}  // namespace
+
+int main() {
+  m7_systick_start();
+  const Calibration calibration = calibrate();
+  sh_write0("ilvs-m7-control: calibration ticks_per_instruction=");
+  sh_write_fixed(calibration.ticks_per_instruction, 6);
+  sh_write0(" overhead_ticks=");
+  sh_write_u32(calibration.overhead_ticks);
+  sh_write0(calibration.linear ? " icount=yes\n" : " icount=no (instruction counts need -icount)\n");
+
+  port::FlashReplayBus bus(replay::kSimilarStartFrames, replay::kSimilarStartFramesCount, kTolerance);
+  const ModelView model = defaultModel();
+  ModelCheck check;
+  const std::uint32_t timed = runReplay(bus, model, check);
+  const port::ReplayResult r = bus.result();
+  const bool passed = check == ModelCheck::kOk && r.passed() && g_node.steps() == 500;
+  sh_write0("ilvs-m7-control: replay steps=");
+  sh_write_u32(g_node.steps());
+  sh_write0(" twist_frames_compared=");
+  sh_write_u32(r.twist_frames_compared);
+  sh_write0(" twist_mismatches=");
+  sh_write_u32(r.twist_mismatches);
+  sh_write0(" max_twist_diff=");
+  sh_write_fixed(r.max_twist_diff, 6);
+  sh_write0(" status_frames_compared=");
+  sh_write_u32(r.status_frames_compared);
+  sh_write0(" status_mismatches=");
+  sh_write_u32(r.status_mismatches);
+  sh_write0(" twist_abs_sum=");
+  sh_write_fixed(r.twist_abs_sum, 4);
+  sh_write0(passed ? " result=pass\n" : " result=FAIL\n");
+  reportSteps(model.gmr.count, "default", timed, calibration);
+
+  // The same frames through the K = 11 timing models.
+  const GmrComponent* const timing_tables[2] = {kCycledGmr.data(), kAllActiveGmr.data()};
+  const char* const timing_names[2] = {"cycled", "all-active"};
+  for (int t = 0; t < 2; ++t) {
+    ModelView timing_model = model;
+    timing_model.gmr.components = timing_tables[t];
+    timing_model.gmr.count = kTimingComponents;
+    timing_model.crc32 = modelCrc(timing_model);
+    bus.rewind();
+    const std::uint32_t timed11 = runReplay(bus, timing_model, check);
+    reportSteps(kTimingComponents, timing_names[t], timed11, calibration);
+    if (check != ModelCheck::kOk || g_node.outputs().status.state != ControllerState::kServoing) {
+      sh_write0("ilvs-m7-control: the K=11 timing model did not servo: timing not representative\n");
+    }
+  }
+
+  sh_write0("ilvs-m7-control: stack_peak_bytes=");
+  sh_write_u32(m7_stack_peak_bytes());
+  sh_write0(" stack_size_bytes=");
+  sh_write_u32(m7_stack_size_bytes());
+  sh_write0("\n");
+  return passed ? 0 : 1;
+}

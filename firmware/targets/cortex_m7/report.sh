@@ -1,0 +1,132 @@
+#!/bin/bash
+# report.sh BUILD_DIR: the Cortex-M7 figures for docs, from the images in BUILD_DIR.
+#   - flash and RAM of ilvs-m7-control.elf (recorded test data and timing buffers apart)
+#   - stack peaks (painted stack, both images)
+#   - the no-allocator check: fails if the control image contains malloc/free/... or stdio
+#   - instructions per CanNode::step under QEMU -icount (ILVS_M7_ICOUNT_SHIFT, default 6)
+# Exit status: non-zero if the allocator check fails, the control image exceeds 64 KiB flash or
+# 16 KiB RAM, or an image fails its own checks.
+# The budgets (flash ≤ 64 KiB, RAM ≤ 16 KiB, ≤ 5000 instructions per step at K = 11) are reported.
+set -euo pipefail
+
+dir=${1:?usage: report.sh BUILD_DIR}
+control=$dir/ilvs-m7-control.elf
+tests=$dir/ilvs-m7-tests.elf
+shift_n=${ILVS_M7_ICOUNT_SHIFT:-6}
+qemu=(qemu-system-arm -M mps2-an500 -nographic -monitor none -semihosting-config enable=on,target=native)
+failed=0
+
+section() {  # section ELF NAME -> size in bytes (0 if absent)
+  arm-none-eabi-size -A "$1" | awk -v s="$2" '$1 == s {print $2; found = 1} END {if (!found) print 0}'
+}
+symbols_size() {  # symbols_size ELF REGEX -> summed size of matching symbols
+  local sum=0 address size type name
+  while read -r address size type name; do
+    [[ -n $name && $name =~ $2 ]] && sum=$((sum + 16#$size))
+  done < <(arm-none-eabi-nm -S -C "$1")
+  echo $sum
+}
+budget() {  # budget VALUE LIMIT
+  if (($1 <= $2)); then echo "ok, $((100 * $1 / $2))% of $2"; else echo "MISSED by $(($1 - $2)) over $2"; fi
+}
+run() {  # run LOGFILE ARGS...: QEMU; sets run_status and run_seconds
+  local log=$1 start end
+  shift
+  start=$(date +%s.%N)
+  set +e
+  "${qemu[@]}" "$@" >"$log" 2>&1
+  run_status=$?
+  set -e
+  end=$(date +%s.%N)
+  run_seconds=$(awk -v a="$start" -v b="$end" 'BEGIN {printf "%.2f", b - a}')
+}
+
+echo "# Cortex-M7 report ($(arm-none-eabi-gcc -dumpversion), $(qemu-system-arm --version | head -1))"
+echo
+
+# Flash: everything loaded (code, read-only data, the .data image) except the recorded test data.
+vectors=$(section "$control" .vectors); text=$(section "$control" .text); rodata=$(section "$control" .rodata)
+exidx=$(section "$control" .ARM.exidx); extab=$(section "$control" .ARM.extab)
+init=$(( $(section "$control" .preinit_array) + $(section "$control" .init_array) + $(section "$control" .fini_array) ))
+data=$(section "$control" .data); bss=$(section "$control" .bss); stack=$(section "$control" .stack)
+measure=$(section "$control" .measure); replay=$(section "$control" .replay_data)
+frames=$(symbols_size "$control" "kSimilarStartFrames")
+model=$(symbols_size "$control" "generated::default_model::")
+flash=$((vectors + text + rodata + exidx + extab + init + data))
+ram=$((data + bss + stack))
+# The memory budgets of the control image are asserted (sizes are deterministic); the instruction
+# counts below are benchmark figures, reported against their budget.
+((flash <= 65536 && ram <= 16384)) || failed=1
+echo "## ilvs-m7-control.elf memory"
+echo
+echo "| | bytes | |"
+echo "|---|---:|---|"
+echo "| flash: code (.vectors + .text) | $((vectors + text)) | |"
+echo "| flash: read-only data (.rodata, of which model tables $model) | $((rodata + exidx + extab + init)) | |"
+echo "| flash: .data image | $data | |"
+echo "| **flash total** (recorded frames excluded) | **$flash** | $(budget $flash 65536) |"
+echo "| RAM: .data + .bss | $((data + bss)) | |"
+echo "| RAM: stack reserve | $stack | |"
+echo "| **RAM total** | **$ram** | $(budget $ram 16384) |"
+echo "| test data in flash: recorded frames ($frames) + K = 11 timing tables | $replay | not counted |"
+echo "| instrumentation RAM: step timing buffer (.measure) | $measure | not counted |"
+echo
+echo "Largest code and data symbols:"
+echo
+echo '```'
+arm-none-eabi-nm -S --size-sort -C "$control" | grep -vE 'kSimilarStartFrames|kCycledGmr|kAllActiveGmr|g_step_ticks' | tail -12 |
+  while read -r address size type name; do printf "%7d %s %s\n" $((16#$size)) "$type" "$name"; done
+echo '```'
+echo
+
+echo "## No allocator, no stdio in ilvs-m7-control.elf"
+echo
+forbidden='^(malloc|free|calloc|realloc|_malloc_r|_free_r|_calloc_r|_realloc_r|_sbrk|_sbrk_r|__cxa_atexit|printf|puts|fputs|fwrite|__sinit|__sfp)$'
+found=$(arm-none-eabi-nm "$control" | awk '{print $NF}' | grep -E "$forbidden" || true)
+if [[ -n $found ]]; then
+  echo "FAILED: the control image contains: $(echo $found)"
+  failed=1
+else
+  echo "ok: none of malloc/free/calloc/realloc/_sbrk (and their _r forms), __cxa_atexit, printf/puts/fwrite/__sinit"
+fi
+echo
+
+echo "## Runs under QEMU mps2-an500"
+echo
+log_tests=$(mktemp); log_control=$(mktemp); log_plain=$(mktemp)
+trap 'rm -f "$log_tests" "$log_control" "$log_plain"' EXIT
+run "$log_tests" -kernel "$tests"; s_tests=$run_status t_tests=$run_seconds
+run "$log_plain" -kernel "$control"; s_plain=$run_status t_plain=$run_seconds
+run "$log_control" -icount shift="$shift_n" -kernel "$control"; s_control=$run_status t_control=$run_seconds
+echo "- ilvs-m7-tests.elf: exit $s_tests in ${t_tests} s: $(grep -E '^ilvs-m7-tests: [0-9]+ checks' "$log_tests" || echo '(no summary)')"
+echo "- ilvs-m7-control.elf: exit $s_plain in ${t_plain} s; with -icount shift=$shift_n: exit $s_control in ${t_control} s"
+((s_tests == 0 && s_plain == 0 && s_control == 0)) || failed=1
+echo
+echo '```'
+grep -E '^(replay|gmr|limits|supervisor|model|e2e):' "$log_tests" || true
+sed -n 's/^ilvs-m7-control: //p' "$log_control"
+echo '```'
+echo
+
+peak_tests=$(sed -n 's/.*stack peak \([0-9]*\) bytes.*/\1/p' "$log_tests")
+peak_control=$(sed -n 's/.*stack_peak_bytes=\([0-9]*\).*/\1/p' "$log_control")
+echo "## Stack (painted at reset, highest use seen)"
+echo
+echo "- ilvs-m7-control.elf: ${peak_control:-?} of $stack bytes"
+echo "- ilvs-m7-tests.elf: ${peak_tests:-?} of $(section "$tests" .stack) bytes (printf and a CanNode on the stack)"
+echo
+
+echo "## Instructions per CanNode::step (QEMU -icount: guest instructions, not cycles)"
+echo
+echo "| model | steps | min | median | max | budget (max) |"
+echo "|---|---:|---:|---:|---:|---|"
+while read -r k variant steps min median max; do
+  echo "| $k $variant | $steps | $min | $median | $max | $(budget "$max" 5000) |"
+done < <(sed -n 's/.*step_instructions \(K=[0-9]*\) model=\([a-z-]*\) steps=\([0-9]*\) min=\([0-9]*\) median=\([0-9]*\) max=\([0-9]*\).*/\1 \2 \3 \4 \5 \6/p' "$log_control")
+echo
+echo "default: the compiled-in model replaying the recorded run (its twists are checked); K=11 cycled: the"
+echo "default components cycled to 11; K=11 all-active: one component 11 times, none ever negligible (the"
+echo "GMR's worst case at K = 11). The K=11 runs are timing only."
+echo
+
+exit $failed

@@ -1,0 +1,323 @@
+// ilvs-m7-tests: checks of the firmware core on the Cortex-M7 itself (its float unit, newlib's
+// libm, this compiler's code). Output over semihosting; exit status = number of failed checks.
+#include <cerrno>
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <limits>
+
+#include "cortex_m7.h"
+#include "ilvs/can_node.hpp"
+#include "ilvs/controller.hpp"
+#include "ilvs/crc.hpp"
+#include "ilvs/gmr.hpp"
+#include "ilvs/limits.hpp"
+#include "ilvs/supervisor.hpp"
+#include "model/default_model.hpp"
+#include "port/replay/frame_replay.hpp"
+#include "targets/replay/recorded_similar_start.hpp"
+
+// printf's stdout buffer comes from malloc: a bounded heap (mps2_an500.ld, __heap_size).
+extern "C" char __heap_start[], __heap_end[];
+extern "C" void* _sbrk(std::ptrdiff_t increment) {
+  static char* brk = __heap_start;
+  if (increment > __heap_end - brk || increment < __heap_start - brk) {
+    errno = ENOMEM;
+    return reinterpret_cast<void*>(-1);
+  }
+  char* previous = brk;
+  brk += increment;
+  return previous;
+}
+
+// Through newlib's exit(), which flushes stdout before librdimon's _exit.
+extern "C" void m7_exit(int status) { std::exit(status); }
+
+namespace {
+
+using namespace ilvs;
+
+int g_checks = 0;
+int g_failures = 0;
+
+bool check(bool ok, const char* what, int line) {
+  ++g_checks;
+  if (!ok) {
+    ++g_failures;
+    std::printf("FAIL line %d: %s\n", line, what);
+  }
+  return ok;
+}
+
+bool checkNear(double actual, double expected, double tolerance, const char* what, int line) {
+  const bool ok = std::fabs(actual - expected) <= tolerance;  // NaN fails
+  if (!check(ok, what, line)) std::printf("  actual %.9g expected %.9g tolerance %.3g\n", actual, expected, tolerance);
+  return ok;
+}
+
+#define CHECK(condition) check((condition), #condition, __LINE__)
+#define CHECK_NEAR(actual, expected, tolerance) checkNear((actual), (expected), (tolerance), #actual, __LINE__)
+
+constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+constexpr float kInf = std::numeric_limits<float>::infinity();
+constexpr Scalar kDt = Scalar(0.002);
+
+using Vec6 = Eigen::Matrix<Scalar, 6, 1>;
+
+// evaluateGmr() over the default model at raw inputs ε, against the host build (x86-64, float,
+// build/host's core): ε = input_shift + z / input_inv_scale for z = 0, two points near the data,
+// a distant one and a clamped one (|z| = 1e7).
+struct GmrCase {
+  float epsilon[6];
+  float rho[6];
+};
+constexpr GmrCase kGmrCases[] = {
+    {{-0.000153509885f, 6.80619269e-05f, -0.000765494653f, -0.000148058927f, 2.56758194e-05f, 5.13908126e-05f},
+     {0.0994275808f, -3.91419508e-06f, -8.74383477e-06f, 1.94390317e-08f, 7.50380025e-09f, 7.55703077e-05f}},
+    {{0.000653957133f, -0.000316491845f, -0.000200873008f, 0.000755335728f, -0.000426021521f, 0.00027723948f},
+     {0.0999240354f, 1.24525377e-05f, -3.04558362e-05f, 3.43158149e-07f, 8.49498321e-08f, -0.00015856704f}},
+    {{-0.00176844397f, 0.00122172316f, -0.00302398112f, -1.25497172e-05f, 0.000341863924f, -0.000490646053f},
+     {0.0679004043f, 1.5841938e-06f, -0.00549698388f, 7.44846091e-07f, -1.33406715e-07f, 2.68222211e-05f}},
+    {{0.0402198434f, -0.0383873172f, 0.0669891015f, -0.000148058927f, 2.56758194e-05f, 0.00456836401f},
+     {0.70662576f, 6.81920164e-06f, -0.000183376644f, 3.5128312e-06f, 5.03701983e-07f, 0.000551653095f}},
+    {{8074.67041f, -7691.07568f, 22584.8652f, 4516.97314f, -4516.97314f, 4516.97314f},
+     {20.0375862f, -0.000629630988f, -0.0519778021f, -0.000662918843f, 4.9026934e-05f, -0.310566008f}},
+};
+
+void testGmr() {
+  const ModelView model = defaultModel();
+  double worst = 0;
+  for (const GmrCase& c : kGmrCases) {
+    Vec6 epsilon, rho;
+    for (int i = 0; i < 6; ++i) epsilon(i) = c.epsilon[i];
+    CHECK(evaluateGmr(model.gmr, epsilon, rho) == GmrStatus::kOk);
+    CHECK(rho.allFinite());
+    for (int i = 0; i < 6; ++i) {
+      // A few float ulps: expf and the order of operations may differ from the host's.
+      const double tolerance = 1e-9 + 2e-6 * std::fabs(c.rho[i]);
+      CHECK_NEAR(rho(i), c.rho[i], tolerance);
+      worst = std::fmax(worst, std::fabs(double(rho(i)) - c.rho[i]));
+    }
+  }
+  Vec6 rho;
+  Vec6 bad = Vec6::Zero();
+  bad(2) = kNaN;
+  CHECK(evaluateGmr(model.gmr, bad, rho) == GmrStatus::kNonFinite && rho.isZero(0));
+  bad(2) = kInf;
+  CHECK(evaluateGmr(model.gmr, bad, rho) == GmrStatus::kNonFinite && rho.isZero(0));
+  std::printf("gmr: %d cases, largest difference from the host %.3g\n", int(sizeof kGmrCases / sizeof kGmrCases[0]),
+              worst);
+}
+
+// The output stage from pseudo-random desired twists, NaN and ±Inf among them: every command is
+// finite, within the velocity limit and within the acceleration limit of the previous one.
+void testLimits() {
+  const OutputLimits limits = pandaCartesianLimits();
+  OutputState state;
+  std::uint32_t lcg = 12345;
+  auto next = [&lcg]() {
+    lcg = lcg * 1664525u + 1013904223u;
+    return lcg >> 8;
+  };
+  int violations = 0, non_finite_reported = 0, non_finite_inputs = 0;
+  for (int step = 0; step < 3000; ++step) {
+    Twist desired;
+    for (int i = 0; i < 6; ++i) {
+      const std::uint32_t r = next();
+      switch (r % 16) {
+        case 0: desired(i) = kNaN; break;
+        case 1: desired(i) = kInf; break;
+        case 2: desired(i) = -kInf; break;
+        case 3: desired(i) = 1e30f; break;
+        default: desired(i) = (float(r % 20001) - 10000.0f) * 4e-4f;  // ±4 m/s, rad/s
+      }
+    }
+    const bool any_non_finite = !desired.allFinite();
+    non_finite_inputs += any_non_finite ? 1 : 0;
+    LimitReport report;
+    const OutputState limited = limitOutput(desired, state, limits, kDt, &report);
+    non_finite_reported += report.non_finite_input ? 1 : 0;
+    for (int i = 0; i < 6; ++i) {
+      const Scalar v = limited.velocity(i);
+      const Scalar a_step = std::fabs(v - state.velocity(i)) / kDt;
+      const bool ok = std::isfinite(v) && std::isfinite(limited.acceleration(i)) &&
+                      std::fabs(v) <= limits.max_velocity(i) &&
+                      a_step <= limits.max_acceleration(i) * (1 + 1e-4f);
+      violations += ok ? 0 : 1;
+    }
+    state = limited;
+  }
+  CHECK(violations == 0);
+  CHECK(non_finite_reported == non_finite_inputs);
+  // From anywhere, a stop (zero desired) reaches exact rest within stopTimeBound().
+  const int bound_steps = int(std::ceil(stopTimeBound(limits, kDt) / kDt));
+  int steps = 0;
+  while (!isAtRest(state) && steps <= bound_steps) {
+    state = limitOutput(Twist::Constant(kNaN), state, limits, kDt);
+    ++steps;
+  }
+  CHECK(isAtRest(state));
+  std::printf("limits: 3000 steps, %d violations, %d/%d non-finite inputs reported, at rest after %d of %d steps\n",
+              violations, non_finite_reported, non_finite_inputs, steps, bound_steps);
+}
+
+FeatureSet offsetFeatures(const GeometryTables& g, float offset_px, std::uint8_t sequence) {
+  FeatureSet set{};
+  set.sequence = sequence;
+  for (int i = 0; i < kFeatureDim; ++i) set.corners_px[i] = g.desired_px[i] + offset_px;
+  return set;
+}
+
+// Features stop arriving while servoing: safe stop (stale) once older than the timeout, the
+// command ramps to exact rest within stopTimeBound(), then the controller waits for features.
+void testSupervisorStaleFeatures() {
+  SupervisorInputs in;
+  in.model_ok = in.config_ok = in.enabled = in.mode_available = true;
+  in.features_stale = true;
+  const SupervisorState next = nextSupervisorState({ControllerState::kServoing, StopReason::kNone}, in);
+  CHECK(next.state == ControllerState::kSafeStop && next.reason == StopReason::kStaleFeatures);
+
+  const ModelView model = defaultModel();
+  ControllerConfig config;
+  config.mode = CompensationMode::kGmr;
+  config.start_enabled = true;
+  Controller controller;
+  CHECK(controller.init(model, config) == ModelCheck::kOk);
+  std::uint64_t now_us = 0;
+  ControllerOutputs out;
+  for (int i = 0; i < 10; ++i) {
+    const FeatureSet set = offsetFeatures(*model.geometry, 25.0f, std::uint8_t(i));
+    ControllerInputs inputs;
+    inputs.features = &set;
+    out = controller.step(now_us += 2000, inputs);
+  }
+  CHECK(out.status.state == ControllerState::kServoing);
+  CHECK(!out.velocity.isZero(0));
+  const std::uint64_t last_features_us = now_us;
+  int stop_step = -1, rest_step = -1;
+  bool bounded = true;
+  for (int i = 0; i < 200; ++i) {
+    out = controller.step(now_us += 2000, ControllerInputs{});
+    bounded = bounded && out.velocity.allFinite() &&
+              (out.velocity.cwiseAbs().array() <= config.limits.max_velocity.array()).all();
+    if (stop_step < 0 && out.status.state == ControllerState::kSafeStop) {
+      stop_step = i;
+      CHECK(out.status.reason == StopReason::kStaleFeatures);
+      CHECK(now_us - last_features_us > config.feature_timeout_us);
+      CHECK(now_us - last_features_us <= config.feature_timeout_us + 2000);
+    }
+    if (stop_step >= 0 && rest_step < 0 && out.velocity.isZero(0)) rest_step = i;
+  }
+  CHECK(stop_step >= 0);
+  CHECK(bounded);
+  CHECK(rest_step >= 0 && (rest_step - stop_step) * kDt <= stopTimeBound(config.limits, kDt));
+  CHECK(out.status.state == ControllerState::kWaitingForFeatures);
+  std::printf("supervisor: stale safe stop %d steps after the last features, at rest %d steps later\n",
+              stop_step + 1, rest_step - stop_step);
+}
+
+// A copy of the default tables validates; the same copy with one flipped bit is refused.
+void testModelCrc() {
+  const ModelView original = defaultModel();
+  CHECK(validateModel(original) == ModelCheck::kOk);
+  static GeometryTables geometry;
+  static GmrScaling scaling;
+  static GmrComponent components[kGmrMaxComponents];
+  geometry = *original.geometry;
+  scaling = *original.gmr.scaling;
+  for (int k = 0; k < original.gmr.count; ++k) components[k] = original.gmr.components[k];
+  ModelView copy = original;
+  copy.geometry = &geometry;
+  copy.gmr.scaling = &scaling;
+  copy.gmr.components = components;
+  CHECK(validateModel(copy) == ModelCheck::kOk);
+
+  float& victim = components[original.gmr.count - 1].gain[2][4];
+  std::uint32_t bits;
+  std::memcpy(&bits, &victim, sizeof bits);
+  bits ^= 1u;  // the lowest mantissa bit: still finite, still plausible
+  std::memcpy(&victim, &bits, sizeof bits);
+  CHECK(validateModel(copy) == ModelCheck::kCrcMismatch);
+  CanNode node;
+  CHECK(node.init(copy, CanNodeConfig{}) == ModelCheck::kCrcMismatch);
+  can::CanFrame tx[kMaxTxFramesPerStep];
+  node.step(2000, nullptr, 0, 0, tx, kMaxTxFramesPerStep);
+  CHECK(node.outputs().status.state == ControllerState::kSafeStop &&
+        node.outputs().status.reason == StopReason::kModelIntegrity);
+  CHECK(node.outputs().velocity.isZero(0));
+
+  bits ^= 1u;
+  std::memcpy(&victim, &bits, sizeof bits);
+  CHECK(validateModel(copy) == ModelCheck::kOk);
+  geometry.lambda = 2.5f;
+  CHECK(validateModel(copy) == ModelCheck::kCrcMismatch);
+  std::printf("model: CRC-32 0x%08lX, a flipped bit and an edited lambda refused\n",
+              static_cast<unsigned long>(modelCrc(original)));
+}
+
+// E2E: the CRC-8 check value, and a frame corrupted on the bus is dropped and counted.
+void testE2e() {
+  const std::uint8_t check_input[] = {'1', '2', '3', '4', '5', '6', '7', '8', '9'};
+  CHECK(crc8J1850(check_input, sizeof check_input) == 0x4B);
+  Crc32 crc32;
+  crc32.update(check_input, sizeof check_input);
+  CHECK(crc32.value() == 0xCBF43926u);
+
+  can::E2eSender host;
+  can::ControllerRx rx;
+  can::RxEvent event;
+  const can::CanFrame command = can::encodeHostCommand({HostRequest::kEnable, CompensationMode::kNone}, host);
+  CHECK(rx.accept(command, event) == can::FrameCheck::kOk && event.has_command);
+  CHECK(rx.accept(command, event) == can::FrameCheck::kBadCounter);  // the same frame again
+
+  can::CanFrame corrupted = can::encodeSync(123456u, host);
+  corrupted.data[3] ^= 0x10u;
+  CHECK(rx.accept(corrupted, event) == can::FrameCheck::kBadCrc && !event.has_sync);
+  CHECK(rx.rejects().bad_crc == 1);
+  can::CanFrame short_frame = can::encodeSync(123458u, host);
+  short_frame.dlc = 7;
+  CHECK(rx.accept(short_frame, event) == can::FrameCheck::kWrongDlc);
+  const can::CanFrame sync = can::encodeSync(123460u, host);
+  CHECK(rx.accept(sync, event) == can::FrameCheck::kOk && event.has_sync && event.sync_time_us == 123460u);
+  CHECK(rx.rejects().total() == 3);
+  std::printf("e2e: crc8(\"123456789\") = 0x%02X, corrupted/short/repeated frames rejected\n",
+              crc8J1850(check_input, sizeof check_input));
+}
+
+// The recorded lockstep run, closed loop on the target.
+void testReplay() {
+  const CanNodeConfig config = port::lockstepConfig(CompensationMode::kGmr, 2.0f, 500.0f);
+  const port::ReplayResult r = port::replayRecordedRun(replay::kSimilarStartFrames, replay::kSimilarStartFramesCount,
+                                                       defaultModel(), config, 1.5e-4f);
+  CHECK(r.model_check == ModelCheck::kOk);
+  CHECK(r.steps == 500);
+  CHECK(r.twist_frames_compared == 1000);
+  CHECK(r.status_frames_compared == 20);
+  CHECK(r.twist_mismatches == 0);
+  CHECK(r.status_mismatches == 0);
+  const port::ReplayResult exact = port::replayRecordedRun(
+      replay::kSimilarStartFrames, replay::kSimilarStartFramesCount, defaultModel(), config, 0.0f);
+  std::printf("replay: %lu steps, %lu twist frames compared, %lu mismatches at 1.5e-4 (%lu at 0), "
+              "max diff %.6f, status frames %lu (%lu mismatches), twist abs sum %.4f\n",
+              static_cast<unsigned long>(r.steps), static_cast<unsigned long>(r.twist_frames_compared),
+              static_cast<unsigned long>(r.twist_mismatches), static_cast<unsigned long>(exact.twist_mismatches),
+              double(r.max_twist_diff), static_cast<unsigned long>(r.status_frames_compared),
+              static_cast<unsigned long>(r.status_mismatches), r.twist_abs_sum);
+}
+
+}  // namespace
+
+int main() {
+  std::printf("ilvs-m7-tests: Cortex-M7, %u-byte stack\n", static_cast<unsigned>(m7_stack_size_bytes()));
+  testGmr();
+  testLimits();
+  testSupervisorStaleFeatures();
+  testModelCrc();
+  testE2e();
+  testReplay();
+  std::printf("ilvs-m7-tests: %d checks, %d failed; stack peak %u bytes\n", g_checks, g_failures,
+              static_cast<unsigned>(m7_stack_peak_bytes()));
+  return g_failures;
+}

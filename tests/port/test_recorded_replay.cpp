@@ -1,0 +1,42 @@
+// The recorded lockstep run (firmware/targets/replay/) through this build's core: the same
+// commands as on the machine it was recorded on. The Cortex-M7 images run the same check
+// (firmware/targets/cortex_m7/), so host, aarch64 and Cortex-M7 are held to one recording.
+#include <gtest/gtest.h>
+
+#include <cstdio>
+
+#include "model/default_model.hpp"
+#include "port/replay/frame_replay.hpp"
+#include "targets/replay/recorded_similar_start.hpp"
+
+namespace ilvs::port {
+namespace {
+
+constexpr std::uint32_t kRecordedModelCrc = 0xA04D8B01u;  // see the recording's header
+constexpr float kTolerance = 1.5e-4f;                     // 1.5 steps of the twist encoding
+
+TEST(RecordedReplay, ThisBuildSendsTheRecordedCommands) {
+  ASSERT_EQ(defaultModel().crc32, kRecordedModelCrc)
+      << "the default model changed: re-record firmware/targets/replay/recorded_similar_start.hpp (commands in it)";
+  const ReplayResult r = replayRecordedRun(replay::kSimilarStartFrames, replay::kSimilarStartFramesCount, defaultModel(),
+                                           lockstepConfig(CompensationMode::kGmr, 2, 500), kTolerance);
+  EXPECT_TRUE(r.passed());
+  EXPECT_EQ(r.steps, 500u);
+  EXPECT_EQ(r.twist_frames_compared, 1000u);
+  EXPECT_EQ(r.twist_mismatches, 0u);
+  EXPECT_LE(r.max_twist_diff, kTolerance);
+  EXPECT_EQ(r.status_frames_compared, 20u);
+  EXPECT_EQ(r.status_mismatches, 0u);
+  EXPECT_NEAR(r.twist_abs_sum, 43.2873, 1000 * kTolerance) << "digest of the replayed twists";
+  std::printf("replay: %u steps, max twist difference %.3g, digest %.4f\n", r.steps, r.max_twist_diff, r.twist_abs_sum);
+}
+
+TEST(RecordedReplay, AnotherGainIsCaught) {
+  const ReplayResult r = replayRecordedRun(replay::kSimilarStartFrames, replay::kSimilarStartFramesCount, defaultModel(),
+                                           lockstepConfig(CompensationMode::kGmr, 2.5, 500), kTolerance);
+  EXPECT_FALSE(r.passed());
+  EXPECT_GT(r.twist_mismatches, 0u);
+}
+
+}  // namespace
+}  // namespace ilvs::port
