@@ -4,7 +4,6 @@
 #include <cstdio>
 #include <iterator>
 #include <stdexcept>
-#include <vector>
 
 #include "port/linux/candump_log.hpp"
 #include "port/linux/linux_clock.hpp"
@@ -172,22 +171,16 @@ LoopbackFirmware::~LoopbackFirmware() = default;
 port::CanBus& LoopbackFirmware::hostEndpoint() { return bus_->host(); }
 
 bool LoopbackFirmware::pump(std::int64_t) {
-  // As ilvs-firmware --sync does: frames up to and including each Sync make one step.
+  // One frame at a time: the bus-synchronous node keeps what arrives until a Sync makes a step.
   port::CanBus& fw = bus_->firmware();
-  std::vector<can::CanFrame> rx;
   can::CanFrame frame;
   bool stepped = false;
   while (fw.receive(frame)) {
-    rx.push_back(frame);
-    if (frame.id == can::kIdSync) {
-      can::CanFrame tx[kMaxTxFramesPerStep];
-      const std::size_t n = node_.step(0, rx.data(), rx.size(), 0, tx, kMaxTxFramesPerStep);
-      for (std::size_t i = 0; i < n; ++i) fw.send(tx[i]);
-      rx.clear();
-      stepped = true;
-    }
+    can::CanFrame tx[kMaxTxFramesPerStep];
+    const std::size_t n = node_.step(0, &frame, 1, 0, tx, kMaxTxFramesPerStep);
+    for (std::size_t i = 0; i < n; ++i) fw.send(tx[i]);
+    stepped = stepped || n > 0;
   }
-  if (!rx.empty()) node_.step(0, rx.data(), rx.size(), 0, nullptr, 0);  // taken in, no Sync: no step
   return stepped;
 }
 

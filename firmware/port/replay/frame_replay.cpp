@@ -4,12 +4,13 @@ namespace ilvs::port {
 
 namespace {
 
-// Slot of each host-bound ID in FlashReplayBus::cursor_.
-constexpr std::uint32_t kHostBoundIds[4] = {can::kIdTwistLinear, can::kIdTwistAngular, can::kIdStatus,
-                                            can::kIdRejectCounters};
+// Slot of each host-bound ID (can::kHostRxIds: twists first) in FlashReplayBus::cursor_.
+constexpr int kHostBoundCount = static_cast<int>(sizeof can::kHostRxIds / sizeof can::kHostRxIds[0]);
+static_assert(can::kHostRxIds[0] == can::kIdTwistLinear && can::kHostRxIds[1] == can::kIdTwistAngular,
+              "result() counts slots 0 and 1 as twists");
 int slotOf(std::uint32_t id) {
-  for (int i = 0; i < 4; ++i) {
-    if (kHostBoundIds[i] == id) return i;
+  for (int i = 0; i < kHostBoundCount; ++i) {
+    if (can::kHostRxIds[i] == id) return i;
   }
   return -1;
 }
@@ -107,8 +108,8 @@ std::size_t FlashReplayBus::unmatched(std::uint32_t id, std::size_t cursor) cons
 
 ReplayResult FlashReplayBus::result() const {
   ReplayResult out = result_;
-  for (int slot = 0; slot < 4; ++slot) {
-    const auto left = static_cast<std::uint32_t>(unmatched(kHostBoundIds[slot], cursor_[slot]));
+  for (int slot = 0; slot < kHostBoundCount; ++slot) {
+    const auto left = static_cast<std::uint32_t>(unmatched(can::kHostRxIds[slot], cursor_[slot]));
     (slot < 2 ? out.twist_mismatches : out.status_mismatches) += left;
   }
   // Two 32-bit halves: hardware conversions only (a 64-bit one is a libgcc call on 32-bit targets).
@@ -132,20 +133,13 @@ ReplayResult replayRecordedRun(const can::CanFrame* frames, std::size_t count, c
   CanNode node;
   const ModelCheck check = node.init(model, config);
   FlashReplayBus bus(frames, count, tolerance);
-  // Frames without a Sync only wait in the node, so a full batch can be handed over early.
-  constexpr std::size_t kBatch = 16;
-  can::CanFrame batch[kBatch];
-  std::size_t batched = 0;
+  // One frame at a time: the bus-synchronous node keeps what arrives until a Sync makes a step.
   can::CanFrame frame;
   while (bus.receive(frame)) {
-    batch[batched++] = frame;
-    if (frame.id != can::kIdSync && batched < kBatch) continue;
     can::CanFrame tx[kMaxTxFramesPerStep];
-    const std::size_t sent = node.step(0, batch, batched, 0, tx, kMaxTxFramesPerStep);
+    const std::size_t sent = node.step(0, &frame, 1, 0, tx, kMaxTxFramesPerStep);
     for (std::size_t i = 0; i < sent; ++i) bus.send(tx[i]);
-    batched = 0;
   }
-  if (batched > 0) node.step(0, batch, batched, 0, nullptr, 0);
   ReplayResult result = bus.result();
   result.model_check = check;
   result.steps = node.steps();

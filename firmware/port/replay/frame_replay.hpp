@@ -61,7 +61,7 @@ class FlashReplayBus final : public CanBus {
   float tolerance_;
   std::size_t next_rx_ = 0;
   // Per host-bound ID (TwistLinear, TwistAngular, Status, RejectCounters): the next recorded frame.
-  std::size_t cursor_[4] = {};
+  std::size_t cursor_[sizeof can::kHostRxIds / sizeof can::kHostRxIds[0]] = {};
   ReplayResult result_{};
 };
 
