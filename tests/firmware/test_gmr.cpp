@@ -1,7 +1,9 @@
 // GMR over static tables vs a straightforward double-precision reference computed from the GMM.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <random>
 
@@ -84,13 +86,20 @@ TEST_P(GmrVsReference, AgreesNearAndFarFromTheData) {
         EXPECT_LT((got_double - expected).cwiseAbs().maxCoeff(), 1e-9 * (1 + expected.cwiseAbs().maxCoeff()))
             << "K=" << k << " radius=" << radius;
 
-        Vec6f got_float;
-        ASSERT_EQ(evaluateGmr<float>(model.viewFloat(), epsilon.cast<float>(), got_float), GmrStatus::kOk);
-        ASSERT_TRUE(got_float.allFinite());
         // Float keeps ~7 digits; far inputs put ~radius² into the exponent, so allow that much.
+        // Both kernels (the one this build uses and the other target's) are held to it.
         const double tolerance = 2e-5 * (1 + radius * radius) * outputScale(model) + 1e-5 * expected.cwiseAbs().maxCoeff();
-        EXPECT_LT((got_float.cast<double>() - expected).cwiseAbs().maxCoeff(), tolerance)
-            << "K=" << k << " radius=" << radius << "\nfloat " << got_float.transpose() << "\nref   " << expected.transpose();
+        for (const bool scalar_kernel : {false, true}) {
+          Vec6f got_float;
+          const GmrStatus status =
+              scalar_kernel ? detail::evaluateGmrWith<true>(model.viewFloat(), Vec6f(epsilon.cast<float>()), got_float)
+                            : detail::evaluateGmrWith<false>(model.viewFloat(), Vec6f(epsilon.cast<float>()), got_float);
+          ASSERT_EQ(status, GmrStatus::kOk);
+          ASSERT_TRUE(got_float.allFinite());
+          EXPECT_LT((got_float.cast<double>() - expected).cwiseAbs().maxCoeff(), tolerance)
+              << "K=" << k << " radius=" << radius << " scalar kernel " << scalar_kernel << "\nfloat "
+              << got_float.transpose() << "\nref   " << expected.transpose();
+        }
       }
     }
   }
@@ -123,8 +132,11 @@ TEST(Gmr, NoNonFiniteValueEverLeaves) {
                             {0, 0, 0, 0, 0, -inf}};
   for (const auto& c : cases) {
     const Vec6f epsilon = Eigen::Map<const Vec6f>(c);
-    Vec6f rho = Vec6f::Constant(123);
+    Vec6f rho = Vec6f::Constant(123), rho_other = Vec6f::Constant(123);
     const GmrStatus status = evaluateGmr<float>(model.viewFloat(), epsilon, rho);
+    // The other target's kernel gives the same verdict.
+    EXPECT_EQ(detail::evaluateGmrWith<!kGmrScalarKernel>(model.viewFloat(), epsilon, rho_other), status);
+    EXPECT_TRUE(rho_other.allFinite());
     EXPECT_TRUE(rho.allFinite());
     if (epsilon.allFinite()) {
       EXPECT_EQ(status, GmrStatus::kOk) << epsilon.transpose();
@@ -140,10 +152,51 @@ TEST(Gmr, NoNonFiniteValueEverLeaves) {
   for (int trial = 0; trial < 20000; ++trial) {
     Vec6f epsilon;
     for (int i = 0; i < 6; ++i) epsilon(i) = (sign(rng) ? 1.f : -1.f) * std::pow(10.f, exponent(rng));
-    Vec6f rho;
+    Vec6f rho, rho_other;
     ASSERT_EQ(evaluateGmr<float>(model.viewFloat(), epsilon, rho), GmrStatus::kOk) << epsilon.transpose();
     ASSERT_TRUE(rho.allFinite()) << epsilon.transpose();
+    ASSERT_EQ(detail::evaluateGmrWith<!kGmrScalarKernel>(model.viewFloat(), epsilon, rho_other), GmrStatus::kOk);
+    ASSERT_TRUE(rho_other.allFinite()) << epsilon.transpose();
   }
+}
+
+// The two kernels differ only by rounding: the scalar one skips exact zeros of C⁻¹, sums the
+// gain product column by column and uses expNonPositive().
+TEST(Gmr, ScalarAndVectorKernelsAgree) {
+  double worst = 0;
+  for (int k : {1, 3, 11, 15}) {
+    const testing::RandomGmr model = testing::makeRandomGmr(k, 101u + k);
+    std::mt19937 rng(k);
+    std::normal_distribution<double> normal(0.0, 2.0);
+    for (int trial = 0; trial < 500; ++trial) {
+      Vec6d standardized;
+      for (int i = 0; i < 6; ++i) standardized(i) = normal(rng);
+      const Vec6f epsilon = rawInput(model, standardized).cast<float>();
+      Vec6f vector_out, scalar_out;
+      ASSERT_EQ(detail::evaluateGmrWith<false>(model.viewFloat(), epsilon, vector_out), GmrStatus::kOk);
+      ASSERT_EQ(detail::evaluateGmrWith<true>(model.viewFloat(), epsilon, scalar_out), GmrStatus::kOk);
+      const double scale = outputScale(model) * (1 + standardized.squaredNorm());
+      worst = std::max(worst, double((vector_out - scalar_out).cwiseAbs().maxCoeff()) / scale);
+    }
+  }
+  EXPECT_LT(worst, 1e-5);
+  EXPECT_GT(worst, 0.0);  // they are different code: identical results would mean one kernel was tested twice
+}
+
+// expNonPositive() over its whole range [−60, 0] against exp in double: within 2 ulp of float.
+TEST(Gmr, FastExpIsWithinTwoUlp) {
+  double worst_ulps = 0;
+  for (int i = 0; i <= 600000; ++i) {
+    const float x = -60.0f * float(i) / 600000.0f;
+    const double exact = std::exp(double(x));
+    const float got = detail::expNonPositive(x);
+    ASSERT_TRUE(std::isfinite(got) && got > 0) << x;
+    const double ulp = std::ldexp(1.0, std::ilogb(exact) - 23);  // spacing of floats near exact
+    worst_ulps = std::max(worst_ulps, std::abs(double(got) - exact) / ulp);
+  }
+  EXPECT_EQ(detail::expNonPositive(0.0f), 1.0f);
+  EXPECT_LE(worst_ulps, 2.0);
+  std::printf("expNonPositive: worst %.2f ulp over [-60, 0]\n", worst_ulps);
 }
 
 TEST(Gmr, EmptyModelIsReportedAndGivesZero) {

@@ -28,6 +28,7 @@
 
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <limits>
 
 #include <Eigen/Core>
@@ -75,13 +76,52 @@ using GmrView = GmrViewT<Scalar>;
 
 enum class GmrStatus : std::uint8_t { kOk, kNoModel, kNonFinite };
 
-// ρ̂ = r_GMR(ε). On kOk `rho` is finite; otherwise `rho` is set to zero.
-template <typename T>
-GmrStatus evaluateGmr(const GmrViewT<T>& model, const Eigen::Matrix<T, kGmrDim, 1>& epsilon,
-                      Eigen::Matrix<T, kGmrDim, 1>& rho) {
+// Two kernels compute the same regression, each fastest on its kind of FPU:
+// - vector (SSE2, NEON): Eigen's full 6 × 6 products, zeros of C⁻¹ included, and std::exp;
+// - scalar (Cortex-M7): the triangular whitening product (the 15 zeros of C⁻¹ skipped),
+//   h_k ρ_k accumulated as a sum of scaled columns with few live registers (no spills), and
+//   expNonPositive(). Measured on each: docs/cross_targets.md.
+// The skipped terms are exact zeros, so the kernels differ only by rounding (tests compare them).
+#if defined(__SSE2__) || defined(__ARM_NEON)
+inline constexpr bool kGmrScalarKernel = false;
+#else
+inline constexpr bool kGmrScalarKernel = true;
+#endif
+
+namespace detail {
+
+// exp(x) for x ∈ [−kGmrNegligibleLogRatio, 0], the only range the GMR needs, in float:
+// exp(x) = 2ⁿ exp(r), n = round(x / ln 2), r = x − n ln 2 ∈ [−ln 2 / 2, ln 2 / 2], exp(r) by its
+// Taylor series to r⁷ (truncation < 5e-9 relative): within 2 ulp of exp (test_gmr), about 20
+// instructions on a Cortex-M7 against ~34 for newlib's general expf.
+inline float expNonPositive(float x) {
+  constexpr float kLog2e = 1.44269504088896341f;
+  constexpr float kLn2High = 0.693145751953125f;      // ln 2 to 15 significant bits: n · kLn2High is exact
+  constexpr float kLn2Low = 1.42860682030941723e-6f;  // ln 2 − kLn2High
+  const int n = static_cast<int>(x * kLog2e - 0.5f);  // x ≤ 0: truncation is ceil, so this rounds
+  const float r = (x - static_cast<float>(n) * kLn2High) - static_cast<float>(n) * kLn2Low;
+  float p = 1.0f / 5040.0f;
+  p = p * r + 1.0f / 720.0f;
+  p = p * r + 1.0f / 120.0f;
+  p = p * r + 1.0f / 24.0f;
+  p = p * r + 1.0f / 6.0f;
+  p = p * r + 0.5f;
+  p = p * r + 1.0f;
+  p = p * r + 1.0f;
+  // 2ⁿ from its bits; n ≥ −87 for x ≥ −60, so 2ⁿ is a normal float.
+  const std::uint32_t bits = static_cast<std::uint32_t>(n + 127) << 23;
+  float scale;
+  std::memcpy(&scale, &bits, sizeof scale);
+  return p * scale;
+}
+inline double expNonPositive(double x) { return std::exp(x); }
+
+template <bool kScalar, typename T>
+GmrStatus evaluateGmrWith(const GmrViewT<T>& model, const Eigen::Matrix<T, kGmrDim, 1>& epsilon,
+                          Eigen::Matrix<T, kGmrDim, 1>& rho) {
   using Vec = Eigen::Matrix<T, kGmrDim, 1>;
-  using MatMap = Eigen::Map<const Eigen::Matrix<T, kGmrDim, kGmrDim, Eigen::ColMajor>>;
   using VecMap = Eigen::Map<const Vec>;
+  using MatMap = Eigen::Map<const Eigen::Matrix<T, kGmrDim, kGmrDim, Eigen::ColMajor>>;
   rho.setZero();
   if (model.empty() || model.count > kGmrMaxComponents) return GmrStatus::kNoModel;
 
@@ -94,34 +134,62 @@ GmrStatus evaluateGmr(const GmrViewT<T>& model, const Eigen::Matrix<T, kGmrDim, 
                     .cwiseMin(clamp);
   if (!x.allFinite()) return GmrStatus::kNonFinite;
 
-  // Pass 1: log-responsibilities (and the centred inputs, reused in pass 2).
+  // Pass 1: log h_k = log_weight_k − ½ ‖C_k⁻¹ d_k‖², d_k = x − μ_ε,k (kept for pass 2).
   T log_h[kGmrMaxComponents];
   Vec centred[kGmrMaxComponents];
   T best = -std::numeric_limits<T>::infinity();
   for (int k = 0; k < model.count; ++k) {
     const GmrComponentT<T>& c = model.components[k];
     centred[k] = x - VecMap(c.input_mean);
-    const Vec whitened = MatMap(&c.input_inv_chol[0][0]) * centred[k];  // a full product: the zeros cost less than a triangular loop
-    log_h[k] = c.log_weight - T(0.5) * whitened.squaredNorm();
+    T squared_norm;
+    if constexpr (kScalar) {
+      T w[kGmrDim] = {};
+      for (int col = 0; col < kGmrDim; ++col) {
+        for (int row = col; row < kGmrDim; ++row) w[row] += c.input_inv_chol[col][row] * centred[k](col);
+      }
+      squared_norm = T(0);
+      for (int row = 0; row < kGmrDim; ++row) squared_norm += w[row] * w[row];
+    } else {
+      squared_norm = (MatMap(&c.input_inv_chol[0][0]) * centred[k]).squaredNorm();
+    }
+    log_h[k] = c.log_weight - T(0.5) * squared_norm;
     if (log_h[k] > best) best = log_h[k];
   }
   if (!std::isfinite(best)) return GmrStatus::kNonFinite;
 
-  // Pass 2: ρ_std = Σ h_k ρ_k / Σ h_k with h_k = exp(log h_k − best) ∈ (0, 1]; the best has h = 1.
+  // Pass 2: ρ_std = Σ h_k ρ_k / Σ h_k with h_k = exp(log h_k − best) ∈ (0, 1] (the best has h = 1)
+  // and ρ_k = μ_ρ,k + gain_k d_k.
   Vec weighted = Vec::Zero();
   T total = T(0);
   for (int k = 0; k < model.count; ++k) {
     const T log_ratio = log_h[k] - best;
-    if (log_ratio < -T(kGmrNegligibleLogRatio)) continue;
-    const T h = std::exp(log_ratio);
+    if (!(log_ratio >= -T(kGmrNegligibleLogRatio))) continue;  // negligible (or NaN from an overflow)
     const GmrComponentT<T>& c = model.components[k];
-    weighted += h * (VecMap(c.output_mean) + MatMap(&c.gain[0][0]) * centred[k]);
-    total += h;
+    if constexpr (kScalar) {
+      const T h = expNonPositive(log_ratio);
+      const Vec hd = h * centred[k];  // h_k ρ_k = h_k μ_ρ,k + gain_k (h_k d_k), column by column
+      weighted += h * VecMap(c.output_mean);
+      for (int col = 0; col < kGmrDim; ++col) weighted += VecMap(c.gain[col]) * hd(col);
+      total += h;
+    } else {
+      const T h = std::exp(log_ratio);
+      weighted += h * (VecMap(c.output_mean) + MatMap(&c.gain[0][0]) * centred[k]);
+      total += h;
+    }
   }
   const Vec out = VecMap(scaling.output_shift) + VecMap(scaling.output_scale).cwiseProduct(weighted / total);
   if (!out.allFinite()) return GmrStatus::kNonFinite;
   rho = out;
   return GmrStatus::kOk;
+}
+
+}  // namespace detail
+
+// ρ̂ = r_GMR(ε). On kOk `rho` is finite; otherwise `rho` is set to zero.
+template <typename T>
+GmrStatus evaluateGmr(const GmrViewT<T>& model, const Eigen::Matrix<T, kGmrDim, 1>& epsilon,
+                      Eigen::Matrix<T, kGmrDim, 1>& rho) {
+  return detail::evaluateGmrWith<kGmrScalarKernel>(model, epsilon, rho);
 }
 
 }  // namespace ilvs

@@ -111,6 +111,26 @@ void testGmr() {
               worst);
 }
 
+// The GMR's exp on the target (the scalar kernel uses it): against newlib's expf over [−60, 0],
+// within 3 ulp (2 for expNonPositive, test_gmr on the host, and 1 for expf).
+void testFastExp() {
+  constexpr int kPoints = 6001;
+  double worst_ulps = 0;
+  bool positive = true;
+  for (int i = 0; i < kPoints; ++i) {
+    const float x = -60.0f * float(i) / float(kPoints - 1);
+    const float got = detail::expNonPositive(x);
+    const float reference = std::exp(x);
+    positive = positive && got > 0.0f;
+    const double ulp = std::ldexp(1.0, std::ilogb(reference) - 23);
+    worst_ulps = std::fmax(worst_ulps, std::fabs(double(got) - double(reference)) / ulp);
+  }
+  CHECK(positive);
+  CHECK(worst_ulps <= 3.0);
+  CHECK(detail::expNonPositive(0.0f) == 1.0f);
+  std::printf("exp: %d points in [-60, 0], worst %.2f ulp from expf\n", kPoints, worst_ulps);
+}
+
 // The output stage from pseudo-random desired twists, NaN and ±Inf among them: every command is
 // finite, within the velocity limit and within the acceleration limit of the previous one.
 void testLimits() {
@@ -312,6 +332,7 @@ void testReplay() {
 int main() {
   std::printf("ilvs-m7-tests: Cortex-M7, %u-byte stack\n", static_cast<unsigned>(m7_stack_size_bytes()));
   testGmr();
+  testFastExp();
   testLimits();
   testSupervisorStaleFeatures();
   testModelCrc();
