@@ -42,8 +42,8 @@ std::size_t CanNode::step(std::uint64_t now_us, const can::CanFrame* rx, std::si
   // Inputs gather across calls until a step consumes them (every call when free-running).
   bool sync = false;
   std::uint32_t sync_time_us = 0;
+  can::RxEvent event;
   for (std::size_t i = 0; i < rx_count; ++i) {
-    can::RxEvent event;
     if (rx_.accept(rx[i], event) != can::FrameCheck::kOk) continue;  // dropped and counted by rx_
     if (event.has_features) {  // a newer complete set replaces an older one of the same period
       pending_features_ = event.features;

@@ -60,10 +60,10 @@ void stepKalman(const KalmanConfig& config, KalmanState& state, const Twist& eps
   if (allFinite(next)) state = next;  // a non-finite ε is not a measurement
 }
 
-LawOutput computeLaw(const FeatureVector& s_px, const GeometryTables& geometry, const GmrView& gmr,
-                     const LawConfig& config, LawState& state, Scalar dt, bool output_limited, bool fresh_features,
-                     const Twist& previous_command) {
-  LawOutput out;
+void computeLawInto(const FeatureVector& s_px, const GeometryTables& geometry, const GmrView& gmr,
+                    const LawConfig& config, LawState& state, Scalar dt, bool output_limited, bool fresh_features,
+                    const Twist& previous_command, LawOutput& out) {
+  out.gmr_status = GmrStatus::kOk;
   out.error_px = s_px - Eigen::Map<const FeatureVector>(geometry.desired_px);
   out.epsilon = PinvMap(&geometry.lplus[0][0]) * out.error_px;  // ε = L̂⁺ e (eq. 7)
 
@@ -92,7 +92,6 @@ LawOutput computeLaw(const FeatureVector& s_px, const GeometryTables& geometry, 
       break;
   }
   out.velocity = -config.lambda * out.epsilon + out.compensation;  // v = −λ ε + ρ̂(ε) (eq. 5)
-  return out;
 }
 
 }  // namespace ilvs

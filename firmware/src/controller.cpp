@@ -115,8 +115,8 @@ ControllerOutputs Controller::step(std::uint64_t now_us, const ControllerInputs&
     // Servoing (re)starts: fresh integral, the Kalman filter restarts from this set.
     if (supervisor_.state != ControllerState::kServoing) law_state_ = LawState{};
     // output_ is still the previous step's command: what moved the camera since the last step.
-    out.law = computeLaw(last_features_px_, *model_.geometry, model_.gmr, law_config_, law_state_, dt_s_,
-                         output_limited_, seen.fresh_valid_features, output_.velocity);
+    computeLawInto(last_features_px_, *model_.geometry, model_.gmr, law_config_, law_state_, dt_s_, output_limited_,
+                   seen.fresh_valid_features, output_.velocity, out.law);
     out.law_evaluated = true;
     if (out.law.gmr_status == GmrStatus::kOk && out.law.velocity.allFinite()) {
       desired = out.law.velocity;

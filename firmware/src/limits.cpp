@@ -14,7 +14,9 @@ OutputLimits pandaCartesianLimits() {
 }
 
 namespace {
-Scalar clampAbs(Scalar value, Scalar bound) { return std::min(std::max(value, -bound), bound); }
+// fmin/fmax, not std::min/max: one VMINNM/VMAXNM each on a Cortex-M7 (FPv5) instead of a compare, a
+// flag transfer and a conditional move. They differ only for NaN, and every value here is finite.
+Scalar clampAbs(Scalar value, Scalar bound) { return std::fmin(std::fmax(value, -bound), bound); }
 }  // namespace
 
 OutputState limitOutput(const Twist& desired, const OutputState& last, const OutputLimits& limits, Scalar dt,
@@ -36,13 +38,13 @@ OutputState limitOutput(const Twist& desired, const OutputState& last, const Out
     // error left while the acceleration ramps down from a is a²/(2 j_max), hence a = √(2 j_max |error|);
     // never more than closes the error in this one step.
     const Scalar a_closing = std::fabs(error) / dt;
-    const Scalar a_profile = std::min(a_max, std::sqrt(Scalar(2) * j_max * std::fabs(error)));
+    const Scalar a_profile = std::fmin(a_max, std::sqrt(Scalar(2) * j_max * std::fabs(error)));
     const bool closes_now = a_closing <= a_profile;
     const Scalar a_wanted = std::copysign(closes_now ? a_closing : a_profile, error);
     const Scalar a_lo = last.acceleration(i) - j_max * dt;
     const Scalar a_hi = last.acceleration(i) + j_max * dt;
     const bool jerk_ok = a_wanted >= a_lo && a_wanted <= a_hi;
-    Scalar a = clampAbs(std::min(std::max(a_wanted, a_lo), a_hi), a_max);
+    Scalar a = clampAbs(std::fmin(std::fmax(a_wanted, a_lo), a_hi), a_max);
     // Land exactly on the target when this step closes the error, so a stop ends at exactly zero.
     Scalar v = (closes_now && jerk_ok) ? saturated : last.velocity(i) + a * dt;
     if (std::fabs(v) > v_max) {  // velocity has priority over the jerk limit

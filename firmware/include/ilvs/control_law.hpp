@@ -104,8 +104,17 @@ void stepKalman(const KalmanConfig& config, KalmanState& state, const Twist& eps
 // `fresh_features`: s is a set that arrived in this step (not a held one); `previous_command`: the
 // limited twist commanded in the previous step [m/s, rad/s]. Only kKalman uses these two; their
 // defaults (a fresh set every call, a camera at rest) suit the other modes' callers.
-LawOutput computeLaw(const FeatureVector& s_px, const GeometryTables& geometry, const GmrView& gmr,
-                     const LawConfig& config, LawState& state, Scalar dt, bool output_limited,
-                     bool fresh_features = true, const Twist& previous_command = Twist::Zero());
+// computeLawInto() writes every field of `out` (the controller's own, so no temporary is zeroed and
+// copied in the control loop); computeLaw() returns a fresh one.
+void computeLawInto(const FeatureVector& s_px, const GeometryTables& geometry, const GmrView& gmr,
+                    const LawConfig& config, LawState& state, Scalar dt, bool output_limited, bool fresh_features,
+                    const Twist& previous_command, LawOutput& out);
+inline LawOutput computeLaw(const FeatureVector& s_px, const GeometryTables& geometry, const GmrView& gmr,
+                            const LawConfig& config, LawState& state, Scalar dt, bool output_limited,
+                            bool fresh_features = true, const Twist& previous_command = Twist::Zero()) {
+  LawOutput out;
+  computeLawInto(s_px, geometry, gmr, config, state, dt, output_limited, fresh_features, previous_command, out);
+  return out;
+}
 
 }  // namespace ilvs

@@ -260,7 +260,9 @@ ControllerRx::ControllerRx(std::uint16_t image_width_px, std::uint16_t image_hei
       v_limit_raw_(static_cast<std::uint32_t>(image_height_px) * 32u) {}
 
 FrameCheck ControllerRx::accept(const CanFrame& frame, RxEvent& out) {
-  out = RxEvent{};
+  out.has_features = false;
+  out.has_command = false;
+  out.has_sync = false;
   const bool is_sync = frame.id == kIdSync;
   const bool is_command = frame.id == kIdHostCommand;
   const bool is_corner = frame.id >= kIdFeatureCorner0 && frame.id < featureCornerId(kCorners);

@@ -231,6 +231,9 @@ enum class FrameCheck : std::uint8_t {
 };
 
 // What one frame produced on the firmware side.
+// What one accepted frame produced. accept() resets the three flags, not the payloads: a payload is
+// meaningful only under its flag (resetting the feature set for every frame would cost more than
+// the decoding).
 struct RxEvent {
   bool has_features = false;  // a complete, newer feature set (corners decoded to px)
   FeatureSet features{};
