@@ -11,7 +11,8 @@ set(CMAKE_SIZE arm-none-eabi-size CACHE FILEPATH "")
 set(CMAKE_NM arm-none-eabi-nm CACHE FILEPATH "")
 
 # Link-time optimization for every target: the step inlines across the core's files
-# (measured: 4608 instead of 5100 instructions for the worst step with K = 11, and 10 KiB less code).
+# (measured when introduced: 4608 instead of 5100 instructions for the cycled K = 11 worst step, and
+# 10 KiB less code).
 set(CMAKE_INTERPROCEDURAL_OPTIMIZATION ON)
 
 # No OS to link a test executable against: compiler checks build a static library instead.
@@ -19,9 +20,10 @@ set(CMAKE_TRY_COMPILE_TARGET_TYPE STATIC_LIBRARY)
 
 # Passing -DCMAKE_CXX_FLAGS replaces these (CMake's _INIT rule): repeat the CPU flags then.
 # -fno-math-errno: sqrtf becomes the vsqrt instruction alone (the core never reads errno).
+# -g: debug info only (the code is the same), for a debugger and profile_step.py.
 set(ILVS_M7_CPU_FLAGS "-mcpu=cortex-m7 -mthumb -mfpu=fpv5-d16 -mfloat-abi=hard")
-set(CMAKE_C_FLAGS_INIT "${ILVS_M7_CPU_FLAGS} -ffunction-sections -fdata-sections -fno-math-errno")
-set(CMAKE_CXX_FLAGS_INIT "${ILVS_M7_CPU_FLAGS} -ffunction-sections -fdata-sections -fno-math-errno -fno-exceptions \
+set(CMAKE_C_FLAGS_INIT "${ILVS_M7_CPU_FLAGS} -g -ffunction-sections -fdata-sections -fno-math-errno")
+set(CMAKE_CXX_FLAGS_INIT "${ILVS_M7_CPU_FLAGS} -g -ffunction-sections -fdata-sections -fno-math-errno -fno-exceptions \
 -fno-rtti -fno-threadsafe-statics")
 set(CMAKE_ASM_FLAGS_INIT "${ILVS_M7_CPU_FLAGS}")
 # Semihosting libc (rdimon) for the images' output and exit code; the images bring their own startup.

@@ -3,7 +3,8 @@
 #   - flash and RAM of ilvs-m7-control.elf (recorded test data and timing buffers apart)
 #   - stack peaks (painted stack, both images)
 #   - the no-allocator check: fails if the control image contains malloc/free/... or stdio
-#   - instructions per CanNode::step under QEMU -icount (ILVS_M7_ICOUNT_SHIFT, default 6)
+#   - instructions per CanNode::step under QEMU -icount shift=0 (1 ns per instruction: SysTick at 25 MHz
+#     resolves 40 instructions) and shift=6 (64 ns per instruction: 1.6 ticks per instruction)
 # Exit status: non-zero if the allocator check fails, the control image exceeds 64 KiB flash or
 # 16 KiB RAM, or an image fails its own checks.
 # The budgets (flash ≤ 64 KiB, RAM ≤ 16 KiB, ≤ 5000 instructions per step at K = 11) are reported.
@@ -12,7 +13,6 @@ set -euo pipefail
 dir=${1:?usage: report.sh BUILD_DIR}
 control=$dir/ilvs-m7-control.elf
 tests=$dir/ilvs-m7-tests.elf
-shift_n=${ILVS_M7_ICOUNT_SHIFT:-6}
 qemu=(qemu-system-arm -M mps2-an500 -nographic -monitor none -semihosting-config enable=on,target=native)
 failed=0
 
@@ -93,17 +93,18 @@ echo
 
 echo "## Runs under QEMU mps2-an500"
 echo
-log_tests=$(mktemp); log_control=$(mktemp); log_plain=$(mktemp)
-trap 'rm -f "$log_tests" "$log_control" "$log_plain"' EXIT
+log_tests=$(mktemp); log_control=$(mktemp); log_coarse=$(mktemp); log_plain=$(mktemp)
+trap 'rm -f "$log_tests" "$log_control" "$log_coarse" "$log_plain"' EXIT
 run "$log_tests" -kernel "$tests"; s_tests=$run_status t_tests=$run_seconds
 run "$log_plain" -kernel "$control"; s_plain=$run_status t_plain=$run_seconds
-run "$log_control" -icount shift="$shift_n" -kernel "$control"; s_control=$run_status t_control=$run_seconds
+run "$log_coarse" -icount shift=0 -kernel "$control"; s_coarse=$run_status
+run "$log_control" -icount shift=6 -kernel "$control"; s_control=$run_status t_control=$run_seconds
 echo "- ilvs-m7-tests.elf: exit $s_tests in ${t_tests} s: $(grep -E '^ilvs-m7-tests: [0-9]+ checks' "$log_tests" || echo '(no summary)')"
-echo "- ilvs-m7-control.elf: exit $s_plain in ${t_plain} s; with -icount shift=$shift_n: exit $s_control in ${t_control} s"
-((s_tests == 0 && s_plain == 0 && s_control == 0)) || failed=1
+echo "- ilvs-m7-control.elf: exit $s_plain in ${t_plain} s; with -icount shift=0: exit $s_coarse; with -icount shift=6: exit $s_control in ${t_control} s"
+((s_tests == 0 && s_plain == 0 && s_coarse == 0 && s_control == 0)) || failed=1
 echo
 echo '```'
-grep -E '^(replay|gmr|limits|supervisor|model|e2e):' "$log_tests" || true
+grep -E '^(replay|gmr|exp|limits|supervisor|model|e2e):' "$log_tests" || true
 sed -n 's/^ilvs-m7-control: //p' "$log_control"
 echo '```'
 echo
@@ -118,12 +119,17 @@ echo
 
 echo "## Instructions per CanNode::step (QEMU -icount: guest instructions, not cycles)"
 echo
-echo "| model | steps | min | median | max | budget (max) |"
-echo "|---|---:|---:|---:|---:|---|"
-while read -r k variant steps min median max; do
-  echo "| $k $variant | $steps | $min | $median | $max | $(budget "$max" 5000) |"
-done < <(sed -n 's/.*step_instructions \(K=[0-9]*\) model=\([a-z-]*\) steps=\([0-9]*\) min=\([0-9]*\) median=\([0-9]*\) max=\([0-9]*\).*/\1 \2 \3 \4 \5 \6/p' "$log_control")
+echo "| model | steps | min | median | max (shift=0, ±40) | max (shift=6, ±1) | budget (max) |"
+echo "|---|---:|---:|---:|---:|---:|---|"
+pattern='s/.*step_instructions \(K=[0-9]*\) model=\([a-z-]*\) steps=\([0-9]*\) min=\([0-9]*\) median=\([0-9]*\) max=\([0-9]*\).*/\1 \2 \3 \4 \5 \6/p'
+while read -r k variant steps min median max && read -r _ _ _ _ _ coarse_max <&3; do
+  worst=$((max > coarse_max ? max : coarse_max))
+  echo "| $k $variant | $steps | $min | $median | $coarse_max | $max | $(budget "$worst" 5000) |"
+done < <(sed -n "$pattern" "$log_control") 3< <(sed -n "$pattern" "$log_coarse")
 echo
+echo "min and median from shift=6. Under -icount shift=N QEMU advances virtual time 2^N ns per guest"
+echo "instruction; SysTick counts that time at 25 MHz, so shift=0 counts in steps of 40 instructions and"
+echo "shift=6 in steps of 0.625. The budget is judged on the larger of the two maxima."
 echo "default: the compiled-in model replaying the recorded run (its twists are checked); K=11 cycled: the"
 echo "default components cycled to 11; K=11 all-active: one component 11 times, none ever negligible (the"
 echo "GMR's worst case at K = 11). The K=11 runs are timing only."
