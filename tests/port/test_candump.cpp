@@ -140,9 +140,14 @@ TEST(FixedRateLoop, KeepsAbsoluteDeadlinesAndCountsMissedPeriods) {
   FixedRateLoop loop(1000000);  // 1 ms
   bool on_time = true;
   std::uint64_t previous = loop.waitNext(on_time);
+  // Deadlines stay on the period grid; a period skipped because this process ran late (a loaded
+  // machine) is counted as an overrun, never silently lost. Holds whatever the load.
   for (int i = 0; i < 5; ++i) {
+    const std::uint32_t overruns_before = loop.overruns();
     const std::uint64_t deadline = loop.waitNext(on_time);
-    EXPECT_EQ(deadline - previous, 1000u) << "deadlines are exactly one period apart";
+    ASSERT_GE(deadline - previous, 1000u);
+    EXPECT_EQ((deadline - previous) % 1000u, 0u) << "deadlines are whole periods apart";
+    EXPECT_EQ((deadline - previous) / 1000u - 1u, loop.overruns() - overruns_before) << "skipped periods are counted";
     previous = deadline;
   }
   const std::uint32_t before = loop.overruns();
