@@ -96,6 +96,35 @@ TEST_F(CanNodeTest, ServosOnFramesAndSendsTheLimitedTwist) {
   for (int j = 0; j < kTwistDim; ++j) EXPECT_NEAR(twist_[j], node_.outputs().velocity(j), 0.5e-4);
 }
 
+// Tables changed after generation (CRC-32 mismatch): the node never servos, whatever arrives, and
+// says why over CAN: every Status frame carries kSafeStop / kModelIntegrity and the fault bit,
+// every twist frame is zero.
+TEST_F(CanNodeTest, CorruptedModelTablesAreRefusedAndReportedOverCan) {
+  GeometryTables corrupted_geometry = *defaultModel().geometry;
+  corrupted_geometry.desired_px[3] += 0.5f;
+  ModelView corrupted = defaultModel();
+  corrupted.geometry = &corrupted_geometry;
+  CanNodeConfig config;
+  config.status_period_steps = 10;
+  ASSERT_EQ(node_.init(corrupted, config), ModelCheck::kCrcMismatch);
+  int status_frames = 0;
+  for (int i = 0; i < 200; ++i) {
+    if (i == 1) step({can::encodeHostCommand({HostRequest::kEnable, CompensationMode::kGmr}, host_tx_)});
+    const auto set = features(std::uint8_t(i + 1), 20.0f);  // far from s*: a servoing node would move
+    step({set[0], set[1], set[2], set[3]});
+    ASSERT_TRUE(twist_seen_);
+    for (int j = 0; j < kTwistDim; ++j) ASSERT_EQ(twist_[j], 0.0f) << "step " << i;
+    ASSERT_NE(node_.outputs().status.state, ControllerState::kServoing);
+    if (status_seen_) {
+      ++status_frames;
+      EXPECT_EQ(status_.state, ControllerState::kSafeStop);
+      EXPECT_EQ(status_.reason, StopReason::kModelIntegrity);
+      EXPECT_TRUE(status_.fault_bits & fault_bits::kModelIntegrity);
+    }
+  }
+  EXPECT_EQ(status_frames, 21);  // 201 steps (the enable request took one), a Status every 10th
+}
+
 TEST_F(CanNodeTest, RejectedFramesAndOverrunsAreReportedInTheStatusFrame) {
   step({can::encodeHostCommand({HostRequest::kEnable, CompensationMode::kNone}, host_tx_)});
   auto set = features(1, 5.0f);
