@@ -5,6 +5,8 @@ project(ilvs VERSION 0.1.0 LANGUAGES C CXX)
 # and may keep the firmware's own tests (the aarch64 preset runs them under qemu-user).
 option(ILVS_BUILD_HOST "Build host tools, hostsim, tests and benchmarks" ON)
 option(ILVS_BUILD_FIRMWARE_TESTS "Build the firmware, protocol and port tests (also in cross builds)" ${ILVS_BUILD_HOST})
+# libFuzzer harnesses, run by CTest for a bounded time (clang only; the fuzz preset, docs/fuzzing.md).
+option(ILVS_BUILD_FUZZERS "Build the libFuzzer harnesses in tests/fuzz and register them in CTest" OFF)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -57,6 +59,11 @@ elseif(ILVS_BUILD_FIRMWARE_TESTS)
   add_subdirectory(tests/protocol)
   add_subdirectory(tests/port)
   add_subdirectory(tests/firmware)
+endif()
+
+if(ILVS_BUILD_FUZZERS)
+  enable_testing()
+  add_subdirectory(tests/fuzz)
 endif()
 
 # Bare-metal Cortex-M7: startup, linker script, the test and control images (toolchain/arm-none-eabi-cortex-m7.cmake).

@@ -18,6 +18,8 @@ packages=(
   # cross-compiled firmware: aarch64 Linux under qemu-user, bare-metal Cortex-M7 under qemu-system-arm
   g++-aarch64-linux-gnu qemu-user googletest
   gcc-arm-none-eabi libnewlib-arm-none-eabi libstdc++-arm-none-eabi-newlib qemu-system-arm
+  # libFuzzer harnesses (the fuzz preset: clang 14 with its compiler-rt), and valgrind
+  clang libclang-rt-14-dev valgrind
   # hardware-in-the-loop tests: a VM with Debian's kernel and vcan
   # (tests/hil/vm_kernel.sh fetches the kernel .deb itself; xz unpacks its payload)
   qemu-system-x86 busybox-static cpio can-utils iproute2 xz-utils

@@ -44,8 +44,9 @@ class Table {
   std::int64_t integer(const std::string& key, std::int64_t fallback, std::int64_t min, std::int64_t max) const {
     const toml::node* node = table_.get(key);
     if (node == nullptr) return fallback;
-    const auto value = node->value<std::int64_t>();
-    if (!value || !node->is_integer()) fail(*node, key, "expected a whole number");
+    // is_integer() first: toml++ 3.3 casts a float to int64 before its range check (UB for 1e308).
+    const auto value = node->is_integer() ? node->value<std::int64_t>() : std::nullopt;
+    if (!value) fail(*node, key, "expected a whole number");
     if (*value < min || *value > max) fail(*node, key, "must be in " + std::to_string(min) + ".." + std::to_string(max));
     return *value;
   }
@@ -136,11 +137,12 @@ Scenario parseScenario(const std::string& text, const std::string& name) {
   const Table belt = root.sub("conveyor");
   belt.allowOnly({"speed_mps", "ramp_s", "direction", "start_m", "tag_yaw_deg", "displacements"});
   s.tag_yaw_rad = belt.number("tag_yaw_deg", 0) * 3.14159265358979323846 / 180.0;
+  if (!std::isfinite(s.tag_yaw_rad)) throw ScenarioError(name + ": conveyor.tag_yaw_deg: too large to be an angle");
   s.conveyor.speed_mps = belt.number("speed_mps", s.conveyor.speed_mps, false, true);
   s.conveyor.ramp_s = belt.number("ramp_s", s.conveyor.ramp_s, false, true);
   const Eigen::Vector3d direction = belt.vector<3>("direction", s.conveyor.direction);
-  if (!(direction.norm() > 0)) throw ScenarioError(name + ": conveyor.direction: must not be zero");
-  s.conveyor.direction = direction.normalized();
+  if (!(direction.cwiseAbs().maxCoeff() > 0)) throw ScenarioError(name + ": conveyor.direction: must not be zero");
+  s.conveyor.direction = direction.stableNormalized();  // normalized() under- or overflows beyond ~1e±154
   s.conveyor.start_m = belt.vector<3>("start_m", s.conveyor.start_m, true);
   if (const toml::array* events = belt.array("displacements")) {
     for (const toml::node& node : *events) {

@@ -30,6 +30,12 @@ codegen::ModelData toModelData(const ModelFile& model) {
 
 std::string compileHeader(const ModelFile& model, const std::string& name, const std::string& source_name) {
   codegen::ModelData data = toModelData(model);
+  // Valid in double is not enough: the firmware holds float tables (a value beyond float's range
+  // would be written as `inf`, a tiny lambda as 0) and refuses them at init.
+  const ModelCheck verdict = validateModel(codegen::toFirmwareTables(data).view());
+  if (verdict != ModelCheck::kOk) {
+    throw TrainingError(std::string("the firmware would reject these tables: ") + toString(verdict));
+  }
   const auto slash = source_name.find_last_of('/');
   data.provenance.push_back("Source: " + (slash == std::string::npos ? source_name : source_name.substr(slash + 1)));
   data.provenance.push_back("Model version " + std::to_string(model.model_version) + ", K = " +

@@ -12,7 +12,8 @@ namespace ilvs::model_export {
 // Throws TrainingError if L(s*, Z*) is rank-deficient or a Σ_εε is not positive definite.
 codegen::ModelData toModelData(const ModelFile& model);
 
-// The header of constexpr tables for namespace ilvs::generated::<name>.
+// The header of constexpr tables for namespace ilvs::generated::<name>. Throws TrainingError, as
+// toModelData(), and also if the firmware would reject the tables (validateModel() on their floats).
 std::string compileHeader(const ModelFile& model, const std::string& name, const std::string& source_name);
 
 }  // namespace ilvs::model_export

@@ -82,7 +82,7 @@ ModelFile parseModelFile(const std::string& text, const std::string& name) {
   json document;
   try {
     document = json::parse(text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, and out_of_range for a number beyond double (1e400)
     throw FormatError(name + ": not valid JSON: " + e.what());
   }
   const Field root(name, document, "");
@@ -140,7 +140,11 @@ ModelFile parseModelFile(const std::string& text, const std::string& name) {
   m.desired_px = meta.at("desired_px").vector(kFeatureDim);
   m.tag_size_m = meta.has("tag_size_m") ? meta.at("tag_size_m").number() : 0.0;
   if (meta.has("source")) m.source = meta.at("source").text();
-  if (root.has("training")) model.training = root.at("training").raw();
+  if (root.has("training")) {
+    const Field training = root.at("training");
+    if (training.has("data_sha256")) training.at("data_sha256").text();  // compile copies it into the header
+    model.training = training.raw();
+  }
   return model;
 }
 
