@@ -8,6 +8,12 @@ include(kinematic/plant.cmake)
 add_library(ilvs_kinematic_sim STATIC kinematic/oracle_demos.cpp)
 target_link_libraries(ilvs_kinematic_sim PUBLIC ilvs_kinematic_plant ilvs_export)
 
+# CAN fault injection (drops, delay, corruption, replay, foreign frames, floods): no bus, no clock
+# of its own, for in-process tests and a proxy between two interfaces.
+add_library(ilvs_bus_faults STATIC link/bus_faults.cpp)
+target_include_directories(ilvs_bus_faults PUBLIC link)
+target_link_libraries(ilvs_bus_faults PUBLIC ilvs::protocol ilvs::port)
+
 add_executable(ilvs-demo apps/ilvs_demo.cpp)
 target_link_libraries(ilvs-demo PRIVATE ilvs_kinematic_sim ilvs::default_model CLI11::CLI11)
 

@@ -4,6 +4,7 @@ add_subdirectory(firmware)
 add_subdirectory(model_export)
 add_subdirectory(hostsim)
 add_subdirectory(bench)
+add_subdirectory(faults)
 
 # Hardware-in-the-loop: a QEMU VM with Debian's kernel and a real vcan0 (tests/hil/, docs/can_link.md).
 add_test(NAME hil.vm_selftest COMMAND bash ${PROJECT_SOURCE_DIR}/tests/hil/selftest.sh ${CMAKE_BINARY_DIR})

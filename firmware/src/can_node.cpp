@@ -16,7 +16,6 @@ ModelCheck CanNode::init(const ModelView& model, const CanNodeConfig& config) {
   pending_ = ControllerInputs{};
   synced_ = false;
   last_sync_us_ = 0;
-  sync_epoch_us_ = 0;
   return check;
 }
 
@@ -59,11 +58,23 @@ std::size_t CanNode::step(std::uint64_t now_us, const can::CanFrame* rx, std::si
   }
   if (config_.bus_synchronous) {
     if (!sync) return 0;
-    // 32-bit host time → 64 bits: a smaller value than the last one is a wrap.
-    if (synced_ && sync_time_us < last_sync_us_) sync_epoch_us_ += std::uint64_t{1} << 32;
+    // 32-bit host time → the node's 64-bit clock by serial-number arithmetic: less than 2^31 µs
+    // ahead of the last Sync (across the wrap) is that much later. A Sync behind it steps at the
+    // last step's time (taking it as a wrap would jump the clock 2^32 µs ahead and make every
+    // feature set look stale): a little behind (late, reordered, replayed after a counter resync)
+    // leaves the reference where it is; far behind is a restarted host clock, counted on from.
+    const std::uint32_t ahead = sync_time_us - last_sync_us_;
+    if (!synced_) {
+      now_us = sync_time_us;
+      last_sync_us_ = sync_time_us;
+    } else if (ahead < (std::uint32_t{1} << 31)) {
+      now_us = last_step_us_ + ahead;
+      last_sync_us_ = sync_time_us;
+    } else {
+      now_us = last_step_us_;
+      if (last_sync_us_ - sync_time_us > kSyncRestartBehind_us) last_sync_us_ = sync_time_us;
+    }
     synced_ = true;
-    last_sync_us_ = sync_time_us;
-    now_us = sync_epoch_us_ + sync_time_us;
   }
   ControllerInputs inputs = pending_;
   pending_ = ControllerInputs{};
@@ -72,6 +83,9 @@ std::size_t CanNode::step(std::uint64_t now_us, const can::CanFrame* rx, std::si
   last_step_had_features_ = inputs.features != nullptr;
   outputs_ = controller_.step(now_us, inputs);
   last_step_us_ = now_us;
+  // Features stale: a new stream (a restarted host counts from sequence 0) is taken at once
+  // instead of after up to 128 sets of its own.
+  if (outputs_.feature_age_us > config_.controller.feature_timeout_us) rx_.restartFeatureStream();
 
   std::size_t sent = 0;
   auto send = [&](const can::CanFrame& frame) {

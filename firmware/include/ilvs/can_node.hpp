@@ -10,7 +10,7 @@
 // - free-running (default): the port's fixed-rate loop calls step() every period with its own
 //   clock; a Sync frame is checked and otherwise ignored.
 // - bus-synchronous (`bus_synchronous`): the controller steps once per valid Sync frame, at the
-//   host's time it carries (extended from 32 to 64 bits across wraps), and at no other time: a
+//   host's time it carries (extended to 64 bits across wraps; never backwards), and at no other time: a
 //   step() call without a valid Sync only takes in its frames (the newest feature set and the
 //   commands wait for the next Sync) and sends nothing. This is the lockstep used for
 //   deterministic hardware-in-the-loop runs; the host's silence still stops the robot, because the
@@ -72,12 +72,13 @@ class CanNode {
   std::uint8_t pair_sequence_ = 0;
   std::uint64_t last_step_us_ = 0;
   bool last_step_had_features_ = false;
-  // Bus-synchronous: what arrived since the last Sync, and the Sync time extension.
+  // Bus-synchronous: what arrived since the last Sync, and the last Sync's host time.
   ControllerInputs pending_{};
   FeatureSet pending_features_{};
   bool synced_ = false;
   std::uint32_t last_sync_us_ = 0;
-  std::uint64_t sync_epoch_us_ = 0;  // multiples of 2^32
+  // A Sync this far behind the last one is a restarted host clock, not a late frame.
+  static constexpr std::uint32_t kSyncRestartBehind_us = 1000000;
 };
 
 }  // namespace ilvs

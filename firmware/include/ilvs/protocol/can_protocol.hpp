@@ -256,6 +256,11 @@ class ControllerRx {
 
   const RejectCounters& rejects() const { return rejects_; }
 
+  // The next complete set is emitted whatever its sequence, as the first one is. The node calls
+  // it once its features are stale: the stream they belonged to has ended (a restarted host
+  // starts again at sequence 0), and there is no newer set left to protect from an older one.
+  void restartFeatureStream() { emitted_any_ = false; }
+
  private:
   // The feature set being assembled: one sequence at a time.
   struct PendingSet {

@@ -1,0 +1,197 @@
+#include "bus_faults.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <utility>
+
+namespace ilvs::sim {
+
+BusFaultInjector::BusFaultInjector(std::uint32_t seed, BusFaultConfig config) : rng_(seed), config_(std::move(config)) {}
+
+void BusFaultInjector::configure(const BusFaultConfig& config) { config_ = config; }
+
+double BusFaultInjector::uniform() { return static_cast<double>(rng_()) * (1.0 / 4294967296.0); }
+
+std::uint32_t BusFaultInjector::below(std::uint32_t n) { return static_cast<std::uint32_t>(rng_() % n); }
+
+bool BusFaultInjector::chance(double p) { return p > 0 && uniform() < p; }
+
+std::uint32_t BusFaultInjector::countFor(double rate) {
+  if (!(rate > 0)) return 0;
+  const double whole = std::floor(rate);
+  return static_cast<std::uint32_t>(whole) + (chance(rate - whole) ? 1u : 0u);
+}
+
+bool BusFaultInjector::applies(std::uint32_t id) const {
+  return config_.ids.empty() || std::find(config_.ids.begin(), config_.ids.end(), id) != config_.ids.end();
+}
+
+void BusFaultInjector::hold(const can::CanFrame& frame, Kind kind, std::uint64_t at_us) {
+  queue_.emplace(Due{at_us, order_++}, Held{frame, kind});
+}
+
+void BusFaultInjector::corrupt(can::CanFrame& frame) {
+  const std::uint32_t bytes = std::max<std::uint32_t>(1, std::min<std::uint32_t>(frame.dlc, 8));
+  if (config_.corruption == Corruption::kByte) {
+    frame.data[below(bytes)] ^= static_cast<std::uint8_t>(1 + below(255));  // never xor 0: the byte changes
+  } else {
+    const std::uint32_t bit = below(8 * bytes);
+    frame.data[bit / 8] ^= static_cast<std::uint8_t>(1u << (bit % 8));
+  }
+}
+
+can::CanFrame BusFaultInjector::randomPayload(std::uint32_t id) {
+  can::CanFrame frame{};
+  frame.id = id;
+  frame.dlc = can::kDlc;
+  for (int i = 1; i < 8; ++i) frame.data[i] = static_cast<std::uint8_t>(below(256));
+  return frame;
+}
+
+void BusFaultInjector::push(const can::CanFrame& frame, std::uint64_t now_us) {
+  ++stats_.frames_in;
+  const int index = can::messageIndex(frame.id);
+  if (index >= 0) {  // what a replay can send again: the frame as its sender sent it
+    History& h = history_[index];
+    h.frames[h.next] = frame;
+    h.next = (h.next + 1) % kHistory;
+    h.count = std::min(h.count + 1, kHistory);
+  }
+  if (!applies(frame.id)) {  // untouched: it may overtake frames the faults hold
+    hold(frame, Kind::kFrame, now_us);
+    return;
+  }
+  if (chance(config_.drop_probability)) {
+    ++stats_.dropped;
+    return;
+  }
+  can::CanFrame sent = frame;
+  if (chance(config_.corrupt_probability)) {
+    corrupt(sent);
+    ++stats_.corrupted;
+  }
+  std::uint64_t at = now_us + config_.delay_us;
+  if (config_.delay_us > 0) ++stats_.delayed;
+  if (config_.reorder_max_us > 0 && chance(config_.reorder_probability)) {
+    at += 1 + static_cast<std::uint64_t>(rng_() % config_.reorder_max_us);  // not last_release_us_: others overtake it
+    ++stats_.reordered;
+  } else {
+    at = std::max(at, last_release_us_);
+    last_release_us_ = at;
+  }
+  hold(sent, Kind::kFrame, at);
+  if (index >= 0 && chance(config_.replay_probability)) {
+    const History& h = history_[index];
+    const std::size_t depth = std::min<std::size_t>(below(config_.replay_max_depth + 1), h.count - 1);
+    hold(h.frames[(h.next + kHistory - 1 - depth) % kHistory], Kind::kReplay, at);
+    ++stats_.replayed;
+  }
+}
+
+void BusFaultInjector::tick(std::uint64_t now_us) {
+  const auto& ids = config_.foreign_ids;
+  if (!ids.empty()) {
+    for (std::uint32_t n = countFor(config_.foreign_bad_crc_per_tick); n > 0; --n) {
+      can::CanFrame frame = randomPayload(ids[below(static_cast<std::uint32_t>(ids.size()))]);
+      frame.data[0] = static_cast<std::uint8_t>(can::crcOf(frame) ^ (1 + below(255)));
+      hold(frame, Kind::kFrame, now_us);
+      ++stats_.foreign_bad_crc;
+    }
+    // Counter and CRC are written when the frame is delivered, against the receiver's state then.
+    for (std::uint32_t n = countFor(config_.foreign_valid_crc_per_tick); n > 0; --n) {
+      hold(randomPayload(ids[below(static_cast<std::uint32_t>(ids.size()))]), Kind::kForeignValidCrc, now_us);
+    }
+  }
+  for (std::uint32_t n = config_.flood_frames_per_tick; n > 0; --n) {
+    can::CanFrame frame;
+    if (flood_on_ours_ && !ids.empty()) {
+      frame = randomPayload(ids[below(static_cast<std::uint32_t>(ids.size()))]);
+      frame.data[0] = static_cast<std::uint8_t>(can::crcOf(frame) ^ (1 + below(255)));
+    } else {
+      std::uint32_t id = below(0x800);
+      while (can::messageIndex(id) >= 0) id = below(0x800);
+      frame = randomPayload(id);
+      frame.data[0] = static_cast<std::uint8_t>(below(256));
+    }
+    flood_on_ours_ = !flood_on_ours_;
+    hold(frame, Kind::kFrame, now_us);
+    ++stats_.flood;
+  }
+}
+
+void BusFaultInjector::craftForeignValidCrc(can::CanFrame& frame) {
+  const can::CounterState& state = receiver_[can::messageIndex(frame.id)];
+  if (!state.seen) {  // any counter would be accepted as the first one: send it with a wrong CRC instead
+    frame.data[0] = static_cast<std::uint8_t>(can::crcOf(frame) ^ (1 + below(255)));
+    ++stats_.foreign_bad_crc;
+    return;
+  }
+  // Stale (delta 0) or jumped (delta 4..14); never 1..3, which a receiver cannot tell from its sender.
+  const std::uint32_t delta = below(12) == 0 ? 0 : can::kMaxCounterDelta + 1 + below(can::kCounterModulo - can::kMaxCounterDelta - 1);
+  can::protect(frame, static_cast<std::uint8_t>((state.last + delta) % can::kCounterModulo));
+  ++stats_.foreign_valid_crc;
+}
+
+void BusFaultInjector::follow(const can::CanFrame& frame, Kind kind) {
+  const int index = can::messageIndex(frame.id);
+  if (index < 0 || frame.dlc != can::kDlc || frame.data[0] != can::crcOf(frame)) return;
+  can::CounterState& state = receiver_[index];
+  switch (can::checkCounter(state, can::counterOf(frame))) {
+    case can::CounterVerdict::kAccept:
+      if (kind == Kind::kReplay) ++stats_.replays_counter_accepted;
+      [[fallthrough]];
+    case can::CounterVerdict::kJumped:  // the receiver resynchronises on it
+      state.seen = true;
+      state.last = can::counterOf(frame);
+      break;
+    case can::CounterVerdict::kRepeated:
+    case can::CounterVerdict::kInvalid:
+      break;
+  }
+}
+
+bool BusFaultInjector::pop(can::CanFrame& frame, std::uint64_t now_us) {
+  if (queue_.empty() || queue_.begin()->first.at_us > now_us) return false;
+  Held held = queue_.begin()->second;
+  queue_.erase(queue_.begin());
+  if (held.kind == Kind::kForeignValidCrc) craftForeignValidCrc(held.frame);
+  follow(held.frame, held.kind);
+  frame = held.frame;
+  ++stats_.frames_out;
+  return true;
+}
+
+FaultInjectingBus::FaultInjectingBus(port::CanBus& inner, BusFaultInjector* outgoing, BusFaultInjector* incoming)
+    : inner_(inner), outgoing_(outgoing), incoming_(incoming) {}
+
+void FaultInjectingBus::flush() {
+  can::CanFrame frame;
+  while (outgoing_->pop(frame, now_us_)) {
+    if (!inner_.send(frame)) ++inner_send_failures_;
+  }
+}
+
+void FaultInjectingBus::advanceTo(std::uint64_t now_us) {
+  now_us_ = now_us;
+  if (outgoing_ != nullptr) {
+    outgoing_->tick(now_us);
+    flush();
+  }
+  if (incoming_ != nullptr) incoming_->tick(now_us);
+}
+
+bool FaultInjectingBus::send(const can::CanFrame& frame) {
+  if (outgoing_ == nullptr) return inner_.send(frame);
+  outgoing_->push(frame, now_us_);
+  flush();
+  return true;
+}
+
+bool FaultInjectingBus::receive(can::CanFrame& frame) {
+  if (incoming_ == nullptr) return inner_.receive(frame);
+  can::CanFrame arrived;
+  while (inner_.receive(arrived)) incoming_->push(arrived, now_us_);
+  return incoming_->pop(frame, now_us_);
+}
+
+}  // namespace ilvs::sim
