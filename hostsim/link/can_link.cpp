@@ -56,10 +56,17 @@ CanLink::Received CanLink::receiveOne() {
   if (!bus_.receive(frame)) return Received::kNothing;
   if (log_) log_->write(port::monotonicNowUs(), frame);
   can::HostRxEvent event;
-  if (receiver_.accept(frame, event) != can::FrameCheck::kOk) return Received::kOther;
+  const can::FrameCheck check = receiver_.accept(frame, event);
+  stats_.host_rejects = receiver_.rejects();
+  if (check != can::FrameCheck::kOk) return Received::kOther;
   if (event.has_status) {
     stats_.have_status = true;
     stats_.last_status = event.status;
+    const auto interval_us = static_cast<std::uint64_t>(kReEnableInterval_s * config_.time_scale * 1e6);
+    if (run_active_ && !event.status.enabled && port::monotonicNowUs() - last_enable_wall_us_ >= interval_us) {
+      ++stats_.re_enables;
+      enableController();
+    }
   }
   if (event.has_controller_rejects) stats_.controller_rejects = event.controller_rejects;
   if (!event.has_twist) return Received::kOther;
@@ -69,12 +76,19 @@ CanLink::Received CanLink::receiveOne() {
   return Received::kTwist;
 }
 
+void CanLink::enableController() {
+  // The mode first (honoured at rest), then enable.
+  send(can::encodeHostCommand({HostRequest::kSetMode, run_mode_}, sender_));
+  send(can::encodeHostCommand({HostRequest::kEnable, CompensationMode::kNone}, sender_));
+  last_enable_wall_us_ = port::monotonicNowUs();
+}
+
 void CanLink::beginRun(const Scenario& scenario) {
   twist_.setZero();
   stopped_for_loss_ = false;
-  // The mode first (honoured at rest), then enable.
-  send(can::encodeHostCommand({HostRequest::kSetMode, compensationModeOf(scenario.controller.kind)}, sender_));
-  send(can::encodeHostCommand({HostRequest::kEnable, CompensationMode::kNone}, sender_));
+  run_active_ = true;
+  run_mode_ = compensationModeOf(scenario.controller.kind);
+  enableController();
   wall_start_us_ = port::monotonicNowUs();
   last_twist_wall_us_ = wall_start_us_;
 }
@@ -146,12 +160,13 @@ std::string CanLink::metricsLine() const {
   const auto& c = s.controller_rejects;
   char text[768];
   std::snprintf(text, sizeof text,
-                "frames_sent=%llu send_failures=%llu twists_received=%llu link_losses=%llu steps_without_reply=%llu "
+                "frames_sent=%llu send_failures=%llu twists_received=%llu link_losses=%llu re_enables=%llu steps_without_reply=%llu "
                 "late_ticks=%llu max_lateness_ms=%.2f max_reply_wait_ms=%.2f host_rejected=%u "
                 "fw_state=%s fw_reason=%s fw_rejected=%u fw_overruns=%u fw_wrong_dlc=%u fw_bad_crc=%u fw_bad_counter=%u "
                 "fw_broken_set=%u fw_stale_set=%u fw_out_of_range=%u",
                 static_cast<unsigned long long>(s.frames_sent), static_cast<unsigned long long>(s.send_failures),
                 static_cast<unsigned long long>(s.twists_received), static_cast<unsigned long long>(s.link_losses),
+                static_cast<unsigned long long>(s.re_enables),
                 static_cast<unsigned long long>(s.steps_without_reply), static_cast<unsigned long long>(s.late_ticks),
                 s.max_lateness_ms, s.max_reply_wait_ms, s.host_rejects.total(),
                 s.have_status ? toString(s.last_status.state) : "none",

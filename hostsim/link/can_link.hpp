@@ -45,6 +45,7 @@ struct CanLinkStats {
   std::uint64_t send_failures = 0;       // the bus refused a frame (full queue)
   std::uint64_t twists_received = 0;
   std::uint64_t link_losses = 0;         // times the robot stopped for want of twists
+  std::uint64_t re_enables = 0;          // the controller said "not enabled" mid-run (it restarted): enabled again
   std::uint64_t steps_without_reply = 0; // bus-synchronous: Syncs not answered in time
   std::uint64_t late_ticks = 0;          // free-running: ticks the simulation ran behind the wall clock
   double max_lateness_ms = 0;
@@ -86,6 +87,13 @@ class CanLink final : public ExternalController {
   std::uint64_t wall_start_us_ = 0;
   std::uint64_t last_twist_wall_us_ = 0;
   bool stopped_for_loss_ = false;
+  // The run wants the controller enabled: a Status saying otherwise (a restarted controller) gets
+  // the mode and the enable request again, at most every kReEnableInterval_s (slow motion scaled).
+  void enableController();
+  static constexpr double kReEnableInterval_s = 0.1;
+  bool run_active_ = false;
+  CompensationMode run_mode_ = CompensationMode::kNone;
+  std::uint64_t last_enable_wall_us_ = 0;
 };
 
 // The firmware core behind an in-process loopback bus, bus-synchronous: the reference the

@@ -89,6 +89,30 @@ def main():
     # 5. The main job's option: experiments with firmware processes over vcan0.
     expect("experiments", "rc_vcan", lambda v: v == 0, "== 0 (headline ordering holds)")
     expect("experiments", "rows", lambda v: v == 4, "== 4")
+    # 6. Faults over vcan: through ilvs-fault-proxy, a firmware restart, a host restart. Every
+    # command the host got is finite and within the Panda's Cartesian limits (1.7 m/s, 2.5 rad/s).
+    for run in ("faults_run", "firmware_restart", "host_restart"):
+        expect(run, "rc", lambda v: v == 0, "== 0")
+        expect(run, "non_finite", lambda v: v == 0, "== 0 (every commanded value finite)")
+        expect(run, "max_v", lambda v: v <= 1.7, "<= 1.7 m/s")
+        expect(run, "max_w", lambda v: v <= 2.5, "<= 2.5 rad/s")
+        expect(run, "final_state", lambda v: v == "servoing", "== servoing (servoing resumed)", str)
+    expect("faults_proxy", "to_firmware_dropped", lambda v: v > 0, "> 0 (the faults really ran)")
+    expect("faults_proxy", "to_firmware_corrupted", lambda v: v > 0, "> 0")
+    expect("faults_proxy", "to_firmware_replayed", lambda v: v > 0, "> 0")
+    expect("faults_proxy", "to_firmware_foreign_valid_crc", lambda v: v > 0, "> 0")
+    expect("faults_proxy", "to_host_corrupted", lambda v: v > 0, "> 0")
+    expect("faults_firmware", "bad_crc", lambda v: v > 0, "> 0 (corrupted and foreign frames rejected by the CRC)")
+    expect("faults_firmware", "bad_counter", lambda v: v > 0, "> 0 (replays rejected by the alive counter)")
+    expect("faults_run", "host_rejected", lambda v: v > 0, "> 0 (the host rejects corrupted twist frames too)")
+    expect("faults_run", "steady_px", lambda v: v < 1.0, "< 1 px after the faults (last 2 s)")
+    expect("firmware_restart", "re_enables", lambda v: v >= 1, ">= 1 (the host enabled the restarted firmware)")
+    expect("firmware_restart_second", "steps", lambda v: v > 0, "> 0 (the restarted firmware ran)")
+    # GMR resumes behind a belt at full speed with a few tens of px of error (docs/faults.md):
+    # the bound is the tag staying well inside the image.
+    expect("firmware_restart", "steady_px", lambda v: v < 40.0, "< 40 px (tracking again)")
+    expect("host_restart", "rc_second", lambda v: v == 0, "== 0")
+    expect("host_restart", "steady_px", lambda v: v < 1.0, "< 1 px (the new host's run converged)")
     if len(sys.argv) > 2:
         host_rows = rows_of([l.strip() for l in open(sys.argv[2])])
         check("experiments over vcan0 give the in-process table", results["rows"] == host_rows and len(host_rows) == 4,

@@ -15,7 +15,7 @@ mkdir -p "$out"
 kernel=$("$here/vm_kernel.sh" "$out/kernel")
 "$here/build_initramfs.sh" --kernel-cache "$out/kernel" --out "$out/ilvs-initrd.gz" \
   --guest-script "$here/ilvs_hil_guest.sh" \
-  --bin "$build/bin/ilvs-firmware" --bin "$build/bin/ilvs-sim" --bin "$build/bin/ilvs-experiments" \
+  --bin "$build/bin/ilvs-firmware" --bin "$build/bin/ilvs-sim" --bin "$build/bin/ilvs-experiments" --bin "$build/bin/ilvs-fault-proxy" \
   --bin "$build/bin/test_socketcan" \
   --file "$source_dir/hostsim/scenarios:/hil/scenarios" \
   --file "$source_dir/hostsim/models/panda.urdf:/hil/panda.urdf" \

@@ -8,6 +8,7 @@ T=/tmp
 SIM="ilvs-sim --urdf $U"
 FW_ARGS="--mode gmr --lambda 2 --ki 1 --rate 500"
 K=4
+ip=/usr/sbin/ip  # busybox sh runs its own applets before PATH: iproute2 by its path
 
 # Waits until a firmware has opened the bus (its banner), at most 20 s.
 wait_up() {
@@ -22,7 +23,7 @@ metrics() { grep "$2" "$1" | tail -n1 | sed "s/.*$2 //"; }
 start=$(date +%s)
 elapsed() { echo "HIL: ... $(( $(date +%s) - start )) s"; }
 
-echo "HIL: 1/6 SocketCAN unit tests on a real kernel"
+echo "HIL: 1/7 SocketCAN unit tests on a real kernel"
 test_socketcan > $T/socketcan.txt 2>&1
 rc=$?
 grep -A8 'Failure' $T/socketcan.txt | head -n 40
@@ -30,7 +31,7 @@ tail -n 3 $T/socketcan.txt
 echo "HIL-RESULT socketcan_tests rc=$rc passed=$(grep -c '^\[       OK \]' $T/socketcan.txt) skipped=$(grep -c '^\[  SKIPPED \]' $T/socketcan.txt)"
 
 elapsed
-echo "HIL: 2/6 lockstep: ilvs-firmware --sync over vcan0 against the core in-process (loopback bus)"
+echo "HIL: 2/7 lockstep: ilvs-firmware --sync over vcan0 against the core in-process (loopback bus)"
 $SIM run $S --source ideal --loopback --log $T/loopback.csv > $T/loopback.out 2>&1
 echo "HIL-RESULT loopback rc=$? $(metrics $T/loopback.out 'link metrics')"
 ilvs-firmware --can vcan0 --sync $FW_ARGS --log $T/fw_sync.log > $T/fw_sync.out 2>&1 &
@@ -47,7 +48,7 @@ rep=$(ilvs-firmware --replay $T/fw_sync.log --sync $FW_ARGS 2>&1)
 echo "HIL-RESULT sync_replay rc=$? $(echo "$rep" | sed -n 's/.*: \([0-9]*\) steps, .* \([0-9]*\) mismatches/steps=\1 mismatches=\2/p')"
 
 elapsed
-echo "HIL: 3/6 free-running with foreign traffic (cangen) on the bus, in slow motion x$K"
+echo "HIL: 3/7 free-running with foreign traffic (cangen) on the bus, in slow motion x$K"
 # Under emulation Simbody runs 25-40x slower than natively, too slow for a 1 kHz simulation in real
 # time: firmware and simulation both run K times slower than the wall clock (--time-scale), so the
 # controller still sees its 500 Hz and the simulation keeps pace.
@@ -80,7 +81,7 @@ echo "HIL-RESULT free_replay rc=$? $(echo "$rep" | sed -n 's/.*: \([0-9]*\) step
 echo "$rep" | grep "first mismatch"
 
 elapsed
-echo "HIL: 4/6 latency benchmark: 500 Hz in real time (SCHED_FIFO), feature set complete -> twist frames sent"
+echo "HIL: 4/7 latency benchmark: 500 Hz in real time (SCHED_FIFO), feature set complete -> twist frames sent"
 ilvs-firmware --can vcan0 $FW_ARGS --fifo 80 --mlockall > $T/fw_latency.out 2>&1 &
 fw=$!
 wait_up $T/fw_latency.out || exit 1
@@ -89,7 +90,7 @@ kill -TERM $fw; wait $fw
 echo "HIL-RESULT latency_firmware $(metrics $T/fw_latency.out 'metrics')"
 
 elapsed
-echo "HIL: 5/6 communication loss: the firmware is killed mid-run, the robot stops"
+echo "HIL: 5/7 communication loss: the firmware is killed mid-run, the robot stops"
 ilvs-firmware --can vcan0 $FW_ARGS > $T/fw_kill.out 2>&1 &
 fw=$!
 wait_up $T/fw_kill.out || exit 1
@@ -102,10 +103,71 @@ moving_after=$(awk -F, '!/^#/ && $1+0 >= 5.0 && NR > 4 { for (i = 21; i <= 26; i
 echo "HIL-RESULT loss rc=$sim_rc moving_steps_after_loss=$moving_after $(metrics $T/vcan_kill.out 'link metrics')"
 
 elapsed
-echo "HIL: 6/6 the main job's experiments with ilvs-firmware processes over vcan0 (reduced: experiment 1)"
+echo "HIL: 6/7 the main job's experiments with ilvs-firmware processes over vcan0 (reduced: experiment 1)"
 ilvs-experiments --quick --can vcan0 --firmware /usr/bin/ilvs-firmware > $T/quick_vcan.md 2>&1
 rc_vcan=$?
 grep -E '^\| (plain VS|ILVS)' $T/quick_vcan.md | sed 's/^/HIL-ROW /'
 echo "HIL-RESULT experiments rc_vcan=$rc_vcan rows=$(grep -c -E '^\| (plain VS|ILVS)' $T/quick_vcan.md)"
+elapsed
+echo "HIL: 7/7 faults: through ilvs-fault-proxy (vcan0 <-> vcan1), a firmware restart, a host restart (slow motion x$K)"
+# The largest commanded |v| and |w| in a run log (columns 21-23 and 24-26: the twist the host got),
+# and how many values are not finite numbers.
+twist_check() {
+  awk -F, '!/^#/ && $1 != "time_s" {
+    for (i = 21; i <= 26; i++) {
+      if ($i !~ /^-?[0-9.]+(e[-+]?[0-9]+)?$/) { bad++; continue }
+      a = $i < 0 ? -$i : $i
+      if (i <= 23 && a > v) v = a
+      if (i >= 24 && a > w) w = a
+    }
+  } END { printf "max_v=%.4f max_w=%.4f non_finite=%d", v, w, bad }' "$1"
+}
+steady_of() { sed -n 's/.*steady-state image error (last 2 s): \([0-9.]*\) px.*/\1/p' "$1"; }
+state_of() { sed -n 's/.*final state: \([a-z-]*\).*/\1/p' "$1"; }
+$ip link add dev vcan1 type vcan 2>/dev/null; $ip link set up vcan1
+# 7a. Frames dropped, corrupted and replayed (5 % each) and a foreign node on our IDs (wrong CRCs,
+# and valid CRCs with stale or jumped counters), both ways, from 4 s to 12 s of wall time (1 to 3 s
+# simulated); clean after. Moderate on purpose: servoing goes on through them (a foreign node
+# sending valid CRCs often enough breaks most feature sets: then the watchdog stops the robot,
+# shown in-process, docs/faults.md).
+ilvs-firmware --can vcan1 $FW_ARGS --time-scale $K --log $T/fw_faults.log > $T/fw_faults.out 2>&1 &
+fw=$!
+wait_up_on() { i=0; while ! grep -q " on $2" "$1" 2>/dev/null; do i=$((i + 1)); [ $i -gt 200 ] && { echo "HIL-ERROR: no banner in $1"; cat "$1"; return 1; }; sleep 0.1; done; }
+wait_up_on $T/fw_faults.out vcan1 || exit 1
+ilvs-fault-proxy --host-side vcan0 --firmware-side vcan1 --direction both --start 4 --stop 12 --seed 7 \
+  --drop 0.05 --corrupt 0.05 --replay 0.05 --replay-depth 3 --foreign-bad-crc 0.05 --foreign-valid-crc 0.01 \
+  > $T/proxy.out 2>&1 &
+proxy=$!
+sleep 0.5
+$SIM run $S --source ideal --can vcan0 --time-scale $K --duration 6 --log $T/vcan_faults.csv > $T/vcan_faults.out 2>&1
+sim_rc=$?
+kill -TERM $proxy; wait $proxy
+kill -TERM $fw; wait $fw
+echo "HIL-RESULT faults_run rc=$sim_rc steady_px=$(steady_of $T/vcan_faults.out) final_state=$(state_of $T/vcan_faults.out) $(twist_check $T/vcan_faults.csv) $(metrics $T/vcan_faults.out 'link metrics')"
+echo "HIL-RESULT faults_firmware $(metrics $T/fw_faults.out 'metrics')"
+echo "HIL-RESULT faults_proxy $(metrics $T/proxy.out 'fault-proxy stats')"
+# 7b. The firmware is killed 2 s into the run (simulated) and started again at once.
+ilvs-firmware --can vcan0 $FW_ARGS --time-scale $K > $T/fw_restart1.out 2>&1 &
+fw=$!
+wait_up $T/fw_restart1.out || exit 1
+( sleep $((2 * K)); kill -KILL $fw; ilvs-firmware --can vcan0 $FW_ARGS --time-scale $K > $T/fw_restart2.out 2>&1 & echo $! > $T/fw_restart2.pid ) &
+restarter=$!
+$SIM run $S --source ideal --can vcan0 --time-scale $K --duration 6 --log $T/vcan_fw_restart.csv > $T/vcan_fw_restart.out 2>&1
+sim_rc=$?
+wait $restarter
+kill -TERM "$(cat $T/fw_restart2.pid)"; sleep 0.5
+echo "HIL-RESULT firmware_restart rc=$sim_rc steady_px=$(steady_of $T/vcan_fw_restart.out) final_state=$(state_of $T/vcan_fw_restart.out) $(twist_check $T/vcan_fw_restart.csv) $(metrics $T/vcan_fw_restart.out 'link metrics')"
+echo "HIL-RESULT firmware_restart_second $(metrics $T/fw_restart2.out 'metrics')"
+# 7c. The host stops 2 s into a run; a new host (fresh counters and sequence numbers) runs on.
+ilvs-firmware --can vcan0 $FW_ARGS --time-scale $K > $T/fw_hostrestart.out 2>&1 &
+fw=$!
+wait_up $T/fw_hostrestart.out || exit 1
+$SIM run $S --source ideal --can vcan0 --time-scale $K --duration 2 > $T/vcan_host1.out 2>&1
+rc1=$?
+$SIM run $S --source ideal --can vcan0 --time-scale $K --duration 6 --log $T/vcan_host2.csv > $T/vcan_host2.out 2>&1
+rc2=$?
+kill -TERM $fw; wait $fw
+echo "HIL-RESULT host_restart rc=$rc1 rc_second=$rc2 steady_px=$(steady_of $T/vcan_host2.out) final_state=$(state_of $T/vcan_host2.out) $(twist_check $T/vcan_host2.csv) $(metrics $T/vcan_host2.out 'link metrics')"
+echo "HIL-RESULT host_restart_firmware $(metrics $T/fw_hostrestart.out 'metrics')"
 elapsed
 exit 0

@@ -52,6 +52,8 @@ class SocketCanBus final : public CanBus {
 
   // Sleeps until a frame (or an error frame) is pending or `timeout_us` passed; true if readable.
   bool waitReadable(std::int64_t timeout_us);
+  // The socket, for a caller that polls several buses at once (-1 when closed).
+  int fileDescriptor() const { return fd_; }
 
   const SocketCanStats& stats() const { return stats_; }
   const std::string& interface() const { return interface_; }
