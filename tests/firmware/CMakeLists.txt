@@ -34,3 +34,20 @@ target_link_libraries(test_no_alloc PRIVATE ilvs_core_nomalloc GTest::gtest_main
 gtest_discover_tests(test_no_alloc TEST_PREFIX "firmware.")
 ilvs_firmware_test(test_can_node)
 target_link_libraries(test_can_node PRIVATE ilvs::port)
+
+# The firmware and protocol tests once more under valgrind memcheck (label valgrind): an invalid
+# access, a use of uninitialised memory or a definite leak fails the test. Not in sanitizer builds
+# (they replace the allocator memcheck instruments) nor in cross builds. nouserintercepts: leave
+# test_no_alloc's own counting operator new/delete alone and check the malloc/free beneath them.
+find_program(ILVS_VALGRIND valgrind)
+if(ILVS_VALGRIND AND NOT CMAKE_CROSSCOMPILING AND NOT CMAKE_CXX_FLAGS MATCHES "-fsanitize")
+  foreach(test_program test_interaction test_gmr test_limits test_supervisor test_model test_controller test_kalman
+                       test_no_alloc test_can_node test_can_protocol)
+    add_test(NAME firmware.valgrind.${test_program}
+             COMMAND ${ILVS_VALGRIND} --quiet --error-exitcode=99 --leak-check=full --errors-for-leak-kinds=definite
+                     --soname-synonyms=somalloc=nouserintercepts $<TARGET_FILE:${test_program}>)
+    set_tests_properties(firmware.valgrind.${test_program} PROPERTIES LABELS valgrind TIMEOUT 600)
+  endforeach()
+elseif(NOT CMAKE_CROSSCOMPILING AND NOT CMAKE_CXX_FLAGS MATCHES "-fsanitize")
+  message(WARNING "valgrind not found: the firmware tests will not run under memcheck (toolchain/install-deps.sh installs it)")
+endif()
