@@ -9,6 +9,7 @@
 #include <cstdlib>
 #include <vector>
 
+#include "fuzz_check.hpp"
 #include "can_stream.hpp"
 #include "ilvs/can_node.hpp"
 #include "ilvs/limits.hpp"
@@ -16,16 +17,6 @@
 
 namespace ilvs::fuzz {
 namespace {
-
-[[noreturn]] void fail(const char* what) {
-  std::fprintf(stderr, "fuzz_can_node: invariant violated: %s\n", what);
-  std::fflush(stderr);
-  __builtin_trap();
-}
-#define FUZZ_CHECK(condition) \
-  do {                        \
-    if (!(condition)) fail(#condition); \
-  } while (0)
 
 constexpr std::size_t kMaxFramesPerPeriod = 16;  // ~8000 frames/s at 1 Mbit/s: 16 per 2 ms
 constexpr std::uint32_t kMaxPeriods = 4096;       // bounds the work per input
@@ -54,7 +45,7 @@ void checkRejectDelta(can::FrameCheck check, const RejectCounters& before, const
       FUZZ_CHECK(after.total() - before.total() <= 1);
       return;
     }
-    default: fail("unknown FrameCheck");
+    default: fuzzInvariantViolated(__FILE__, __LINE__, "unknown FrameCheck");
   }
   FUZZ_CHECK(sameCounters(expected, after));
 }

@@ -8,22 +8,13 @@
 #include <map>
 #include <string>
 
+#include "fuzz_check.hpp"
 #include "demonstrations.hpp"
 #include "training_set.hpp"
 
 namespace mx = ilvs::model_export;
 
 namespace {
-
-[[noreturn]] void fail(const char* what) {
-  std::fprintf(stderr, "fuzz_demonstrations: invariant violated: %s\n", what);
-  std::fflush(stderr);
-  __builtin_trap();
-}
-#define FUZZ_CHECK(condition) \
-  do {                        \
-    if (!(condition)) fail(#condition); \
-  } while (0)
 
 // What parseDemonstrations() promises about what it returns (docs/model_export.md).
 void checkParsed(const mx::Demonstrations& demos) {

@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <string>
 
+#include "fuzz_check.hpp"
 #include "compile.hpp"
 #include "ilvs/can_node.hpp"
 #include "ilvs/controller.hpp"
@@ -18,16 +19,6 @@ namespace mx = ilvs::model_export;
 
 namespace ilvs::fuzz {
 namespace {
-
-[[noreturn]] void fail(const char* what) {
-  std::fprintf(stderr, "fuzz_model_file: invariant violated: %s\n", what);
-  std::fflush(stderr);
-  __builtin_trap();
-}
-#define FUZZ_CHECK(condition) \
-  do {                        \
-    if (!(condition)) fail(#condition); \
-  } while (0)
 
 // What parseModelFile() promises about a model it returns (docs/model_export.md, "Model file").
 void checkParsed(const mx::ModelFile& model) {

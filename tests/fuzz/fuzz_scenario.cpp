@@ -7,21 +7,12 @@
 #include <cstdio>
 #include <string>
 
+#include "fuzz_check.hpp"
 #include "scenario.hpp"
 
 namespace sim = ilvs::sim;
 
 namespace {
-
-[[noreturn]] void fail(const char* what) {
-  std::fprintf(stderr, "fuzz_scenario: invariant violated: %s\n", what);
-  std::fflush(stderr);
-  __builtin_trap();
-}
-#define FUZZ_CHECK(condition) \
-  do {                        \
-    if (!(condition)) fail(#condition); \
-  } while (0)
 
 bool positive(double value) { return std::isfinite(value) && value > 0; }
 bool nonNegative(double value) { return std::isfinite(value) && value >= 0; }
