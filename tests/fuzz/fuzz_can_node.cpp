@@ -161,6 +161,10 @@ class Harness {
     ++periods_;
     if (overrun_every_period_) ++overruns_;
     const bool stepped = node_.steps() != steps_before;
+    // The node follows a new feature stream once its features are stale: so does the reference.
+    if (stepped && node_.outputs().feature_age_us > config_.controller.feature_timeout_us) {
+      reference_rx_.restartFeatureStream();
+    }
 
     FUZZ_CHECK(sent <= kMaxTxFramesPerStep);
     FUZZ_CHECK(sameCounters(node_.rejects(), reference_rx_.rejects()));
