@@ -939,12 +939,12 @@ TEST(ClosedLoopFaults, ReorderedFrames) {
 
 // Each corrupted frame is rejected for its CRC, exactly one bad_crc each, and never used: the
 // per-step checks compare the law's features and the decoded twists with what was sent.
-TEST(ClosedLoopFaults, CorruptedBytes) {
+void expectCorruptionsRejected(const char* name, Corruption corruption) {
   for (bool sync : kModes) {
     BusFaultConfig c;
     c.corrupt_probability = 0.05;
-    c.corruption = Corruption::kByte;
-    const Outcome o = runChecked(both("corrupt_byte_5pct", sync, c));
+    c.corruption = corruption;
+    const Outcome o = runChecked(both(name, sync, c));
     EXPECT_GT(o.to_firmware.corrupted, 100u);
     EXPECT_EQ(o.fw_rejects.bad_crc, o.to_firmware.corrupted);
     EXPECT_EQ(o.host_rejects.bad_crc, o.to_host.corrupted);
@@ -953,19 +953,8 @@ TEST(ClosedLoopFaults, CorruptedBytes) {
   }
 }
 
-TEST(ClosedLoopFaults, CorruptedBits) {
-  for (bool sync : kModes) {
-    BusFaultConfig c;
-    c.corrupt_probability = 0.05;
-    c.corruption = Corruption::kBit;
-    const Outcome o = runChecked(both("corrupt_bit_5pct", sync, c));
-    EXPECT_GT(o.to_firmware.corrupted, 100u);
-    EXPECT_EQ(o.fw_rejects.bad_crc, o.to_firmware.corrupted);
-    EXPECT_EQ(o.host_rejects.bad_crc, o.to_host.corrupted);
-    EXPECT_TRUE(o.stops.empty());
-    EXPECT_LT(o.fault_max_px, o.pre_error_px + 0.5);
-  }
-}
+TEST(ClosedLoopFaults, CorruptedBytes) { expectCorruptionsRejected("corrupt_byte_5pct", Corruption::kByte); }
+TEST(ClosedLoopFaults, CorruptedBits) { expectCorruptionsRejected("corrupt_bit_5pct", Corruption::kBit); }
 
 // A frame sent again, 0..11 frames of its ID back: the alive counter sees it 0 or 4..14 behind and
 // rejects it (bad_counter). The injector follows the receiver's counter state and counts the
