@@ -301,6 +301,7 @@ struct FaultScenario {
   double fault_start_s = 4.0;
   double fault_end_s = 6.0;
   double duration_s = 10.0;
+  int set_every_steps = 1;       // the camera's period in node steps (1: a set every 2 ms; 17: ~30 Hz)
   std::uint32_t seed = 1;
 };
 
@@ -625,7 +626,8 @@ Outcome FaultLoop::run() {
       out_.tag_left_view = true;
     }
     const bool tag_lost = sc_.event == Event::kTagLost && k >= start_step && k < end_step;
-    if (visible && !tag_lost) sendFeatures(s_px, now_us);
+    const bool camera_frame = k % sc_.set_every_steps == 0;
+    if (visible && !tag_lost && camera_frame) sendFeatures(s_px, now_us);
     if (sc_.bus_synchronous) host_bus_.send(can::encodeSync(static_cast<std::uint32_t>(now_us), host_.tx));
 
     // Firmware: everything that arrived; bus-synchronous, one frame at a time (a step per Sync).
@@ -910,6 +912,39 @@ TEST(ClosedLoopFaults, DroppedFrames50Percent) {
       for (const StopRecord& s : o.stops) EXPECT_EQ(s.reason, StopReason::kStaleFeatures);
       expectRecovers(sc, o, 0.05, 3.0);
     }
+  }
+}
+
+// The HIL VM's stage-7 mix (ilvs-fault-proxy: 5 % of frames dropped, corrupted and replayed, a
+// foreign node), here with the scenario's 30 Hz camera: a set every 17 steps. A set is lost when
+// any of its frames is, about one in three; three lost in a row leave the features 100 ms old and
+// the watchdog stops the robot, a few times in the 2 s window. Each stop is within the bound,
+// servoing resumes with the next set and the error comes back.
+TEST(ClosedLoopFaults, MixedFaultsWithA30HzCamera) {
+  for (bool sync : kModes) {
+    std::size_t stops = 0;
+    for (std::uint32_t seed = 1; seed <= 3; ++seed) {
+      BusFaultConfig c;
+      c.drop_probability = 0.05;
+      c.corrupt_probability = 0.05;
+      c.replay_probability = 0.05;
+      c.replay_max_depth = 3;
+      c.foreign_ids = firmwareIds();
+      c.foreign_bad_crc_per_tick = 0.05;
+      c.foreign_valid_crc_per_tick = 0.01;
+      FaultScenario sc = both("mixed_30hz_camera", sync, c, hostIds());
+      sc.set_every_steps = 17;
+      sc.seed = seed;
+      const Outcome o = runChecked(sc);
+      EXPECT_GT(o.fw_rejects.bad_crc, 0u);
+      EXPECT_GT(o.fw_rejects.bad_counter, 0u);
+      EXPECT_GT(o.host_rejects.bad_crc, 0u);
+      for (const StopRecord& s : o.stops) EXPECT_EQ(s.reason, StopReason::kStaleFeatures);
+      stops += o.stops.size();
+      expectRecovers(sc, o, 0.05, 2.0);
+      EXPECT_LT(o.settled_px, 1.0) << "seed " << seed;
+    }
+    EXPECT_GT(stops, 0u) << (sync ? "sync" : "free") << ": at 30 Hz these faults leave the features stale now and then";
   }
 }
 

@@ -105,6 +105,8 @@ def main():
     expect("faults_firmware", "bad_crc", lambda v: v > 0, "> 0 (corrupted and foreign frames rejected by the CRC)")
     expect("faults_firmware", "bad_counter", lambda v: v > 0, "> 0 (replays rejected by the alive counter)")
     expect("faults_run", "host_rejected", lambda v: v > 0, "> 0 (the host rejects corrupted twist frames too)")
+    # The faults end 3 s into the 8 s run; stops on the way (a 30 Hz camera's sets lost three in a
+    # row) are allowed, a run that has not converged 3 s after them is not.
     expect("faults_run", "steady_px", lambda v: v < 1.0, "< 1 px after the faults (last 2 s)")
     expect("firmware_restart", "re_enables", lambda v: v >= 1, ">= 1 (the host enabled the restarted firmware)")
     expect("firmware_restart_second", "steps", lambda v: v > 0, "> 0 (the restarted firmware ran)")
@@ -130,6 +132,9 @@ def main():
           % (get("free_firmware", "overruns", str), get("free_firmware", "steps", str),
              get("free_firmware", "worst_step_us", str), get("free_firmware", "stop_ramp_ms", str),
              get("free_run", "late_ticks", str), get("free_run", "max_lateness_ms", str)))
+    print("faults over vcan: %s stops seen in Status (last at %s s), %s px RMS in the last 2 s, largest command %s m/s"
+          % (get("faults_run", "status_stops", str), get("faults_run", "last_status_stop_s", str),
+             get("faults_run", "steady_px", str), get("faults_run", "max_v", str)))
     if failures:
         print("HIL: %d checks FAILED" % len(failures))
         return 1

@@ -110,9 +110,11 @@ grep -E '^\| (plain VS|ILVS)' $T/quick_vcan.md | sed 's/^/HIL-ROW /'
 echo "HIL-RESULT experiments rc_vcan=$rc_vcan rows=$(grep -c -E '^\| (plain VS|ILVS)' $T/quick_vcan.md)"
 elapsed
 echo "HIL: 7/7 faults: through ilvs-fault-proxy (vcan0 <-> vcan1), a firmware restart, a host restart (slow motion x$K)"
-# The largest commanded |v| and |w| in a run log (columns 21-23 and 24-26: the twist the host got),
-# and how many values are not finite numbers.
-twist_check() {
+# From a run log: the largest commanded |v| and |w| (columns 21-23 and 24-26: the twist the host
+# got), how many values are not finite numbers, how often the firmware's Status left "servoing"
+# (state 2) after servoing began and when it last did (Status comes every 100 ms, so a shorter stop
+# may not show: a lower bound), and the mean image error (column 44) over the last 0.5 s.
+run_check() {
   awk -F, '!/^#/ && $1 != "time_s" {
     for (i = 21; i <= 26; i++) {
       if ($i !~ /^-?[0-9.]+(e[-+]?[0-9]+)?$/) { bad++; continue }
@@ -120,16 +122,23 @@ twist_check() {
       if (i <= 23 && a > v) v = a
       if (i >= 24 && a > w) w = a
     }
-  } END { printf "max_v=%.4f max_w=%.4f non_finite=%d", v, w, bad }' "$1"
+    if ($2 == 2) servoed = 1
+    else if (servoed && last_state == 2) { stops++; last_stop = $1 }
+    last_state = $2
+    t[n] = $1; e[n] = $44; n++
+  } END {
+    for (i = n - 1; i >= 0 && t[i] >= t[n - 1] - 0.5; i--) { sum += e[i]; m++ }
+    printf "max_v=%.4f max_w=%.4f non_finite=%d status_stops=%d last_status_stop_s=%.3f end_px=%.3f", v, w, bad, stops, last_stop, m ? sum / m : -1
+  }' "$1"
 }
 steady_of() { sed -n 's/.*steady-state image error (last 2 s): \([0-9.]*\) px.*/\1/p' "$1"; }
 state_of() { sed -n 's/.*final state: \([a-z-]*\).*/\1/p' "$1"; }
 $ip link add dev vcan1 type vcan 2>/dev/null; $ip link set up vcan1
 # 7a. Frames dropped, corrupted and replayed (5 % each) and a foreign node on our IDs (wrong CRCs,
 # and valid CRCs with stale or jumped counters), both ways, from 4 s to 12 s of wall time (1 to 3 s
-# simulated); clean after. Moderate on purpose: servoing goes on through them (a foreign node
-# sending valid CRCs often enough breaks most feature sets: then the watchdog stops the robot,
-# shown in-process, docs/faults.md).
+# simulated); clean after. With the 30 Hz camera about one set in three is lost, and three lost in
+# a row make the watchdog stop the robot: a few stops, each followed by servoing again
+# (in-process: faults.ClosedLoopFaults.MixedFaultsWithA30HzCamera). 8 s: 5 s to converge after.
 ilvs-firmware --can vcan1 $FW_ARGS --time-scale $K --log $T/fw_faults.log > $T/fw_faults.out 2>&1 &
 fw=$!
 wait_up_on() { i=0; while ! grep -q " on $2" "$1" 2>/dev/null; do i=$((i + 1)); [ $i -gt 200 ] && { echo "HIL-ERROR: no banner in $1"; cat "$1"; return 1; }; sleep 0.1; done; }
@@ -139,11 +148,11 @@ ilvs-fault-proxy --host-side vcan0 --firmware-side vcan1 --direction both --star
   > $T/proxy.out 2>&1 &
 proxy=$!
 sleep 0.5
-$SIM run $S --source ideal --can vcan0 --time-scale $K --duration 6 --log $T/vcan_faults.csv > $T/vcan_faults.out 2>&1
+$SIM run $S --source ideal --can vcan0 --time-scale $K --duration 8 --log $T/vcan_faults.csv > $T/vcan_faults.out 2>&1
 sim_rc=$?
 kill -TERM $proxy; wait $proxy
 kill -TERM $fw; wait $fw
-echo "HIL-RESULT faults_run rc=$sim_rc steady_px=$(steady_of $T/vcan_faults.out) final_state=$(state_of $T/vcan_faults.out) $(twist_check $T/vcan_faults.csv) $(metrics $T/vcan_faults.out 'link metrics')"
+echo "HIL-RESULT faults_run rc=$sim_rc steady_px=$(steady_of $T/vcan_faults.out) final_state=$(state_of $T/vcan_faults.out) $(run_check $T/vcan_faults.csv) $(metrics $T/vcan_faults.out 'link metrics')"
 echo "HIL-RESULT faults_firmware $(metrics $T/fw_faults.out 'metrics')"
 echo "HIL-RESULT faults_proxy $(metrics $T/proxy.out 'fault-proxy stats')"
 # 7b. The firmware is killed 2 s into the run (simulated) and started again at once.
@@ -156,7 +165,7 @@ $SIM run $S --source ideal --can vcan0 --time-scale $K --duration 6 --log $T/vca
 sim_rc=$?
 wait $restarter
 kill -TERM "$(cat $T/fw_restart2.pid)"; sleep 0.5
-echo "HIL-RESULT firmware_restart rc=$sim_rc steady_px=$(steady_of $T/vcan_fw_restart.out) final_state=$(state_of $T/vcan_fw_restart.out) $(twist_check $T/vcan_fw_restart.csv) $(metrics $T/vcan_fw_restart.out 'link metrics')"
+echo "HIL-RESULT firmware_restart rc=$sim_rc steady_px=$(steady_of $T/vcan_fw_restart.out) final_state=$(state_of $T/vcan_fw_restart.out) $(run_check $T/vcan_fw_restart.csv) $(metrics $T/vcan_fw_restart.out 'link metrics')"
 echo "HIL-RESULT firmware_restart_second $(metrics $T/fw_restart2.out 'metrics')"
 # 7c. The host stops 2 s into a run; a new host (fresh counters and sequence numbers) runs on.
 ilvs-firmware --can vcan0 $FW_ARGS --time-scale $K > $T/fw_hostrestart.out 2>&1 &
@@ -167,7 +176,7 @@ rc1=$?
 $SIM run $S --source ideal --can vcan0 --time-scale $K --duration 6 --log $T/vcan_host2.csv > $T/vcan_host2.out 2>&1
 rc2=$?
 kill -TERM $fw; wait $fw
-echo "HIL-RESULT host_restart rc=$rc1 rc_second=$rc2 steady_px=$(steady_of $T/vcan_host2.out) final_state=$(state_of $T/vcan_host2.out) $(twist_check $T/vcan_host2.csv) $(metrics $T/vcan_host2.out 'link metrics')"
+echo "HIL-RESULT host_restart rc=$rc1 rc_second=$rc2 steady_px=$(steady_of $T/vcan_host2.out) final_state=$(state_of $T/vcan_host2.out) $(run_check $T/vcan_host2.csv) $(metrics $T/vcan_host2.out 'link metrics')"
 echo "HIL-RESULT host_restart_firmware $(metrics $T/fw_hostrestart.out 'metrics')"
 elapsed
 exit 0
