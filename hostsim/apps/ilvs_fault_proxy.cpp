@@ -29,12 +29,13 @@ std::uint64_t nowUs() {
 
 void printStats(const char* direction, const ilvs::sim::BusFaultStats& s) {
   std::printf(" %s_in=%llu %s_out=%llu %s_dropped=%llu %s_delayed=%llu %s_reordered=%llu %s_corrupted=%llu"
-              " %s_replayed=%llu %s_foreign_bad_crc=%llu %s_foreign_valid_crc=%llu %s_flood=%llu",
+              " %s_wrong_dlc=%llu %s_replayed=%llu %s_foreign_bad_crc=%llu %s_foreign_valid_crc=%llu %s_flood=%llu",
               direction, (unsigned long long)s.frames_in, direction, (unsigned long long)s.frames_out, direction,
               (unsigned long long)s.dropped, direction, (unsigned long long)s.delayed, direction,
               (unsigned long long)s.reordered, direction, (unsigned long long)s.corrupted, direction,
-              (unsigned long long)s.replayed, direction, (unsigned long long)s.foreign_bad_crc, direction,
-              (unsigned long long)s.foreign_valid_crc, direction, (unsigned long long)s.flood);
+              (unsigned long long)s.wrong_dlc, direction, (unsigned long long)s.replayed, direction,
+              (unsigned long long)s.foreign_bad_crc, direction, (unsigned long long)s.foreign_valid_crc, direction,
+              (unsigned long long)s.flood);
 }
 
 }  // namespace
@@ -64,6 +65,8 @@ int main(int argc, char** argv) {
   app.add_option("--reorder", faults.reorder_probability, "probability a frame is held back")->check(CLI::Range(0.0, 1.0));
   app.add_option("--reorder-max-us", faults.reorder_max_us, "how long at most it is held back");
   app.add_option("--corrupt", faults.corrupt_probability, "probability a frame gets a wrong byte")
+      ->check(CLI::Range(0.0, 1.0));
+  app.add_option("--wrong-dlc", faults.wrong_dlc_probability, "probability a frame gets another length (0..8)")
       ->check(CLI::Range(0.0, 1.0));
   app.add_option("--replay", faults.replay_probability, "probability an earlier frame is sent again")
       ->check(CLI::Range(0.0, 1.0));

@@ -70,6 +70,11 @@ void BusFaultInjector::push(const can::CanFrame& frame, std::uint64_t now_us) {
     corrupt(sent);
     ++stats_.corrupted;
   }
+  if (chance(config_.wrong_dlc_probability)) {
+    const std::uint32_t other = below(8);  // one of the 8 lengths in 0..8 that are not the frame's
+    sent.dlc = static_cast<std::uint8_t>(other >= sent.dlc ? other + 1 : other);
+    ++stats_.wrong_dlc;
+  }
   std::uint64_t at = now_us + config_.delay_us;
   if (config_.delay_us > 0) ++stats_.delayed;
   if (config_.reorder_max_us > 0 && chance(config_.reorder_probability)) {

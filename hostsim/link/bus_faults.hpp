@@ -1,5 +1,5 @@
 // Fault injection on a CAN frame stream: drops, delay and reordering, corrupted bytes or bits,
-// replayed frames, a foreign node on the receiver's IDs, and floods; with a seeded RNG and the
+// wrong lengths, replayed frames, a foreign node on the receiver's IDs, and floods; with a seeded RNG and the
 // time passed in by the caller.
 //
 // BusFaultInjector is one direction of a bus: the sender's frames go in with push(), what the
@@ -37,6 +37,7 @@ struct BusFaultConfig {
   std::uint64_t reorder_max_us = 0;
   double corrupt_probability = 0;
   Corruption corruption = Corruption::kByte;
+  double wrong_dlc_probability = 0;    // the DLC changed to another value in 0..8 (a sender's length bug)
   double replay_probability = 0;       // after a frame, an earlier frame of its ID again, unchanged
   std::uint32_t replay_max_depth = 0;  // 0: the frame itself again; d: up to d frames of its ID back
 
@@ -59,6 +60,7 @@ struct BusFaultStats {
   std::uint64_t delayed = 0;     // held by delay_us
   std::uint64_t reordered = 0;   // held back by the reorder fault
   std::uint64_t corrupted = 0;
+  std::uint64_t wrong_dlc = 0;
   std::uint64_t replayed = 0;
   // Replays whose alive counter the receiver's rule accepts (a replay right after a resync can
   // be 1..3 ahead of it); their content is left to the content rules (set sequence, pairing).

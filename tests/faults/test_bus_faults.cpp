@@ -16,6 +16,7 @@
 #include <array>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <set>
 #include <sstream>
 #include <string>
@@ -165,6 +166,34 @@ TEST(BusFaultInjector, EveryCorruptedByteOrBitFailsTheReceiversCrc) {
     EXPECT_EQ(changed, injector.stats().corrupted) << "every corruption changes the frame";
     EXPECT_EQ(rx.rejects().bad_crc, injector.stats().corrupted);
   }
+}
+
+TEST(BusFaultInjector, AWrongLengthChangesOnlyTheDlcAndTheReceiverRejectsItForThat) {
+  BusFaultConfig config;
+  config.wrong_dlc_probability = 0.3;
+  BusFaultInjector injector(8, config);
+  SetStream stream;
+  can::ControllerRx rx;
+  std::uint32_t changed = 0;
+  bool seen[9] = {};
+  for (int i = 0; i < 4000; ++i) {
+    const can::CanFrame frame = stream.next();
+    injector.push(frame, 0);
+    for (const auto& got : drain(injector, 0)) {
+      ASSERT_LE(got.dlc, 8);
+      ASSERT_EQ(got.id, frame.id);
+      ASSERT_EQ(std::memcmp(got.data, frame.data, sizeof frame.data), 0) << "the bytes stay";
+      changed += got.dlc != frame.dlc;
+      seen[got.dlc] = true;
+      can::RxEvent event;
+      rx.accept(got, event);
+    }
+  }
+  EXPECT_GT(injector.stats().wrong_dlc, 1000u);
+  EXPECT_EQ(changed, injector.stats().wrong_dlc) << "every one is another length";
+  for (int dlc = 0; dlc <= 8; ++dlc) EXPECT_TRUE(seen[dlc]) << "length " << dlc;
+  EXPECT_EQ(rx.rejects().wrong_dlc, injector.stats().wrong_dlc);
+  EXPECT_EQ(rx.rejects().bad_crc, 0u) << "rejected for the length, before the CRC";
 }
 
 TEST(BusFaultInjector, ReplaysAreEarlierFramesOfTheSameIdUnchanged) {
@@ -749,10 +778,11 @@ std::string summary(const FaultScenario& sc, const Outcome& o) {
        << " converge_after_s=" << fmt(o.converge_after_s, 3) << " pre_px=" << fmt(o.pre_error_px, 2)
        << " fault_mean_px=" << fmt(o.fault_mean_px, 2) << " fault_max_px=" << fmt(o.fault_max_px, 1)
        << " servoing_in_fault=" << fmt(o.servoing_in_fault, 2) << " settled_px=" << fmt(o.settled_px, 2)
-       << " fw_rejects{crc=" << f.bad_crc << " counter=" << f.bad_counter << " incomplete=" << f.incomplete_set
+       << " fw_rejects{dlc=" << f.wrong_dlc << " crc=" << f.bad_crc << " counter=" << f.bad_counter << " incomplete=" << f.incomplete_set
        << " mixed=" << f.mixed_set << " stale=" << f.stale_set << "}"
-       << " host_rejects{crc=" << h.bad_crc << " counter=" << h.bad_counter << " incomplete=" << h.incomplete_set << "}"
+       << " host_rejects{dlc=" << h.wrong_dlc << " crc=" << h.bad_crc << " counter=" << h.bad_counter << " incomplete=" << h.incomplete_set << "}"
        << " injected{dropped=" << a.dropped + b.dropped << " corrupted=" << a.corrupted + b.corrupted
+       << " wrong_dlc=" << a.wrong_dlc + b.wrong_dlc
        << " reordered=" << a.reordered + b.reordered << " replayed=" << a.replayed + b.replayed
        << " replays_counter_ok=" << a.replays_counter_accepted + b.replays_counter_accepted
        << " foreign_bad_crc=" << a.foreign_bad_crc + b.foreign_bad_crc
@@ -780,7 +810,8 @@ Outcome runChecked(const FaultScenario& sc) {
       EXPECT_LE(s.zero_s - s.last_valid_s, stopBoundS(c) + 1e-9) << what << ": stop slower than the bound";
     }
   }
-  EXPECT_EQ(o.fw_rejects.wrong_dlc + o.fw_rejects.out_of_range, 0u) << what;
+  EXPECT_EQ(o.fw_rejects.wrong_dlc, o.to_firmware.wrong_dlc) << what << ": exactly the frames given a wrong length";
+  EXPECT_EQ(o.fw_rejects.out_of_range, 0u) << what;
   return o;
 }
 
@@ -915,8 +946,8 @@ TEST(ClosedLoopFaults, DroppedFrames50Percent) {
   }
 }
 
-// The HIL VM's stage-7 mix (ilvs-fault-proxy: 5 % of frames dropped, corrupted and replayed, a
-// foreign node), here with the scenario's 30 Hz camera: a set every 17 steps. A set is lost when
+// The HIL VM's stage-7 mix (ilvs-fault-proxy: 5 % of frames dropped, corrupted and replayed, 2 %
+// of a wrong length, a foreign node), here with the scenario's 30 Hz camera: a set every 17 steps. A set is lost when
 // any of its frames is, about one in three; three lost in a row leave the features 100 ms old and
 // the watchdog stops the robot, a few times in the 2 s window. Each stop is within the bound,
 // servoing resumes with the next set and the error comes back.
@@ -927,6 +958,7 @@ TEST(ClosedLoopFaults, MixedFaultsWithA30HzCamera) {
       BusFaultConfig c;
       c.drop_probability = 0.05;
       c.corrupt_probability = 0.05;
+      c.wrong_dlc_probability = 0.02;
       c.replay_probability = 0.05;
       c.replay_max_depth = 3;
       c.foreign_ids = firmwareIds();
@@ -945,6 +977,21 @@ TEST(ClosedLoopFaults, MixedFaultsWithA30HzCamera) {
       EXPECT_LT(o.settled_px, 1.0) << "seed " << seed;
     }
     EXPECT_GT(stops, 0u) << (sync ? "sync" : "free") << ": at 30 Hz these faults leave the features stale now and then";
+  }
+}
+
+// A sender's length bug: 5 % of the frames with another DLC. Each is rejected for its length
+// alone, on both sides exactly the frames injected (runChecked checks the firmware's count).
+TEST(ClosedLoopFaults, WrongDlc) {
+  for (bool sync : kModes) {
+    BusFaultConfig c;
+    c.wrong_dlc_probability = 0.05;
+    const Outcome o = runChecked(both("wrong_dlc_5pct", sync, c));
+    EXPECT_GT(o.to_firmware.wrong_dlc, 100u);
+    EXPECT_EQ(o.host_rejects.wrong_dlc, o.to_host.wrong_dlc);
+    EXPECT_EQ(o.fw_rejects.bad_crc + o.host_rejects.bad_crc, 0u);
+    EXPECT_TRUE(o.stops.empty());
+    EXPECT_LT(o.fault_max_px, o.pre_error_px + 0.5);
   }
 }
 
