@@ -24,6 +24,10 @@ int main(int argc, char** argv) {
   options.urdf_path = ilvs::sim::defaultPandaUrdfPath();
   std::string out_path;
   app.add_option("--out", out_path, "report to write (markdown)");
+  app.add_option("--scenarios", options.scenario_dir, "folder of the experiments' scenario files")
+      ->check(CLI::ExistingDirectory)
+      ->capture_default_str();
+  app.add_option("--urdf", options.urdf_path, "the Panda's URDF")->check(CLI::ExistingFile)->capture_default_str();
   app.add_option("--figures", options.figures_dir, "folder for the PNG figures");
   app.add_option("--logs", options.logs_dir, "folder for the CSV logs of every run");
   app.add_option("--demos", options.demos_path, "demonstrations to draw in the figures")->check(CLI::ExistingFile);

@@ -102,6 +102,8 @@ def main():
     expect("faults_proxy", "to_firmware_replayed", lambda v: v > 0, "> 0")
     expect("faults_proxy", "to_firmware_foreign_valid_crc", lambda v: v > 0, "> 0")
     expect("faults_proxy", "to_host_corrupted", lambda v: v > 0, "> 0")
+    expect("faults_proxy", "to_firmware_wrong_dlc", lambda v: v > 0, "> 0")
+    expect("faults_firmware", "wrong_dlc", lambda v: v > 0, "> 0 (frames of a wrong length rejected)")
     expect("faults_firmware", "bad_crc", lambda v: v > 0, "> 0 (corrupted and foreign frames rejected by the CRC)")
     expect("faults_firmware", "bad_counter", lambda v: v > 0, "> 0 (replays rejected by the alive counter)")
     expect("faults_run", "host_rejected", lambda v: v > 0, "> 0 (the host rejects corrupted twist frames too)")

@@ -18,9 +18,7 @@ kernel=$("$here/vm_kernel.sh" "$out/kernel")
   --bin "$build/bin/ilvs-firmware" --bin "$build/bin/ilvs-sim" --bin "$build/bin/ilvs-experiments" --bin "$build/bin/ilvs-fault-proxy" \
   --bin "$build/bin/test_socketcan" \
   --file "$source_dir/hostsim/scenarios:/hil/scenarios" \
-  --file "$source_dir/hostsim/models/panda.urdf:/hil/panda.urdf" \
-  --file "$source_dir/hostsim/scenarios:$source_dir/hostsim/scenarios" \
-  --file "$source_dir/hostsim/models/panda.urdf:$source_dir/hostsim/models/panda.urdf"
+  --file "$source_dir/hostsim/models/panda.urdf:/hil/panda.urdf"
 rc=0
 "$here/run_vm.sh" --kernel "$kernel" --initrd "$out/ilvs-initrd.gz" --timeout 900 --mem 1024 \
   --log "$out/hil-serial.log" > "$out/hil-console.txt" || rc=$?

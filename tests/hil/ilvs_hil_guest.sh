@@ -104,8 +104,9 @@ echo "HIL-RESULT loss rc=$sim_rc moving_steps_after_loss=$moving_after $(metrics
 
 elapsed
 echo "HIL: 6/7 the main job's experiments with ilvs-firmware processes over vcan0 (reduced: experiment 1)"
-ilvs-experiments --quick --can vcan0 --firmware /usr/bin/ilvs-firmware > $T/quick_vcan.md 2>&1
+ilvs-experiments --quick --scenarios /hil/scenarios --urdf $U --can vcan0 --firmware /usr/bin/ilvs-firmware > $T/quick_vcan.md 2>&1
 rc_vcan=$?
+[ $rc_vcan -eq 0 ] || tail -n 5 $T/quick_vcan.md
 grep -E '^\| (plain VS|ILVS)' $T/quick_vcan.md | sed 's/^/HIL-ROW /'
 echo "HIL-RESULT experiments rc_vcan=$rc_vcan rows=$(grep -c -E '^\| (plain VS|ILVS)' $T/quick_vcan.md)"
 elapsed
@@ -134,17 +135,18 @@ run_check() {
 steady_of() { sed -n 's/.*steady-state image error (last 2 s): \([0-9.]*\) px.*/\1/p' "$1"; }
 state_of() { sed -n 's/.*final state: \([a-z-]*\).*/\1/p' "$1"; }
 $ip link add dev vcan1 type vcan 2>/dev/null; $ip link set up vcan1
-# 7a. Frames dropped, corrupted and replayed (5 % each) and a foreign node on our IDs (wrong CRCs,
-# and valid CRCs with stale or jumped counters), both ways, from 4 s to 12 s of wall time (1 to 3 s
-# simulated); clean after. With the 30 Hz camera about one set in three is lost, and three lost in
-# a row make the watchdog stop the robot: a few stops, each followed by servoing again
-# (in-process: faults.ClosedLoopFaults.MixedFaultsWithA30HzCamera). 8 s: 5 s to converge after.
+# 7a. Frames dropped, corrupted and replayed (5 % each), 2 % with a wrong length, a foreign node
+# on our IDs (wrong CRCs, and valid CRCs with stale or jumped counters), both ways, from 4 s to
+# 12 s of wall time (1 to 3 s simulated); clean after. With the 30 Hz camera about one set in three
+# is lost, and three lost in a row make the watchdog stop the robot: a few stops, each followed by
+# servoing again (in-process: faults.ClosedLoopFaults.MixedFaultsWithA30HzCamera). 8 s in all:
+# 5 s to converge after the faults.
 ilvs-firmware --can vcan1 $FW_ARGS --time-scale $K --log $T/fw_faults.log > $T/fw_faults.out 2>&1 &
 fw=$!
 wait_up_on() { i=0; while ! grep -q " on $2" "$1" 2>/dev/null; do i=$((i + 1)); [ $i -gt 200 ] && { echo "HIL-ERROR: no banner in $1"; cat "$1"; return 1; }; sleep 0.1; done; }
 wait_up_on $T/fw_faults.out vcan1 || exit 1
 ilvs-fault-proxy --host-side vcan0 --firmware-side vcan1 --direction both --start 4 --stop 12 --seed 7 \
-  --drop 0.05 --corrupt 0.05 --replay 0.05 --replay-depth 3 --foreign-bad-crc 0.05 --foreign-valid-crc 0.01 \
+  --drop 0.05 --corrupt 0.05 --wrong-dlc 0.02 --replay 0.05 --replay-depth 3 --foreign-bad-crc 0.05 --foreign-valid-crc 0.01 \
   > $T/proxy.out 2>&1 &
 proxy=$!
 sleep 0.5
