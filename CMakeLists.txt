@@ -5,6 +5,8 @@ project(ilvs VERSION 0.1.0 LANGUAGES C CXX)
 # and may keep the firmware's own tests (the aarch64 preset runs them under qemu-user).
 option(ILVS_BUILD_HOST "Build host tools, hostsim, tests and benchmarks" ON)
 option(ILVS_BUILD_FIRMWARE_TESTS "Build the firmware, protocol and port tests (also in cross builds)" ${ILVS_BUILD_HOST})
+# Benchmarks print figures and are never run by CTest: the asan preset leaves them out.
+option(ILVS_BUILD_BENCHMARKS "Build the benchmarks (bench-firmware, bench-export)" ${ILVS_BUILD_HOST})
 # libFuzzer harnesses, run by CTest for a bounded time (clang only; the fuzz preset, docs/fuzzing.md).
 option(ILVS_BUILD_FUZZERS "Build the libFuzzer harnesses in tests/fuzz and register them in CTest" OFF)
 
@@ -38,7 +40,9 @@ if(ILVS_BUILD_FIRMWARE_TESTS AND NOT ILVS_BUILD_HOST)
 endif()
 if(ILVS_BUILD_HOST)
   find_package(GTest REQUIRED)
-  find_package(benchmark REQUIRED)
+  if(ILVS_BUILD_BENCHMARKS)
+    find_package(benchmark REQUIRED)
+  endif()
   find_package(nlohmann_json 3 REQUIRED)
   find_package(CLI11 REQUIRED)
   find_package(OpenSSL REQUIRED)  # SHA-256 of the training data

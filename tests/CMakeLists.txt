@@ -3,7 +3,9 @@ add_subdirectory(port)
 add_subdirectory(firmware)
 add_subdirectory(model_export)
 add_subdirectory(hostsim)
-add_subdirectory(bench)
+if(ILVS_BUILD_BENCHMARKS)
+  add_subdirectory(bench)
+endif()
 add_subdirectory(faults)
 
 # Hardware-in-the-loop: a QEMU VM with Debian's kernel and a real vcan0 (tests/hil/, docs/can_link.md).
