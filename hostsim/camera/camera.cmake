@@ -9,5 +9,7 @@ target_include_directories(ilvs_sim_camera PUBLIC ${CMAKE_CURRENT_LIST_DIR})
 target_link_libraries(ilvs_sim_camera PUBLIC ilvs::core apriltag::apriltag apriltag::apriltag-utils Eigen3::Eigen)
 
 # build/host/bin/bench-camera: render, detect (decimate 1/2/4 × 1/2 threads), render + detect.
-add_executable(bench-camera ${CMAKE_CURRENT_LIST_DIR}/bench_camera.cpp)
-target_link_libraries(bench-camera PRIVATE ilvs_sim_camera benchmark::benchmark)
+if(ILVS_BUILD_BENCHMARKS)
+  add_executable(bench-camera ${CMAKE_CURRENT_LIST_DIR}/bench_camera.cpp)
+  target_link_libraries(bench-camera PRIVATE ilvs_sim_camera benchmark::benchmark)
+endif()
