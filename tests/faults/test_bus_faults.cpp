@@ -889,6 +889,12 @@ void expectRecovers(const FaultScenario& sc, const Outcome& o, double resume_wit
   EXPECT_LE(settle, settle_within_s) << what;
 }
 
+// The fault left servoing alone: no stop, and the error within 0.5 px of the error before it.
+void expectUndisturbed(const Outcome& o) {
+  EXPECT_TRUE(o.stops.empty());
+  EXPECT_LT(o.fault_max_px, o.pre_error_px + 0.5) << "tracking unaffected";
+}
+
 TEST(ClosedLoopFaults, NoFaultsIsTheReference) {
   for (bool sync : kModes) {
     FaultScenario sc;
@@ -910,9 +916,8 @@ TEST(ClosedLoopFaults, DroppedFrames1Percent) {
     BusFaultConfig c;
     c.drop_probability = 0.01;
     const Outcome o = runChecked(both("drop_1pct", sync, c));
-    EXPECT_TRUE(o.stops.empty());
+    expectUndisturbed(o);
     EXPECT_EQ(o.servoing_in_fault, 1.0);
-    EXPECT_LT(o.fault_max_px, o.pre_error_px + 0.5) << "tracking unaffected";
     EXPECT_GT(o.fw_rejects.incomplete_set, 0u);
   }
 }
@@ -922,8 +927,7 @@ TEST(ClosedLoopFaults, DroppedFrames10Percent) {
     BusFaultConfig c;
     c.drop_probability = 0.10;
     const Outcome o = runChecked(both("drop_10pct", sync, c));
-    EXPECT_TRUE(o.stops.empty());
-    EXPECT_LT(o.fault_max_px, o.pre_error_px + 0.5);
+    expectUndisturbed(o);
     EXPECT_GT(o.fw_rejects.incomplete_set, 0u);
     EXPECT_GT(o.fw_rejects.bad_counter, 0u) << "3 lost in a row on one ID happen at 10 %";
   }
@@ -990,8 +994,7 @@ TEST(ClosedLoopFaults, WrongDlc) {
     EXPECT_GT(o.to_firmware.wrong_dlc, 100u);
     EXPECT_EQ(o.host_rejects.wrong_dlc, o.to_host.wrong_dlc);
     EXPECT_EQ(o.fw_rejects.bad_crc + o.host_rejects.bad_crc, 0u);
-    EXPECT_TRUE(o.stops.empty());
-    EXPECT_LT(o.fault_max_px, o.pre_error_px + 0.5);
+    expectUndisturbed(o);
   }
 }
 
@@ -1000,9 +1003,8 @@ TEST(ClosedLoopFaults, DelayedFrames) {
     BusFaultConfig c;
     c.delay_us = 2 * kPeriodUs;  // each way: 4 ms more loop latency
     const Outcome o = runChecked(both("delay_4ms", sync, c));
-    EXPECT_TRUE(o.stops.empty());
+    expectUndisturbed(o);
     EXPECT_EQ(o.fw_rejects.total(), 0u) << "late but in order: nothing to reject";
-    EXPECT_LT(o.fault_max_px, o.pre_error_px + 0.5);
   }
 }
 
@@ -1012,10 +1014,9 @@ TEST(ClosedLoopFaults, ReorderedFrames) {
     c.reorder_probability = 0.10;
     c.reorder_max_us = 3 * kPeriodUs;
     const Outcome o = runChecked(both("reorder_10pct", sync, c));
-    EXPECT_TRUE(o.stops.empty());
+    expectUndisturbed(o);
     EXPECT_GT(o.fw_rejects.bad_counter, 0u) << "a frame overtaken by a newer one of its ID is behind";
     EXPECT_GT(o.host_rejects.bad_counter, 0u);
-    EXPECT_LT(o.fault_max_px, o.pre_error_px + 0.5);
   }
 }
 
@@ -1030,8 +1031,7 @@ void expectCorruptionsRejected(const char* name, Corruption corruption) {
     EXPECT_GT(o.to_firmware.corrupted, 100u);
     EXPECT_EQ(o.fw_rejects.bad_crc, o.to_firmware.corrupted);
     EXPECT_EQ(o.host_rejects.bad_crc, o.to_host.corrupted);
-    EXPECT_TRUE(o.stops.empty());
-    EXPECT_LT(o.fault_max_px, o.pre_error_px + 0.5);
+    expectUndisturbed(o);
   }
 }
 
@@ -1051,8 +1051,7 @@ TEST(ClosedLoopFaults, ReplayedFrames) {
     EXPECT_GT(o.to_firmware.replayed, 100u);
     EXPECT_GE(o.fw_rejects.bad_counter, o.to_firmware.replayed - o.to_firmware.replays_counter_accepted);
     EXPECT_GE(o.host_rejects.bad_counter, o.to_host.replayed - o.to_host.replays_counter_accepted);
-    EXPECT_TRUE(o.stops.empty());
-    EXPECT_LT(o.fault_max_px, o.pre_error_px + 0.5);
+    expectUndisturbed(o);
   }
 }
 
@@ -1067,8 +1066,7 @@ TEST(ClosedLoopFaults, ReplayedFramesBeyondTheCounterWindow) {
     c.replay_max_depth = 14;
     const Outcome o = runChecked(both("replay_deep_5pct", sync, c));
     EXPECT_GT(o.to_firmware.replays_counter_accepted, 0u) << "the window the counter cannot cover";
-    EXPECT_TRUE(o.stops.empty());
-    EXPECT_LT(o.fault_max_px, o.pre_error_px + 0.5);
+    expectUndisturbed(o);
   }
 }
 
@@ -1081,8 +1079,7 @@ TEST(ClosedLoopFaults, ForeignNodeWrongCrc) {
     EXPECT_EQ(o.fw_rejects.bad_crc, o.to_firmware.foreign_bad_crc);
     EXPECT_EQ(o.host_rejects.bad_crc, o.to_host.foreign_bad_crc);
     EXPECT_EQ(o.fw_rejects.bad_counter, 0u);
-    EXPECT_TRUE(o.stops.empty());
-    EXPECT_LT(o.fault_max_px, o.pre_error_px + 0.5);
+    expectUndisturbed(o);
   }
 }
 
@@ -1097,8 +1094,7 @@ TEST(ClosedLoopFaults, ForeignNodeValidCrcStaleOrJumpedCounter) {
     EXPECT_GT(o.to_firmware.foreign_valid_crc, 300u);
     EXPECT_GE(o.fw_rejects.bad_counter, o.to_firmware.foreign_valid_crc);
     EXPECT_GE(o.host_rejects.bad_counter, o.to_host.foreign_valid_crc);
-    EXPECT_TRUE(o.stops.empty());
-    EXPECT_LT(o.fault_max_px, o.pre_error_px + 0.5);
+    expectUndisturbed(o);
   }
 }
 
@@ -1113,8 +1109,7 @@ TEST(ClosedLoopFaults, FloodedBus) {
     EXPECT_EQ(o.queue_full_drops, 0u);
     EXPECT_EQ(o.fw_rejects.bad_crc, o.to_firmware.flood / 2);
     EXPECT_EQ(o.host_rejects.bad_crc, o.to_host.flood / 2);
-    EXPECT_TRUE(o.stops.empty());
-    EXPECT_LT(o.fault_max_px, o.pre_error_px + 0.5);
+    expectUndisturbed(o);
   }
 }
 
@@ -1201,8 +1196,7 @@ TEST(ClosedLoopFaults, HostRestart) {
     const Outcome o = runChecked(sc);
     EXPECT_GT(o.fw_rejects.bad_counter, 0u);
     EXPECT_EQ(o.fw_rejects.stale_set, 0u);
-    EXPECT_TRUE(o.stops.empty());
-    EXPECT_LT(o.fault_max_px, o.pre_error_px + 0.5);
+    expectUndisturbed(o);
   }
 }
 
