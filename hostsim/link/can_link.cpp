@@ -86,6 +86,7 @@ void CanLink::enableController() {
 void CanLink::beginRun(const Scenario& scenario) {
   twist_.setZero();
   stopped_for_loss_ = false;
+  pace_window_.clear();
   run_active_ = true;
   run_mode_ = compensationModeOf(scenario.controller.kind);
   enableController();
@@ -140,6 +141,7 @@ Twist6d CanLink::tickFreeRunning(std::uint64_t now_us, const FeatureSet* feature
     ++stats_.late_ticks;
     stats_.max_lateness_ms = std::max(stats_.max_lateness_ms, (wall - due) / 1000.0);
   }
+  recordPace(now_us, wall > due ? wall - due : 0);
   if (features != nullptr) {
     for (const can::CanFrame& frame : can::encodeFeatureSet(*features, sender_)) send(frame);
   }
@@ -155,20 +157,35 @@ Twist6d CanLink::tickFreeRunning(std::uint64_t now_us, const FeatureSet* feature
   return twist_;
 }
 
+void CanLink::recordPace(std::uint64_t now_us, std::uint64_t lateness_us) {
+  // A sliding minimum of the lateness over the last feature timeout: what the lateness grew by in
+  // that window is how long the firmware waited on the simulation, beyond the scaled pace. A
+  // steady lag does not count; a stall, or a pace the machine cannot keep, does.
+  const std::uint64_t window_us = ControllerConfig{}.feature_timeout_us;
+  while (!pace_window_.empty() && pace_window_.back().second >= lateness_us) pace_window_.pop_back();
+  pace_window_.emplace_back(now_us, lateness_us);
+  while (pace_window_.front().first + window_us < now_us) pace_window_.pop_front();
+  const double stall_ms = static_cast<double>(lateness_us - pace_window_.front().second) / 1000.0 / config_.time_scale;
+  if (stall_ms > stats_.max_stall_ms) {
+    stats_.max_stall_ms = stall_ms;
+    stats_.max_stall_at_s = static_cast<double>(now_us) * 1e-6;
+  }
+}
+
 std::string CanLink::metricsLine() const {
   const auto& s = stats_;
   const auto& c = s.controller_rejects;
   char text[768];
   std::snprintf(text, sizeof text,
                 "frames_sent=%llu send_failures=%llu twists_received=%llu link_losses=%llu re_enables=%llu steps_without_reply=%llu "
-                "late_ticks=%llu max_lateness_ms=%.2f max_reply_wait_ms=%.2f host_rejected=%u "
+                "late_ticks=%llu max_lateness_ms=%.2f max_stall_ms=%.2f max_stall_at_s=%.3f max_reply_wait_ms=%.2f host_rejected=%u "
                 "fw_state=%s fw_reason=%s fw_rejected=%u fw_overruns=%u fw_wrong_dlc=%u fw_bad_crc=%u fw_bad_counter=%u "
                 "fw_broken_set=%u fw_stale_set=%u fw_out_of_range=%u",
                 static_cast<unsigned long long>(s.frames_sent), static_cast<unsigned long long>(s.send_failures),
                 static_cast<unsigned long long>(s.twists_received), static_cast<unsigned long long>(s.link_losses),
                 static_cast<unsigned long long>(s.re_enables),
                 static_cast<unsigned long long>(s.steps_without_reply), static_cast<unsigned long long>(s.late_ticks),
-                s.max_lateness_ms, s.max_reply_wait_ms, s.host_rejects.total(),
+                s.max_lateness_ms, s.max_stall_ms, s.max_stall_at_s, s.max_reply_wait_ms, s.host_rejects.total(),
                 s.have_status ? toString(s.last_status.state) : "none",
                 s.have_status ? toString(s.last_status.reason) : "none", s.last_status.rejected_frames,
                 s.last_status.overruns, c.wrong_dlc, c.bad_crc, c.bad_counter, c.broken_set, c.stale_set, c.out_of_range);

@@ -16,6 +16,7 @@
 #pragma once
 
 #include <cstdint>
+#include <deque>
 #include <functional>
 #include <memory>
 #include <string>
@@ -49,6 +50,11 @@ struct CanLinkStats {
   std::uint64_t steps_without_reply = 0; // bus-synchronous: Syncs not answered in time
   std::uint64_t late_ticks = 0;          // free-running: ticks the simulation ran behind the wall clock
   double max_lateness_ms = 0;
+  // Free-running: the most the simulation fell behind its pace within any window of one feature
+  // timeout (simulated ms), and when. Above half the timeout the firmware may have stopped for the
+  // simulation's own stall (a starved VM), not for anything on the bus.
+  double max_stall_ms = 0;
+  double max_stall_at_s = 0;
   double max_reply_wait_ms = 0;          // bus-synchronous: Sync sent → twist pair back
   bool have_status = false;
   ControllerStatus last_status{};        // as the controller reported it
@@ -87,6 +93,8 @@ class CanLink final : public ExternalController {
   std::uint64_t wall_start_us_ = 0;
   std::uint64_t last_twist_wall_us_ = 0;
   bool stopped_for_loss_ = false;
+  void recordPace(std::uint64_t now_us, std::uint64_t lateness_us);
+  std::deque<std::pair<std::uint64_t, std::uint64_t>> pace_window_;  // (sim µs, lateness µs), lateness increasing
   // The run wants the controller enabled: a Status saying otherwise (a restarted controller) gets
   // the mode and the enable request again, at most every kReEnableInterval_s (slow motion scaled).
   void enableController();

@@ -2,7 +2,9 @@
 // loopback bus: lockstep runs with the firmware core behind real frames, communication loss.
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cstdio>
+#include <thread>
 
 #include "arm_model.hpp"
 #include "arm_scene.hpp"
@@ -98,6 +100,37 @@ TEST(CanLink, FreeRunningWithASilentControllerNeverMovesTheRobot) {
   EXPECT_EQ(link.stats().link_losses, 1u);
   EXPECT_EQ(link.stats().twists_received, 0u);
   EXPECT_GT(link.stats().frames_sent, 4u) << "the feature frames still went out";
+}
+
+// Free-running pace: ticks 1 ms apart (simulated), driven by hand; `pause_at_ms` sleeps before
+// that tick, as a starved machine would.
+CanLinkStats freeRunTicks(int ticks, int pause_at_ms, int pause_ms, int lag_at_start_ms) {
+  port::LoopbackBus bus;
+  CanLinkConfig config;
+  config.link_timeout_s = 10;
+  CanLink link(bus.host(), [](std::int64_t) { return false; }, config);
+  link.beginRun(similarStart(1.0));
+  std::this_thread::sleep_for(std::chrono::milliseconds(lag_at_start_ms));
+  for (int k = 0; k < ticks; ++k) {
+    if (k == pause_at_ms) std::this_thread::sleep_for(std::chrono::milliseconds(pause_ms));
+    link.tick(static_cast<std::uint64_t>(k) * 1000u, true, nullptr, nullptr);
+  }
+  return link.stats();
+}
+
+TEST(CanLinkPace, FreeRunningMeasuresAStallOfTheSimulationAndWhenItHappened) {
+  const CanLinkStats stats = freeRunTicks(400, 200, 150, 0);
+  EXPECT_GE(stats.max_stall_ms, 150.0 - 1.0) << "the tick after the pause was ~150 ms late in a window that was not";
+  EXPECT_NEAR(stats.max_stall_at_s, 0.200, 0.0015);
+  EXPECT_GE(stats.max_lateness_ms, 149.0);
+}
+
+TEST(CanLinkPace, AStartingLagThatOnlyShrinksIsNoStall) {
+  // 300 ms behind from the first tick, catching up: late, but never waiting on the simulation more
+  // within the run than at its start.
+  const CanLinkStats stats = freeRunTicks(200, -1, 0, 300);
+  EXPECT_GE(stats.max_lateness_ms, 250.0);
+  EXPECT_LT(stats.max_stall_ms, 50.0) << "the lag shrank from tick to tick";
 }
 
 }  // namespace
