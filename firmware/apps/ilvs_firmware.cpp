@@ -265,7 +265,16 @@ class FirmwareProcess {
     const std::uint64_t mono = kernel_us != 0 ? toMonotonic(kernel_us) : port::monotonicNowUs();
     if (frame.id >= can::featureCornerId(0) && frame.id <= can::featureCornerId(3)) last_corner_kernel_us_ = kernel_us;
     if (frame.id == can::kIdSync) last_sync_kernel_us_ = kernel_us;
-    log_.write(mono, frame);
+    // Free-running, the log's steps carry the controller's (slowed) clock: its frames in do too.
+    log_.write(o_.sync ? mono : controllerTime(mono), frame);
+  }
+
+  // The controller's clock in free-running mode: the wall clock, slowed down by the time scale.
+  std::uint64_t controllerTime(std::uint64_t wall_us) const {
+    // Signed: a frame's kernel time may precede the loop's start.
+    const double since_start_us = static_cast<double>(static_cast<std::int64_t>(wall_us - clock_start_us_));
+    return static_cast<std::uint64_t>(static_cast<std::int64_t>(clock_start_us_) +
+                                      static_cast<std::int64_t>(since_start_us / o_.time_scale));
   }
 
   void stepAndSend(std::uint64_t now_us, std::uint32_t overruns) {
@@ -300,14 +309,13 @@ class FirmwareProcess {
 
   void runFreeRunning() {
     port::FixedRateLoop loop(static_cast<std::uint64_t>(1e9 * o_.time_scale / o_.rate_hz + 0.5));
-    const std::uint64_t start = port::monotonicNowUs();
+    clock_start_us_ = port::monotonicNowUs();
     std::uint64_t stop_started = 0;
     for (;;) {
       bool on_time = true;
-      const std::uint64_t wall = loop.waitNext(on_time);
-      // The controller's clock: the wall clock, slowed down by the time scale.
-      const std::uint64_t now = start + static_cast<std::uint64_t>(static_cast<double>(wall - start) / o_.time_scale);
-      const bool time_up = o_.duration_s > 0 && now - start >= static_cast<std::uint64_t>(o_.duration_s * 1e6);
+      const std::uint64_t now = controllerTime(loop.waitNext(on_time));
+      const bool time_up =
+          o_.duration_s > 0 && now - clock_start_us_ >= static_cast<std::uint64_t>(o_.duration_s * 1e6);
       if ((g_stop.load() || time_up) && stop_started == 0) {
         node_.requestStop();
         stop_started = now;
@@ -373,6 +381,7 @@ class FirmwareProcess {
     std::fflush(stdout);
   }
 
+  std::uint64_t clock_start_us_ = 0;  // free-running: where the controller's clock meets the wall clock
   static constexpr std::size_t kMaxRx = 64;
   const Options& o_;
   ilvs::ModelView model_;
