@@ -47,6 +47,7 @@ int main(int argc, char** argv) {
   std::uint32_t seed = 1;
   double start_s = 0, stop_s = 1e9, duration_s = 0;
   std::uint64_t tick_us = 2000;
+  double time_scale = 1;
   sim::BusFaultConfig faults;
   app.add_option("--host-side", host_side, "interface of the host (ilvs-sim)")->capture_default_str();
   app.add_option("--firmware-side", firmware_side, "interface of the firmware (ilvs-firmware)")->capture_default_str();
@@ -59,6 +60,12 @@ int main(int argc, char** argv) {
   app.add_option("--duration", duration_s, "exit after this many seconds (0: at SIGINT/SIGTERM)")->capture_default_str();
   app.add_option("--tick-us", tick_us, "period of the foreign node's and the flood's frames [us]")
       ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  app.add_option("--time-scale", time_scale,
+                 "slow motion x K, as the firmware's and the simulation's --time-scale: --start, --stop, "
+                 "--duration, --tick-us, --delay-us and --reorder-max-us are simulated time, K times longer "
+                 "on the wall clock")
+      ->check(CLI::Range(1.0, 100.0))
       ->capture_default_str();
   app.add_option("--drop", faults.drop_probability, "drop probability per frame")->check(CLI::Range(0.0, 1.0));
   app.add_option("--delay-us", faults.delay_us, "hold every frame this long");
@@ -76,6 +83,14 @@ int main(int argc, char** argv) {
                  "foreign frames on our IDs per tick, CRC right, counter stale or jumped");
   app.add_option("--flood", faults.flood_frames_per_tick, "flood frames per tick (our IDs and others)");
   CLI11_PARSE(app, argc, argv);
+  // The proxy runs on the wall clock: simulated times become K times longer, so the foreign node's
+  // frames per simulated second, and every window, are what they are at K = 1.
+  start_s *= time_scale;
+  stop_s *= time_scale;
+  duration_s *= time_scale;
+  tick_us = static_cast<std::uint64_t>(static_cast<double>(tick_us) * time_scale + 0.5);
+  faults.delay_us = static_cast<std::uint64_t>(static_cast<double>(faults.delay_us) * time_scale + 0.5);
+  faults.reorder_max_us = static_cast<std::uint64_t>(static_cast<double>(faults.reorder_max_us) * time_scale + 0.5);
 
   // The foreign node and the flood aim at the receiver of the faulty direction.
   const bool to_firmware = direction != "to-host", to_host = direction != "to-firmware";
@@ -94,8 +109,9 @@ int main(int argc, char** argv) {
   }
   signal(SIGINT, onSignal);
   signal(SIGTERM, onSignal);
-  std::printf("ilvs-fault-proxy: %s <-> %s, faults %s from %.3f s to %.3f s\n", host_side.c_str(),
-              firmware_side.c_str(), direction.c_str(), start_s, stop_s);
+  std::printf("ilvs-fault-proxy: %s <-> %s, faults %s from %.3f s to %.3f s (wall clock), foreign tick %llu us\n",
+              host_side.c_str(), firmware_side.c_str(), direction.c_str(), start_s, stop_s,
+              static_cast<unsigned long long>(tick_us));
   std::fflush(stdout);
 
   const std::uint64_t t0 = nowUs();
