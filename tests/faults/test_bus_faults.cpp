@@ -950,8 +950,9 @@ TEST(ClosedLoopFaults, DroppedFrames50Percent) {
   }
 }
 
-// The HIL VM's stage-7 mix (ilvs-fault-proxy: 5 % of frames dropped, corrupted and replayed, 2 %
-// of a wrong length, a foreign node), here with the scenario's 30 Hz camera: a set every 17 steps. A set is lost when
+// The HIL VM's stage-7 mix (ilvs-fault-proxy: 5 % of frames dropped, corrupted and replayed, a
+// wrong length for 2 % here and 3 % there, a foreign node at the same rate per simulated second),
+// here with the scenario's 30 Hz camera: a set every 17 steps. A set is lost when
 // any of its frames is, about one in three; three lost in a row leave the features 100 ms old and
 // the watchdog stops the robot, a few times in the 2 s window. Each stop is within the bound,
 // servoing resumes with the next set and the error comes back.

@@ -117,6 +117,11 @@ def main():
     expect("firmware_restart", "steady_px", lambda v: v < 40.0, "< 40 px (tracking again)")
     expect("host_restart", "rc_second", lambda v: v == 0, "== 0")
     expect("host_restart", "steady_px", lambda v: v < 1.0, "< 1 px (the new host's run converged)")
+    # The slow-motion runs above count only if the simulation kept its pace (ilvs_hil_guest.sh
+    # repeats a run whose simulation stalled, at most three attempts).
+    for run in ("free_run", "faults_run", "firmware_restart", "host_restart"):
+        expect(run + "_pace", "max_stall_ms", lambda v: v <= get(run + "_pace", "limit_ms"),
+               "<= limit_ms (the simulation kept its pace: the run judged the firmware, not the VM)")
     if len(sys.argv) > 2:
         host_rows = rows_of([l.strip() for l in open(sys.argv[2])])
         check("experiments over vcan0 give the in-process table", results["rows"] == host_rows and len(host_rows) == 4,
@@ -137,6 +142,9 @@ def main():
     print("faults over vcan: %s stops seen in Status (last at %s s), %s px RMS in the last 2 s, largest command %s m/s"
           % (get("faults_run", "status_stops", str), get("faults_run", "last_status_stop_s", str),
              get("faults_run", "steady_px", str), get("faults_run", "max_v", str)))
+    print("simulation pace (largest stall within 100 ms, simulated; per attempt): %s"
+          % ", ".join("%s %s ms" % (run, get(run + "_pace", "stalls_ms", str))
+                      for run in ("free_run", "faults_run", "firmware_restart", "host_restart")))
     if failures:
         print("HIL: %d checks FAILED" % len(failures))
         return 1

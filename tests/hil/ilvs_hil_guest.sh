@@ -10,10 +10,10 @@ FW_ARGS="--mode gmr --lambda 2 --ki 1 --rate 500"
 K=4
 ip=/usr/sbin/ip  # busybox sh runs its own applets before PATH: iproute2 by its path
 
-# Waits until a firmware has opened the bus (its banner), at most 20 s.
+# Waits until a firmware has opened the bus (its banner: " on vcan0", or on $2), at most 20 s.
 wait_up() {
   i=0
-  while ! grep -q " on vcan0" "$1" 2>/dev/null; do
+  while ! grep -q " on ${2:-vcan0}" "$1" 2>/dev/null; do
     i=$((i + 1))
     [ $i -gt 200 ] && { echo "HIL-ERROR: ilvs-firmware did not come up"; cat "$1"; return 1; }
     sleep 0.1
@@ -22,6 +22,29 @@ wait_up() {
 metrics() { grep "$2" "$1" | tail -n1 | sed "s/.*$2 //"; }
 start=$(date +%s)
 elapsed() { echo "HIL: ... $(( $(date +%s) - start )) s"; }
+
+# The slow-motion stages judge the firmware against a simulation that keeps its (scaled) pace. On
+# a starved VM the simulation itself can stall; when it fell behind by more than half the
+# firmware's 100 ms feature timeout within one timeout (its link metrics' max_stall_ms, simulated
+# ms), the firmware may have stopped for the VM, not for the bus, and the run says nothing about
+# it. Such a run is repeated, at most three attempts in all; every attempt's lines are printed,
+# the last counts, and check_hil.py asserts that it kept its pace.
+STALL_LIMIT_MS=50
+stall_of() { cat "$@" 2>/dev/null | sed -n 's/.*link metrics.* max_stall_ms=\([0-9.]*\) .*/\1/p' | sort -g | tail -n1; }
+paced() {
+  name=$1; stage=$2; shift 2
+  attempt=1; stalls=""
+  while :; do
+    $stage
+    stall=$(stall_of "$@"); stall=${stall:-none}
+    stalls="$stalls${stalls:+,}$stall"
+    if [ "$stall" != none ] && awk "BEGIN { exit !($stall <= $STALL_LIMIT_MS) }"; then break; fi
+    [ $attempt -ge 3 ] && break
+    echo "HIL: $name: the simulation stalled $stall ms (simulated, limit $STALL_LIMIT_MS ms): the VM was starved, attempt $((attempt + 1))"
+    attempt=$((attempt + 1))
+  done
+  echo "HIL-RESULT ${name}_pace attempts=$attempt max_stall_ms=$stall stalls_ms=$stalls limit_ms=$STALL_LIMIT_MS"
+}
 
 echo "HIL: 1/7 SocketCAN unit tests on a real kernel"
 test_socketcan > $T/socketcan.txt 2>&1
@@ -52,33 +75,36 @@ echo "HIL: 3/7 free-running with foreign traffic (cangen) on the bus, in slow mo
 # Under emulation Simbody runs 25-40x slower than natively, too slow for a 1 kHz simulation in real
 # time: firmware and simulation both run K times slower than the wall clock (--time-scale), so the
 # controller still sees its 500 Hz and the simulation keeps pace.
-candump -L vcan0 > $T/bus.log &
-dump=$!
-# A real-time controller: SCHED_FIFO above the simulation and the traffic generators, memory locked.
-ilvs-firmware --can vcan0 $FW_ARGS --time-scale $K --fifo 80 --mlockall --log $T/fw_free.log > $T/fw_free.out 2>&1 &
-fw=$!
-wait_up $T/fw_free.out || exit 1
-cangen vcan0 -I 3A5 -L 8 -D i -g 2 > /dev/null 2>&1 &
-gen1=$!
-cangen vcan0 -I 050 -L 8 -D r -g 10 > /dev/null 2>&1 &
-gen2=$!
-$SIM run $S --source ideal --can vcan0 --time-scale $K --log $T/vcan_free.csv > $T/vcan_free.out 2>&1
-sim_rc=$?
-kill $gen1 $gen2
-kill -TERM $fw; wait $fw
-fw_rc=$?
-sleep 0.2
-kill $dump
-steady=$(sed -n 's/.*steady-state image error (last 2 s): \([0-9.]*\) px.*/\1/p' $T/vcan_free.out)
-state=$(sed -n 's/.*final state: \([a-z-]*\).*/\1/p' $T/vcan_free.out)
-echo "HIL-RESULT free_run rc=$sim_rc fw_rc=$fw_rc steady_px=${steady:-none} final_state=${state:-none} $(metrics $T/vcan_free.out 'link metrics')"
-echo "HIL-RESULT free_firmware $(metrics $T/fw_free.out 'metrics')"
-foreign=$(grep -c -E ' (3A5|050)#' $T/bus.log)
-ours=$(grep -c -E ' (060|080|0C0|0C1|101|102|103|104|200|201)#' $T/bus.log)
-echo "HIL-RESULT bus foreign_frames=$foreign ilvs_frames=$ours"
-rep=$(ilvs-firmware --replay $T/fw_free.log $FW_ARGS 2>&1)
-echo "HIL-RESULT free_replay rc=$? $(echo "$rep" | sed -n 's/.*: \([0-9]*\) steps, .* \([0-9]*\) mismatches/steps=\1 mismatches=\2/p')"
-echo "$rep" | grep "first mismatch"
+free_stage() {
+  candump -L vcan0 > $T/bus.log &
+  dump=$!
+  # A real-time controller: SCHED_FIFO above the simulation and the traffic generators, memory locked.
+  ilvs-firmware --can vcan0 $FW_ARGS --time-scale $K --fifo 80 --mlockall --log $T/fw_free.log > $T/fw_free.out 2>&1 &
+  fw=$!
+  wait_up $T/fw_free.out || exit 1
+  cangen vcan0 -I 3A5 -L 8 -D i -g 2 > /dev/null 2>&1 &
+  gen1=$!
+  cangen vcan0 -I 050 -L 8 -D r -g 10 > /dev/null 2>&1 &
+  gen2=$!
+  $SIM run $S --source ideal --can vcan0 --time-scale $K --log $T/vcan_free.csv > $T/vcan_free.out 2>&1
+  sim_rc=$?
+  kill $gen1 $gen2
+  kill -TERM $fw; wait $fw
+  fw_rc=$?
+  sleep 0.2
+  kill $dump
+  steady=$(sed -n 's/.*steady-state image error (last 2 s): \([0-9.]*\) px.*/\1/p' $T/vcan_free.out)
+  state=$(sed -n 's/.*final state: \([a-z-]*\).*/\1/p' $T/vcan_free.out)
+  echo "HIL-RESULT free_run rc=$sim_rc fw_rc=$fw_rc steady_px=${steady:-none} final_state=${state:-none} $(metrics $T/vcan_free.out 'link metrics')"
+  echo "HIL-RESULT free_firmware $(metrics $T/fw_free.out 'metrics')"
+  foreign=$(grep -c -E ' (3A5|050)#' $T/bus.log)
+  ours=$(grep -c -E ' (060|080|0C0|0C1|101|102|103|104|200|201)#' $T/bus.log)
+  echo "HIL-RESULT bus foreign_frames=$foreign ilvs_frames=$ours"
+  rep=$(ilvs-firmware --replay $T/fw_free.log $FW_ARGS 2>&1)
+  echo "HIL-RESULT free_replay rc=$? $(echo "$rep" | sed -n 's/.*: \([0-9]*\) steps, .* \([0-9]*\) mismatches/steps=\1 mismatches=\2/p')"
+  echo "$rep" | grep "first mismatch"
+}
+paced free_run free_stage $T/vcan_free.out
 
 elapsed
 echo "HIL: 4/7 latency benchmark: 500 Hz in real time (SCHED_FIFO), feature set complete -> twist frames sent"
@@ -110,7 +136,7 @@ rc_vcan=$?
 grep -E '^\| (plain VS|ILVS)' $T/quick_vcan.md | sed 's/^/HIL-ROW /'
 echo "HIL-RESULT experiments rc_vcan=$rc_vcan rows=$(grep -c -E '^\| (plain VS|ILVS)' $T/quick_vcan.md)"
 elapsed
-echo "HIL: 7/7 faults: through ilvs-fault-proxy (vcan0 <-> vcan1), a firmware restart, a host restart (slow motion x$K)"
+echo "HIL: 7/7 faults: through ilvs-fault-proxy (vcan0 <-> vcan1, slow motion x8), a firmware restart, a host restart (x$K)"
 # From a run log: the largest commanded |v| and |w| (columns 21-23 and 24-26: the twist the host
 # got), how many values are not finite numbers, how often the firmware's Status left "servoing"
 # (state 2) after servoing began and when it last did (Status comes every 100 ms, so a shorter stop
@@ -135,50 +161,61 @@ run_check() {
 steady_of() { sed -n 's/.*steady-state image error (last 2 s): \([0-9.]*\) px.*/\1/p' "$1"; }
 state_of() { sed -n 's/.*final state: \([a-z-]*\).*/\1/p' "$1"; }
 $ip link add dev vcan1 type vcan 2>/dev/null; $ip link set up vcan1
-# 7a. Frames dropped, corrupted and replayed (5 % each), 2 % with a wrong length, a foreign node
-# on our IDs (wrong CRCs, and valid CRCs with stale or jumped counters), both ways, from 4 s to
-# 12 s of wall time (1 to 3 s simulated); clean after. With the 30 Hz camera about one set in three
-# is lost, and three lost in a row make the watchdog stop the robot: a few stops, each followed by
-# servoing again (in-process: faults.ClosedLoopFaults.MixedFaultsWithA30HzCamera). 8 s in all:
-# 5 s to converge after the faults.
-ilvs-firmware --can vcan1 $FW_ARGS --time-scale $K --log $T/fw_faults.log > $T/fw_faults.out 2>&1 &
-fw=$!
-wait_up_on() { i=0; while ! grep -q " on $2" "$1" 2>/dev/null; do i=$((i + 1)); [ $i -gt 200 ] && { echo "HIL-ERROR: no banner in $1"; cat "$1"; return 1; }; sleep 0.1; done; }
-wait_up_on $T/fw_faults.out vcan1 || exit 1
-ilvs-fault-proxy --host-side vcan0 --firmware-side vcan1 --direction both --start 4 --stop 12 --seed 7 \
-  --drop 0.05 --corrupt 0.05 --wrong-dlc 0.02 --replay 0.05 --replay-depth 3 --foreign-bad-crc 0.05 --foreign-valid-crc 0.01 \
-  > $T/proxy.out 2>&1 &
-proxy=$!
-sleep 0.5
-$SIM run $S --source ideal --can vcan0 --time-scale $K --duration 8 --log $T/vcan_faults.csv > $T/vcan_faults.out 2>&1
-sim_rc=$?
-kill -TERM $proxy; wait $proxy
-kill -TERM $fw; wait $fw
-echo "HIL-RESULT faults_run rc=$sim_rc steady_px=$(steady_of $T/vcan_faults.out) final_state=$(state_of $T/vcan_faults.out) $(run_check $T/vcan_faults.csv) $(metrics $T/vcan_faults.out 'link metrics')"
-echo "HIL-RESULT faults_firmware $(metrics $T/fw_faults.out 'metrics')"
-echo "HIL-RESULT faults_proxy $(metrics $T/proxy.out 'fault-proxy stats')"
+# 7a. Frames dropped, corrupted and replayed (5 % each), 3 % with a wrong length (a few in every
+# run), a foreign node on our IDs (wrong CRCs, and valid CRCs with stale or jumped counters), both
+# ways, from 1 s to 3 s simulated; clean after. With the 30 Hz camera about one set in
+# three is lost, and three lost in a row make the watchdog stop the robot: a few stops, each
+# followed by servoing again (in-process: faults.ClosedLoopFaults.MixedFaultsWithA30HzCamera).
+# 8 s in all: 5 s to converge after the faults. Slower motion than the other stages (x$KF): the
+# proxy's work on every frame must not starve the simulation. The proxy in slow motion too: its
+# foreign node's 2 ms tick is simulated time, the in-process test's load per simulated second.
+KF=8
+faults_stage() {
+  ilvs-firmware --can vcan1 $FW_ARGS --time-scale $KF --log $T/fw_faults.log > $T/fw_faults.out 2>&1 &
+  fw=$!
+  wait_up $T/fw_faults.out vcan1 || exit 1
+  ilvs-fault-proxy --host-side vcan0 --firmware-side vcan1 --direction both --time-scale $KF --start 1 --stop 3 --seed 7 \
+    --drop 0.05 --corrupt 0.05 --wrong-dlc 0.03 --replay 0.05 --replay-depth 3 --foreign-bad-crc 0.05 --foreign-valid-crc 0.01 \
+    > $T/proxy.out 2>&1 &
+  proxy=$!
+  sleep 0.5
+  $SIM run $S --source ideal --can vcan0 --time-scale $KF --duration 8 --log $T/vcan_faults.csv > $T/vcan_faults.out 2>&1
+  sim_rc=$?
+  kill -TERM $proxy; wait $proxy
+  kill -TERM $fw; wait $fw
+  echo "HIL-RESULT faults_run rc=$sim_rc steady_px=$(steady_of $T/vcan_faults.out) final_state=$(state_of $T/vcan_faults.out) $(run_check $T/vcan_faults.csv) $(metrics $T/vcan_faults.out 'link metrics')"
+  echo "HIL-RESULT faults_firmware $(metrics $T/fw_faults.out 'metrics')"
+  echo "HIL-RESULT faults_proxy $(metrics $T/proxy.out 'fault-proxy stats')"
+}
+paced faults_run faults_stage $T/vcan_faults.out
 # 7b. The firmware is killed 2 s into the run (simulated) and started again at once.
-ilvs-firmware --can vcan0 $FW_ARGS --time-scale $K > $T/fw_restart1.out 2>&1 &
-fw=$!
-wait_up $T/fw_restart1.out || exit 1
-( sleep $((2 * K)); kill -KILL $fw; ilvs-firmware --can vcan0 $FW_ARGS --time-scale $K > $T/fw_restart2.out 2>&1 & echo $! > $T/fw_restart2.pid ) &
-restarter=$!
-$SIM run $S --source ideal --can vcan0 --time-scale $K --duration 6 --log $T/vcan_fw_restart.csv > $T/vcan_fw_restart.out 2>&1
-sim_rc=$?
-wait $restarter
-kill -TERM "$(cat $T/fw_restart2.pid)"; sleep 0.5
-echo "HIL-RESULT firmware_restart rc=$sim_rc steady_px=$(steady_of $T/vcan_fw_restart.out) final_state=$(state_of $T/vcan_fw_restart.out) $(run_check $T/vcan_fw_restart.csv) $(metrics $T/vcan_fw_restart.out 'link metrics')"
-echo "HIL-RESULT firmware_restart_second $(metrics $T/fw_restart2.out 'metrics')"
+firmware_restart_stage() {
+  ilvs-firmware --can vcan0 $FW_ARGS --time-scale $K > $T/fw_restart1.out 2>&1 &
+  fw=$!
+  wait_up $T/fw_restart1.out || exit 1
+  ( sleep $((2 * K)); kill -KILL $fw; ilvs-firmware --can vcan0 $FW_ARGS --time-scale $K > $T/fw_restart2.out 2>&1 & echo $! > $T/fw_restart2.pid ) &
+  restarter=$!
+  $SIM run $S --source ideal --can vcan0 --time-scale $K --duration 6 --log $T/vcan_fw_restart.csv > $T/vcan_fw_restart.out 2>&1
+  sim_rc=$?
+  wait $restarter
+  kill -TERM "$(cat $T/fw_restart2.pid)"; sleep 0.5
+  echo "HIL-RESULT firmware_restart rc=$sim_rc steady_px=$(steady_of $T/vcan_fw_restart.out) final_state=$(state_of $T/vcan_fw_restart.out) $(run_check $T/vcan_fw_restart.csv) $(metrics $T/vcan_fw_restart.out 'link metrics')"
+  echo "HIL-RESULT firmware_restart_second $(metrics $T/fw_restart2.out 'metrics')"
+}
+paced firmware_restart firmware_restart_stage $T/vcan_fw_restart.out
 # 7c. The host stops 2 s into a run; a new host (fresh counters and sequence numbers) runs on.
-ilvs-firmware --can vcan0 $FW_ARGS --time-scale $K > $T/fw_hostrestart.out 2>&1 &
-fw=$!
-wait_up $T/fw_hostrestart.out || exit 1
-$SIM run $S --source ideal --can vcan0 --time-scale $K --duration 2 > $T/vcan_host1.out 2>&1
-rc1=$?
-$SIM run $S --source ideal --can vcan0 --time-scale $K --duration 6 --log $T/vcan_host2.csv > $T/vcan_host2.out 2>&1
-rc2=$?
-kill -TERM $fw; wait $fw
-echo "HIL-RESULT host_restart rc=$rc1 rc_second=$rc2 steady_px=$(steady_of $T/vcan_host2.out) final_state=$(state_of $T/vcan_host2.out) $(run_check $T/vcan_host2.csv) $(metrics $T/vcan_host2.out 'link metrics')"
-echo "HIL-RESULT host_restart_firmware $(metrics $T/fw_hostrestart.out 'metrics')"
+host_restart_stage() {
+  ilvs-firmware --can vcan0 $FW_ARGS --time-scale $K > $T/fw_hostrestart.out 2>&1 &
+  fw=$!
+  wait_up $T/fw_hostrestart.out || exit 1
+  $SIM run $S --source ideal --can vcan0 --time-scale $K --duration 2 > $T/vcan_host1.out 2>&1
+  rc1=$?
+  $SIM run $S --source ideal --can vcan0 --time-scale $K --duration 6 --log $T/vcan_host2.csv > $T/vcan_host2.out 2>&1
+  rc2=$?
+  kill -TERM $fw; wait $fw
+  echo "HIL-RESULT host_restart rc=$rc1 rc_second=$rc2 steady_px=$(steady_of $T/vcan_host2.out) final_state=$(state_of $T/vcan_host2.out) $(run_check $T/vcan_host2.csv) $(metrics $T/vcan_host2.out 'link metrics')"
+  echo "HIL-RESULT host_restart_firmware $(metrics $T/fw_hostrestart.out 'metrics')"
+}
+paced host_restart host_restart_stage $T/vcan_host1.out $T/vcan_host2.out
 elapsed
 exit 0
