@@ -10,12 +10,16 @@ FW_ARGS="--mode gmr --lambda 2 --ki 1 --rate 500"
 K=4
 ip=/usr/sbin/ip  # busybox sh runs its own applets before PATH: iproute2 by its path
 
-# Waits until a firmware has opened the bus (its banner: " on vcan0", or on $2), at most 20 s.
-wait_up() {
+# start_firmware OUT IFACE [OPTION ...]: ilvs-firmware --can IFACE in the background (its pid in
+# $fw, its output in OUT), then waits until it has opened the bus (its banner), at most 20 s.
+start_firmware() {
+  out=$1; iface=$2; shift 2
+  ilvs-firmware --can "$iface" "$@" > "$out" 2>&1 &
+  fw=$!
   i=0
-  while ! grep -q " on ${2:-vcan0}" "$1" 2>/dev/null; do
+  while ! grep -q " on $iface" "$out" 2>/dev/null; do
     i=$((i + 1))
-    [ $i -gt 200 ] && { echo "HIL-ERROR: ilvs-firmware did not come up"; cat "$1"; return 1; }
+    [ $i -gt 200 ] && { echo "HIL-ERROR: ilvs-firmware did not come up"; cat "$out"; return 1; }
     sleep 0.1
   done
 }
@@ -57,9 +61,7 @@ elapsed
 echo "HIL: 2/7 lockstep: ilvs-firmware --sync over vcan0 against the core in-process (loopback bus)"
 $SIM run $S --source ideal --loopback --log $T/loopback.csv > $T/loopback.out 2>&1
 echo "HIL-RESULT loopback rc=$? $(metrics $T/loopback.out 'link metrics')"
-ilvs-firmware --can vcan0 --sync $FW_ARGS --log $T/fw_sync.log > $T/fw_sync.out 2>&1 &
-fw=$!
-wait_up $T/fw_sync.out || exit 1
+start_firmware $T/fw_sync.out vcan0 --sync $FW_ARGS --log $T/fw_sync.log || exit 1
 $SIM run $S --source ideal --can vcan0 --sync --link-timeout-ms 2000 --log $T/vcan_sync.csv > $T/vcan_sync.out 2>&1
 sim_rc=$?
 kill -TERM $fw; wait $fw
@@ -79,9 +81,7 @@ free_stage() {
   candump -L vcan0 > $T/bus.log &
   dump=$!
   # A real-time controller: SCHED_FIFO above the simulation and the traffic generators, memory locked.
-  ilvs-firmware --can vcan0 $FW_ARGS --time-scale $K --fifo 80 --mlockall --log $T/fw_free.log > $T/fw_free.out 2>&1 &
-  fw=$!
-  wait_up $T/fw_free.out || exit 1
+  start_firmware $T/fw_free.out vcan0 $FW_ARGS --time-scale $K --fifo 80 --mlockall --log $T/fw_free.log || exit 1
   cangen vcan0 -I 3A5 -L 8 -D i -g 2 > /dev/null 2>&1 &
   gen1=$!
   cangen vcan0 -I 050 -L 8 -D r -g 10 > /dev/null 2>&1 &
@@ -108,18 +108,14 @@ paced free_run free_stage $T/vcan_free.out
 
 elapsed
 echo "HIL: 4/7 latency benchmark: 500 Hz in real time (SCHED_FIFO), feature set complete -> twist frames sent"
-ilvs-firmware --can vcan0 $FW_ARGS --fifo 80 --mlockall > $T/fw_latency.out 2>&1 &
-fw=$!
-wait_up $T/fw_latency.out || exit 1
+start_firmware $T/fw_latency.out vcan0 $FW_ARGS --fifo 80 --mlockall || exit 1
 $SIM run $S --source ideal --can vcan0 --duration 6 > $T/vcan_latency.out 2>&1
 kill -TERM $fw; wait $fw
 echo "HIL-RESULT latency_firmware $(metrics $T/fw_latency.out 'metrics')"
 
 elapsed
 echo "HIL: 5/7 communication loss: the firmware is killed mid-run, the robot stops"
-ilvs-firmware --can vcan0 $FW_ARGS > $T/fw_kill.out 2>&1 &
-fw=$!
-wait_up $T/fw_kill.out || exit 1
+start_firmware $T/fw_kill.out vcan0 $FW_ARGS || exit 1
 ( sleep 4; kill -KILL $fw ) &
 $SIM run $S --source ideal --can vcan0 --duration 6 --log $T/vcan_kill.csv > $T/vcan_kill.out 2>&1
 sim_rc=$?
@@ -171,9 +167,7 @@ $ip link add dev vcan1 type vcan 2>/dev/null; $ip link set up vcan1
 # foreign node's 2 ms tick is simulated time, the in-process test's load per simulated second.
 KF=8
 faults_stage() {
-  ilvs-firmware --can vcan1 $FW_ARGS --time-scale $KF --log $T/fw_faults.log > $T/fw_faults.out 2>&1 &
-  fw=$!
-  wait_up $T/fw_faults.out vcan1 || exit 1
+  start_firmware $T/fw_faults.out vcan1 $FW_ARGS --time-scale $KF --log $T/fw_faults.log || exit 1
   ilvs-fault-proxy --host-side vcan0 --firmware-side vcan1 --direction both --time-scale $KF --start 1 --stop 3 --seed 7 \
     --drop 0.05 --corrupt 0.05 --wrong-dlc 0.03 --replay 0.05 --replay-depth 3 --foreign-bad-crc 0.05 --foreign-valid-crc 0.01 \
     > $T/proxy.out 2>&1 &
@@ -190,9 +184,7 @@ faults_stage() {
 paced faults_run faults_stage $T/vcan_faults.out
 # 7b. The firmware is killed 2 s into the run (simulated) and started again at once.
 firmware_restart_stage() {
-  ilvs-firmware --can vcan0 $FW_ARGS --time-scale $K > $T/fw_restart1.out 2>&1 &
-  fw=$!
-  wait_up $T/fw_restart1.out || exit 1
+  start_firmware $T/fw_restart1.out vcan0 $FW_ARGS --time-scale $K || exit 1
   ( sleep $((2 * K)); kill -KILL $fw; ilvs-firmware --can vcan0 $FW_ARGS --time-scale $K > $T/fw_restart2.out 2>&1 & echo $! > $T/fw_restart2.pid ) &
   restarter=$!
   $SIM run $S --source ideal --can vcan0 --time-scale $K --duration 6 --log $T/vcan_fw_restart.csv > $T/vcan_fw_restart.out 2>&1
@@ -205,9 +197,7 @@ firmware_restart_stage() {
 paced firmware_restart firmware_restart_stage $T/vcan_fw_restart.out
 # 7c. The host stops 2 s into a run; a new host (fresh counters and sequence numbers) runs on.
 host_restart_stage() {
-  ilvs-firmware --can vcan0 $FW_ARGS --time-scale $K > $T/fw_hostrestart.out 2>&1 &
-  fw=$!
-  wait_up $T/fw_hostrestart.out || exit 1
+  start_firmware $T/fw_hostrestart.out vcan0 $FW_ARGS --time-scale $K || exit 1
   $SIM run $S --source ideal --can vcan0 --time-scale $K --duration 2 > $T/vcan_host1.out 2>&1
   rc1=$?
   $SIM run $S --source ideal --can vcan0 --time-scale $K --duration 6 --log $T/vcan_host2.csv > $T/vcan_host2.out 2>&1
