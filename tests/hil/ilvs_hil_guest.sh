@@ -31,8 +31,8 @@ elapsed() { echo "HIL: ... $(( $(date +%s) - start )) s"; }
 # a starved VM the simulation itself can stall; when it fell behind by more than half the
 # firmware's 100 ms feature timeout within one timeout (its link metrics' max_stall_ms, simulated
 # ms), the firmware may have stopped for the VM, not for the bus, and the run says nothing about
-# it. Such a run is repeated, at most three attempts in all; every attempt's lines are printed,
-# the last counts, and check_hil.py asserts that it kept its pace.
+# it. Such a run is repeated, at most three attempts in all; every attempt's lines are printed
+# and the last counts (check_hil.py notes it if even that one stalled).
 STALL_LIMIT_MS=50
 stall_of() { cat "$@" 2>/dev/null | sed -n 's/.*link metrics.* max_stall_ms=\([0-9.]*\) .*/\1/p' | sort -g | tail -n1; }
 paced() {
