@@ -88,9 +88,12 @@ int main(int argc, char** argv) {
   start_s *= time_scale;
   stop_s *= time_scale;
   duration_s *= time_scale;
-  tick_us = static_cast<std::uint64_t>(static_cast<double>(tick_us) * time_scale + 0.5);
-  faults.delay_us = static_cast<std::uint64_t>(static_cast<double>(faults.delay_us) * time_scale + 0.5);
-  faults.reorder_max_us = static_cast<std::uint64_t>(static_cast<double>(faults.reorder_max_us) * time_scale + 0.5);
+  const auto slowed = [time_scale](std::uint64_t us) {
+    return static_cast<std::uint64_t>(static_cast<double>(us) * time_scale + 0.5);
+  };
+  tick_us = slowed(tick_us);
+  faults.delay_us = slowed(faults.delay_us);
+  faults.reorder_max_us = slowed(faults.reorder_max_us);
 
   // The foreign node and the flood aim at the receiver of the faulty direction.
   const bool to_firmware = direction != "to-host", to_host = direction != "to-firmware";

@@ -161,7 +161,7 @@ void CanLink::recordPace(std::uint64_t now_us, std::uint64_t lateness_us) {
   // A sliding minimum of the lateness over the last feature timeout: what the lateness grew by in
   // that window is how long the firmware waited on the simulation, beyond the scaled pace. A
   // steady lag does not count; a stall, or a pace the machine cannot keep, does.
-  const std::uint64_t window_us = ControllerConfig{}.feature_timeout_us;
+  static const std::uint64_t window_us = ControllerConfig{}.feature_timeout_us;
   while (!pace_window_.empty() && pace_window_.back().second >= lateness_us) pace_window_.pop_back();
   pace_window_.emplace_back(now_us, lateness_us);
   while (pace_window_.front().first + window_us < now_us) pace_window_.pop_front();

@@ -24,6 +24,9 @@ start_firmware() {
   done
 }
 metrics() { grep "$2" "$1" | tail -n1 | sed "s/.*$2 //"; }
+# From ilvs-sim run's output: the error in the last 2 s, and the controller's final state.
+steady_of() { sed -n 's/.*steady-state image error (last 2 s): \([0-9.]*\) px.*/\1/p' "$1"; }
+state_of() { sed -n 's/.*final state: \([a-z-]*\).*/\1/p' "$1"; }
 start=$(date +%s)
 elapsed() { echo "HIL: ... $(( $(date +%s) - start )) s"; }
 
@@ -93,8 +96,8 @@ free_stage() {
   fw_rc=$?
   sleep 0.2
   kill $dump
-  steady=$(sed -n 's/.*steady-state image error (last 2 s): \([0-9.]*\) px.*/\1/p' $T/vcan_free.out)
-  state=$(sed -n 's/.*final state: \([a-z-]*\).*/\1/p' $T/vcan_free.out)
+  steady=$(steady_of $T/vcan_free.out)
+  state=$(state_of $T/vcan_free.out)
   echo "HIL-RESULT free_run rc=$sim_rc fw_rc=$fw_rc steady_px=${steady:-none} final_state=${state:-none} $(metrics $T/vcan_free.out 'link metrics')"
   echo "HIL-RESULT free_firmware $(metrics $T/fw_free.out 'metrics')"
   foreign=$(grep -c -E ' (3A5|050)#' $T/bus.log)
@@ -154,8 +157,6 @@ run_check() {
     printf "max_v=%.4f max_w=%.4f non_finite=%d status_stops=%d last_status_stop_s=%.3f end_px=%.3f", v, w, bad, stops, last_stop, m ? sum / m : -1
   }' "$1"
 }
-steady_of() { sed -n 's/.*steady-state image error (last 2 s): \([0-9.]*\) px.*/\1/p' "$1"; }
-state_of() { sed -n 's/.*final state: \([a-z-]*\).*/\1/p' "$1"; }
 $ip link add dev vcan1 type vcan 2>/dev/null; $ip link set up vcan1
 # 7a. Frames dropped, corrupted and replayed (5 % each), 3 % with a wrong length (a few in every
 # run), a foreign node on our IDs (wrong CRCs, and valid CRCs with stale or jumped counters), both
