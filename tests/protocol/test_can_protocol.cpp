@@ -615,10 +615,23 @@ void feedPartial(ControllerRx& rx, E2eSender& tx, std::uint8_t sequence, std::ui
 TEST(FeatureAssembly, IncompleteSet) {
   ControllerRx rx;
   E2eSender tx;
+  feedPartial(rx, tx, 4, 67, {0, 1, 2});
+  EXPECT_TRUE(acceptOk(rx, cornerFrame(3, 4, 67, 1.0f, 1.0f, tx)).has_features);
   feedPartial(rx, tx, 5, 100, {0, 1, 3});
   EXPECT_TRUE(cornerCounts(rx, cornerFrame(0, 6, 133, 1.0f, 1.0f, tx), &RejectCounters::incomplete_set));
   feedPartial(rx, tx, 6, 133, {1, 2});
   EXPECT_TRUE(acceptOk(rx, cornerFrame(3, 6, 133, 1.0f, 1.0f, tx)).has_features);  // 6 started anew, completes
+}
+
+// A receiver that starts listening mid-set (a firmware started while the host sends) sees the
+// set's last corners alone: its first set is abandoned uncounted; every later one counts.
+TEST(FeatureAssembly, TheFirstSetMayBeginBeforeTheReceiverListened) {
+  ControllerRx rx;
+  E2eSender tx;
+  feedPartial(rx, tx, 5, 100, {2, 3});
+  EXPECT_TRUE(cornerCounts(rx, cornerFrame(0, 6, 133, 1.0f, 1.0f, tx), nullptr));
+  feedPartial(rx, tx, 6, 133, {1, 2});
+  EXPECT_TRUE(cornerCounts(rx, cornerFrame(0, 7, 167, 1.0f, 1.0f, tx), &RejectCounters::incomplete_set));
 }
 
 TEST(FeatureAssembly, MixedTimestampsPoisonTheSequence) {
@@ -753,6 +766,9 @@ TEST(HostRx, IncompletePair) {
   HostRx rx;
   E2eSender tx;
   const float twist[kTwistDim] = {};
+  const auto zeroth = encodeTwist(twist, 0, tx);
+  acceptOk(rx, zeroth[0]);
+  EXPECT_TRUE(acceptOk(rx, zeroth[1]).has_twist);
   const auto first = encodeTwist(twist, 1, tx);
   const auto second = encodeTwist(twist, 2, tx);
   acceptOk(rx, first[0]);
@@ -769,6 +785,29 @@ TEST(HostRx, IncompletePair) {
   acceptOk(rx, third[1]);
   EXPECT_EQ(rx.accept(resend(fourth[1], tx), event), FrameCheck::kOk);
   EXPECT_EQ(rx.rejects().incomplete_set, 2u);
+}
+
+// A host that opens its socket between the two halves of a pair (seen in the HIL VM about once in
+// 300 starts against a running controller) receives that pair's angular half alone: a late start,
+// not a broken pair. Only the receiver's first pair is forgiven; a lost half later counts.
+TEST(HostRx, AReceiverThatStartsMidPairDoesNotCountThatPair) {
+  HostRx rx;
+  E2eSender tx;
+  const float twist[kTwistDim] = {0.1f, 0.2f, 0.3f, -0.1f, -0.2f, -0.3f};
+  const auto before_listening = encodeTwist(twist, 7, tx);
+  HostRxEvent event;
+  EXPECT_EQ(rx.accept(before_listening[1], event), FrameCheck::kOk);
+  EXPECT_TRUE(noEvent(event));
+  const auto next = encodeTwist(twist, 8, tx);
+  EXPECT_FALSE(acceptOk(rx, next[0]).has_twist);
+  EXPECT_TRUE(acceptOk(rx, next[1]).has_twist);
+  EXPECT_EQ(rx.rejects().total(), 0u);
+  const auto lost_angular = encodeTwist(twist, 9, tx);
+  acceptOk(rx, lost_angular[0]);
+  const auto after = encodeTwist(twist, 10, tx);
+  EXPECT_EQ(rx.accept(after[0], event), FrameCheck::kOk);
+  EXPECT_EQ(rx.rejects().incomplete_set, 1u);
+  EXPECT_TRUE(acceptOk(rx, after[1]).has_twist);
 }
 
 TEST(HostRx, TwistReservedRawValue) {

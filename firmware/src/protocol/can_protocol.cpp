@@ -314,12 +314,15 @@ void ControllerRx::assembleCorner(int corner, std::uint8_t sequence, std::uint16
       return;
     }
   } else {
-    // Another sequence while a set is partially filled: that set can no longer complete.
-    if (pending_.active && !pending_.poisoned) ++rejects_.incomplete_set;
+    // Another sequence while a set is partially filled: that set can no longer complete. The
+    // receiver's very first set may have begun before it listened: that one is not counted.
+    if (pending_.active && !pending_.poisoned && !pending_.first) ++rejects_.incomplete_set;
     pending_ = PendingSet{};
     pending_.active = true;
+    pending_.first = !any_corner_;
     pending_.sequence = sequence;
     pending_.camera_time_ms = camera_time_ms;
+    any_corner_ = true;
   }
   pending_.mask = static_cast<std::uint8_t>(pending_.mask | bit);
   pending_.raw_px[2 * corner] = u_raw;
@@ -379,10 +382,14 @@ FrameCheck HostRx::accept(const CanFrame& frame, HostRxEvent& out) {
     const std::uint8_t bit = frame.id == kIdTwistLinear ? kLinearHalf : kAngularHalf;
     const int first = frame.id == kIdTwistLinear ? 0 : 3;
     // A half that cannot complete the pending pair (other sequence, or that half again) abandons it.
+    // The receiver's very first pair may have begun before it listened (its socket opened between
+    // the two halves): that one is not counted.
     if (pending_halves_ != 0 && (half.pair_sequence != pending_sequence_ || (pending_halves_ & bit) != 0)) {
-      ++rejects_.incomplete_set;
+      if (!pending_is_first_) ++rejects_.incomplete_set;
       pending_halves_ = 0;
     }
+    if (pending_halves_ == 0) pending_is_first_ = !any_twist_;
+    any_twist_ = true;
     pending_sequence_ = half.pair_sequence;
     pending_halves_ = static_cast<std::uint8_t>(pending_halves_ | bit);
     for (int k = 0; k < 3; ++k) pending_raw_[first + k] = half.raw[k];

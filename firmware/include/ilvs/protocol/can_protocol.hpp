@@ -266,6 +266,7 @@ class ControllerRx {
   struct PendingSet {
     bool active = false;    // a sequence is pending (partially filled or poisoned)
     bool poisoned = false;  // mixed or duplicate corner seen: drop the rest of this sequence
+    bool first = false;     // begun by the receiver's first corner frame: may lack corners sent before it listened
     std::uint8_t sequence = 0;
     std::uint16_t camera_time_ms = 0;
     std::uint8_t mask = 0;  // bit i: corner i present
@@ -279,6 +280,7 @@ class ControllerRx {
   std::uint32_t v_limit_raw_;
   CounterState counters_[kMessageCount] = {};
   PendingSet pending_{};
+  bool any_corner_ = false;  // a corner frame was accepted since construction
   bool emitted_any_ = false;
   std::uint8_t last_emitted_sequence_ = 0;
   RejectCounters rejects_{};
@@ -307,7 +309,8 @@ struct HostRxEvent {
 
 // Host-side receiver: TwistLinear/TwistAngular, Status, RejectCounters.
 // A twist half that cannot complete the pending pair (other pair sequence, or the same half again)
-// abandons it (incomplete_set) and starts another pair.
+// abandons it (incomplete_set) and starts another pair; the receiver's first pair is abandoned
+// uncounted (it may have begun before the receiver listened).
 class HostRx {
  public:
   FrameCheck accept(const CanFrame& frame, HostRxEvent& out);
@@ -317,6 +320,8 @@ class HostRx {
   CounterState counters_[kMessageCount] = {};
   std::uint8_t pending_halves_ = 0;  // bit 0 linear, bit 1 angular
   std::uint8_t pending_sequence_ = 0;
+  bool pending_is_first_ = false;  // the pending pair began with the receiver's first twist frame
+  bool any_twist_ = false;
   std::int16_t pending_raw_[kTwistDim] = {};
   RejectCounters rejects_{};
 };
