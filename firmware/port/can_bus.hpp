@@ -9,6 +9,8 @@
 // Real-time: both calls are non-blocking and do not allocate.
 #pragma once
 
+#include <cstdint>
+
 #include "ilvs/protocol/can_protocol.hpp"
 
 namespace ilvs::port {
@@ -17,6 +19,9 @@ class CanBus {
  public:
   virtual bool receive(can::CanFrame& frame) = 0;
   virtual bool send(const can::CanFrame& frame) = 0;
+  // Frames lost on the way in, before receive() could return them (a full kernel receive queue,
+  // a controller's receive FIFO overrun): losses, not rejects. 0 where the port cannot lose any.
+  virtual std::uint64_t receiveQueueDrops() const { return 0; }
 
  protected:
   ~CanBus() = default;  // not owned through this interface

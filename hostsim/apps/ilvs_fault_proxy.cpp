@@ -110,6 +110,8 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "ilvs-fault-proxy: %s\n", error.c_str());
     return 2;
   }
+  host_bus.requestReceiveQueueBytes(port::kHostReceiveQueueBytes);  // a stalled proxy must not add losses of its own
+  firmware_bus.requestReceiveQueueBytes(port::kHostReceiveQueueBytes);
   signal(SIGINT, onSignal);
   signal(SIGTERM, onSignal);
   std::printf("ilvs-fault-proxy: %s <-> %s, faults %s from %.3f s to %.3f s (wall clock), foreign tick %llu us\n",

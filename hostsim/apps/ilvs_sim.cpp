@@ -218,6 +218,9 @@ int main(int argc, char** argv) {
       if (!can_interface.empty()) {
         std::string error;
         if (!socket_can.open(can_interface, ilvs::can::kHostRxIds, std::size(ilvs::can::kHostRxIds), error)) throw ilvs::sim::ScenarioError(error);
+        if (socket_can.requestReceiveQueueBytes(ilvs::port::kHostReceiveQueueBytes) < ilvs::port::kHostReceiveQueueBytes) {
+          std::fprintf(stderr, "ilvs-sim: the kernel granted less than a %d-byte receive queue\n", ilvs::port::kHostReceiveQueueBytes);
+        }
         link = std::make_unique<ilvs::sim::CanLink>(
             socket_can, [&socket_can](std::int64_t timeout_us) { return socket_can.waitReadable(timeout_us); },
             link_config);

@@ -138,6 +138,7 @@ class FaultInjectingBus final : public port::CanBus {
   void advanceTo(std::uint64_t now_us);
   bool send(const can::CanFrame& frame) override;      // true: taken by the injector (it may drop it)
   bool receive(can::CanFrame& frame) override;
+  std::uint64_t receiveQueueDrops() const override { return inner_.receiveQueueDrops(); }
   std::uint64_t innerSendFailures() const { return inner_send_failures_; }  // e.g. a full queue
 
  private:

@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cstdio>
 #include <cstdlib>
 #include <string>
 
@@ -106,6 +107,28 @@ TEST(SocketCan, AFullReceiveQueueIsCountedNotFatal) {
       << "every frame is either received or counted as dropped by the kernel";
   EXPECT_GT(receiver.stats().rx_kernel_drops, 0u);
   EXPECT_EQ(static_cast<std::uint64_t>(sent) + sender.stats().tx_dropped, 5000u);
+}
+
+// A larger receive queue holds more frames for a reader that stalls (the simulation's side).
+TEST(SocketCan, ALargerReceiveQueueHoldsMoreFrames) {
+  REQUIRE_SOCKETCAN();
+  auto held = [](int queue_bytes) {
+    SocketCanBus sender, receiver;
+    openOrFail(sender, nullptr, 0);
+    const std::uint32_t ids[] = {0x124};
+    openOrFail(receiver, ids, 1);
+    if (queue_bytes > 0) EXPECT_GE(receiver.requestReceiveQueueBytes(queue_bytes), queue_bytes);
+    for (int i = 0; i < 5000; ++i) sender.send(can::CanFrame{0x124, 8, {}});
+    can::CanFrame frame{};
+    std::uint64_t received = 0;
+    while (receiver.receive(frame)) ++received;
+    return received;
+  };
+  const std::uint64_t by_default = held(0);
+  const std::uint64_t enlarged = held(4 << 20);
+  std::printf("receive queue: %llu frames by default, %llu with 4 MiB\n", static_cast<unsigned long long>(by_default),
+              static_cast<unsigned long long>(enlarged));
+  EXPECT_GT(enlarged, 4 * by_default);
 }
 
 // A send that the kernel refuses (here: the interface is down) is counted and returns at once.

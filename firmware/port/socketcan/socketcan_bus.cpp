@@ -97,6 +97,18 @@ bool SocketCanBus::open(const std::string& interface, const std::uint32_t* rx_id
   return true;
 }
 
+int SocketCanBus::requestReceiveQueueBytes(int bytes) {
+  if (fd_ < 0) return 0;
+  if (::setsockopt(fd_, SOL_SOCKET, SO_RCVBUFFORCE, &bytes, sizeof bytes) < 0 &&
+      ::setsockopt(fd_, SOL_SOCKET, SO_RCVBUF, &bytes, sizeof bytes) < 0) {
+    return 0;
+  }
+  int granted = 0;
+  socklen_t length = sizeof granted;
+  if (::getsockopt(fd_, SOL_SOCKET, SO_RCVBUF, &granted, &length) < 0) return 0;
+  return granted;  // the kernel doubles the request for its bookkeeping and reports that
+}
+
 bool SocketCanBus::receive(can::CanFrame& frame) {
   std::uint64_t ignored;
   return receive(frame, ignored);

@@ -32,6 +32,11 @@ struct SocketCanStats {
   int last_tx_errno = 0;
 };
 
+// The receive queue a host-side peer asks for (requestReceiveQueueBytes): a simulation on a
+// starved machine may not read for seconds; 4 MiB holds some 5000 frames, 20 s of a slowed
+// controller's stream. The firmware keeps the kernel's default: it reads every period.
+inline constexpr int kHostReceiveQueueBytes = 4 << 20;
+
 class SocketCanBus final : public CanBus {
  public:
   SocketCanBus() = default;
@@ -44,11 +49,16 @@ class SocketCanBus final : public CanBus {
   bool open(const std::string& interface, const std::uint32_t* rx_ids, std::size_t rx_id_count, std::string& error);
   void close();
   bool isOpen() const { return fd_ >= 0; }
+  // Asks for a receive queue of `bytes` (SO_RCVBUFFORCE where privileged, else SO_RCVBUF up to the
+  // kernel's rmem_max); returns the size the kernel granted, 0 on an error. For a peer that may
+  // stall for longer than the default queue (about 200 KiB, a few hundred frames) lasts.
+  int requestReceiveQueueBytes(int bytes);
 
   bool receive(can::CanFrame& frame) override;
   // The same, with the kernel's receive time in µs since the epoch (CLOCK_REALTIME).
   bool receive(can::CanFrame& frame, std::uint64_t& kernel_time_us);
   bool send(const can::CanFrame& frame) override;
+  std::uint64_t receiveQueueDrops() const override { return stats_.rx_kernel_drops; }
 
   // Sleeps until a frame (or an error frame) is pending or `timeout_us` passed; true if readable.
   bool waitReadable(std::int64_t timeout_us);
