@@ -324,6 +324,7 @@ class FirmwareProcess {
       drain();
       stepAndSend(now, loop.overruns());
       overruns_ = loop.overruns();
+      recordStepTime(now);
       if (stop_started != 0) {
         const bool at_rest = node_.outputs().velocity.isZero(0);
         if (at_rest || now - stop_started >= static_cast<std::uint64_t>(o_.stop_timeout_s * 1e6)) {
@@ -333,6 +334,14 @@ class FirmwareProcess {
       }
     }
     sendZeroTwist();
+  }
+
+  // The controller's clock at each free-running step: the run's length and its longest gap
+  // between two steps (a machine that did not schedule the loop, or a loop that blocked).
+  void recordStepTime(std::uint64_t now_us) {
+    if (first_step_us_ == 0) first_step_us_ = now_us;
+    if (last_step_us_ != 0) max_step_gap_us_ = std::max(max_step_gap_us_, now_us - last_step_us_);
+    last_step_us_ = now_us;
   }
 
   void runSynchronous() {
@@ -368,7 +377,8 @@ class FirmwareProcess {
         "ilvs-firmware: metrics steps=%u overruns=%u rx_frames=%llu rejected=%u wrong_dlc=%u bad_crc=%u bad_counter=%u "
         "incomplete_set=%u mixed_set=%u stale_set=%u out_of_range=%u error_frames=%llu kernel_drops=%llu "
         "rx_ignored=%llu tx_frames=%llu tx_dropped=%llu latency_samples=%zu latency_p50_us=%llu latency_p99_us=%llu "
-        "latency_max_us=%llu worst_step_us=%llu stop_ramp_ms=%.1f final_state=%s final_reason=%s\n",
+        "latency_max_us=%llu worst_step_us=%llu elapsed_ms=%.1f max_step_gap_ms=%.2f stop_ramp_ms=%.1f "
+        "final_state=%s final_reason=%s\n",
         node_.steps(), overruns_, static_cast<unsigned long long>(s.rx_frames), r.total(), r.wrong_dlc, r.bad_crc,
         r.bad_counter, r.incomplete_set, r.mixed_set, r.stale_set, r.out_of_range,
         static_cast<unsigned long long>(s.error_frames), static_cast<unsigned long long>(s.rx_kernel_drops),
@@ -376,7 +386,8 @@ class FirmwareProcess {
         static_cast<unsigned long long>(s.tx_dropped), sorted.size(),
         static_cast<unsigned long long>(percentile(sorted, 50)), static_cast<unsigned long long>(percentile(sorted, 99)),
         static_cast<unsigned long long>(sorted.empty() ? 0 : sorted.back()),
-        static_cast<unsigned long long>(worst_step_us_), stop_ramp_us_ / 1000.0, ilvs::toString(status.state),
+        static_cast<unsigned long long>(worst_step_us_), (last_step_us_ - first_step_us_) / 1000.0,
+        max_step_gap_us_ / 1000.0, stop_ramp_us_ / 1000.0, ilvs::toString(status.state),
         ilvs::toString(status.reason));
     std::fflush(stdout);
   }
@@ -395,6 +406,9 @@ class FirmwareProcess {
   std::uint64_t last_corner_kernel_us_ = 0;
   std::uint64_t last_sync_kernel_us_ = 0;
   std::uint64_t worst_step_us_ = 0;
+  std::uint64_t first_step_us_ = 0;
+  std::uint64_t last_step_us_ = 0;
+  std::uint64_t max_step_gap_us_ = 0;
   std::uint64_t stop_ramp_us_ = 0;
   std::uint32_t overruns_ = 0;
 };

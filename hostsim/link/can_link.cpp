@@ -58,6 +58,7 @@ CanLink::Received CanLink::receiveOne() {
   can::HostRxEvent event;
   const can::FrameCheck check = receiver_.accept(frame, event);
   stats_.host_rejects = receiver_.rejects();
+  stats_.receive_queue_drops = bus_.receiveQueueDrops();
   if (check != can::FrameCheck::kOk) return Received::kOther;
   if (event.has_status) {
     stats_.have_status = true;
@@ -87,6 +88,7 @@ void CanLink::beginRun(const Scenario& scenario) {
   twist_.setZero();
   stopped_for_loss_ = false;
   pace_window_.clear();
+  last_features_wall_us_ = 0;
   run_active_ = true;
   run_mode_ = compensationModeOf(scenario.controller.kind);
   enableController();
@@ -142,7 +144,10 @@ Twist6d CanLink::tickFreeRunning(std::uint64_t now_us, const FeatureSet* feature
     stats_.max_lateness_ms = std::max(stats_.max_lateness_ms, (wall - due) / 1000.0);
   }
   recordPace(now_us, wall > due ? wall - due : 0);
+  stats_.last_tick_s = static_cast<double>(now_us) * 1e-6;
+  stats_.run_wall_s = static_cast<double>(port::monotonicNowUs() - wall_start_us_) * 1e-6;
   if (features != nullptr) {
+    recordFeatureGap(now_us, port::monotonicNowUs());
     for (const can::CanFrame& frame : can::encodeFeatureSet(*features, sender_)) send(frame);
   }
   while (receiveOne() != Received::kNothing) {  // everything pending: the newest twist wins
@@ -172,20 +177,44 @@ void CanLink::recordPace(std::uint64_t now_us, std::uint64_t lateness_us) {
   }
 }
 
+void CanLink::recordFeatureGap(std::uint64_t now_us, std::uint64_t wall_us) {
+  static const double timeout_ms = ControllerConfig{}.feature_timeout_us / 1000.0;
+  const double now_s = static_cast<double>(now_us) * 1e-6;
+  if (last_features_wall_us_ != 0) {
+    const double gap_ms = static_cast<double>(wall_us - last_features_wall_us_) / 1000.0 / config_.time_scale;
+    stats_.max_feature_gap_ms = std::max(stats_.max_feature_gap_ms, gap_ms);
+    if (gap_ms > timeout_ms) {
+      ++stats_.feature_gaps_over_timeout;
+      stats_.fed_since_s = now_s;
+    }
+  }
+  last_features_wall_us_ = wall_us;
+}
+
 std::string CanLink::metricsLine() const {
   const auto& s = stats_;
   const auto& c = s.controller_rejects;
-  char text[768];
+  const auto& h = s.host_rejects;
+  char text[1024];
   std::snprintf(text, sizeof text,
                 "frames_sent=%llu send_failures=%llu twists_received=%llu link_losses=%llu re_enables=%llu steps_without_reply=%llu "
-                "late_ticks=%llu max_lateness_ms=%.2f max_stall_ms=%.2f max_stall_at_s=%.3f max_reply_wait_ms=%.2f host_rejected=%u "
+                "late_ticks=%llu max_lateness_ms=%.2f max_stall_ms=%.2f max_stall_at_s=%.3f max_feature_gap_ms=%.1f "
+                "feature_gaps_over_timeout=%llu fed_tail_s=%.3f sim_s=%.3f run_wall_s=%.2f link_timeout_ms=%.0f "
+                "max_reply_wait_ms=%.2f host_rejected=%u "
+                "host_wrong_dlc=%u host_bad_crc=%u host_bad_counter=%u host_incomplete_pair=%u host_out_of_range=%u "
+                "host_queue_drops=%llu "
                 "fw_state=%s fw_reason=%s fw_rejected=%u fw_overruns=%u fw_wrong_dlc=%u fw_bad_crc=%u fw_bad_counter=%u "
                 "fw_broken_set=%u fw_stale_set=%u fw_out_of_range=%u",
                 static_cast<unsigned long long>(s.frames_sent), static_cast<unsigned long long>(s.send_failures),
                 static_cast<unsigned long long>(s.twists_received), static_cast<unsigned long long>(s.link_losses),
                 static_cast<unsigned long long>(s.re_enables),
                 static_cast<unsigned long long>(s.steps_without_reply), static_cast<unsigned long long>(s.late_ticks),
-                s.max_lateness_ms, s.max_stall_ms, s.max_stall_at_s, s.max_reply_wait_ms, s.host_rejects.total(),
+                s.max_lateness_ms, s.max_stall_ms, s.max_stall_at_s, s.max_feature_gap_ms,
+                static_cast<unsigned long long>(s.feature_gaps_over_timeout), s.last_tick_s - s.fed_since_s, s.last_tick_s,
+                s.run_wall_s, config_.link_timeout_s * 1000.0,
+                s.max_reply_wait_ms,
+                h.total(), h.wrong_dlc, h.bad_crc, h.bad_counter, h.incomplete_set, h.out_of_range,
+                static_cast<unsigned long long>(s.receive_queue_drops),
                 s.have_status ? toString(s.last_status.state) : "none",
                 s.have_status ? toString(s.last_status.reason) : "none", s.last_status.rejected_frames,
                 s.last_status.overruns, c.wrong_dlc, c.bad_crc, c.bad_counter, c.broken_set, c.stale_set, c.out_of_range);
@@ -245,7 +274,7 @@ RunResult runOverLink(ArmScene& scene, const Scenario& scenario, const ModelView
   if (!bus.open(link.can_interface, can::kHostRxIds, std::size(can::kHostRxIds), error)) throw std::runtime_error(error);
   const std::string output = link.output_dir + "/ilvs-firmware-" + scenario.name + ".out";
   FirmwareProcess firmware(link.firmware_binary, link.can_interface, scenario.controller, true, output);
-  config.link_timeout_s = 1.0;  // a loaded machine: lockstep waits rather than stopping the robot
+  config.link_timeout_s = 10.0;  // a loaded machine: lockstep waits (it costs nothing when replies are prompt) rather than stopping the robot
   CanLink can_link(bus, [&bus](std::int64_t t) { return bus.waitReadable(t); }, config);
   scene.setExternalController(&can_link);
   result = scene.run(q0);

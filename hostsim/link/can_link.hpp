@@ -55,6 +55,16 @@ struct CanLinkStats {
   // simulation's own stall (a starved VM), not for anything on the bus.
   double max_stall_ms = 0;
   double max_stall_at_s = 0;
+  // Free-running: the gaps between the feature sets the host sent, in the firmware's time (wall
+  // time over the slow-motion scale). A gap beyond the firmware's feature timeout stops it for the
+  // simulation's sake; `fed_tail_s` is how long the run's end had every gap within the timeout
+  // (simulated s). A run judged on its last seconds can be judged only if that tail covers them.
+  double max_feature_gap_ms = 0;
+  std::uint64_t feature_gaps_over_timeout = 0;
+  double fed_since_s = 0;
+  double last_tick_s = 0;
+  double run_wall_s = 0;  // free-running: wall time from the run's start to its last tick
+  std::uint64_t receive_queue_drops = 0;  // frames lost in the host's own receive queue (SO_RXQ_OVFL)
   double max_reply_wait_ms = 0;          // bus-synchronous: Sync sent → twist pair back
   bool have_status = false;
   ControllerStatus last_status{};        // as the controller reported it
@@ -94,11 +104,13 @@ class CanLink final : public ExternalController {
   std::uint64_t last_twist_wall_us_ = 0;
   bool stopped_for_loss_ = false;
   void recordPace(std::uint64_t now_us, std::uint64_t lateness_us);
+  void recordFeatureGap(std::uint64_t now_us, std::uint64_t wall_us);
   std::deque<std::pair<std::uint64_t, std::uint64_t>> pace_window_;  // (sim µs, lateness µs), lateness increasing
   // The run wants the controller enabled: a Status saying otherwise (a restarted controller) gets
   // the mode and the enable request again, at most every kReEnableInterval_s (slow motion scaled).
   void enableController();
   static constexpr double kReEnableInterval_s = 0.1;
+  std::uint64_t last_features_wall_us_ = 0;
   bool run_active_ = false;
   CompensationMode run_mode_ = CompensationMode::kNone;
   std::uint64_t last_enable_wall_us_ = 0;

@@ -104,7 +104,8 @@ TEST(CanLink, FreeRunningWithASilentControllerNeverMovesTheRobot) {
 
 // Free-running pace: ticks 1 ms apart (simulated), driven by hand; `pause_at_ms` sleeps before
 // that tick, as a starved machine would.
-CanLinkStats freeRunTicks(int ticks, int pause_at_ms, int pause_ms, int lag_at_start_ms) {
+// `features_every` > 0: a feature set goes out every that many ticks, as the camera sends them.
+CanLinkStats freeRunTicks(int ticks, int pause_at_ms, int pause_ms, int lag_at_start_ms, int features_every = 0) {
   port::LoopbackBus bus;
   CanLinkConfig config;
   config.link_timeout_s = 10;
@@ -113,7 +114,10 @@ CanLinkStats freeRunTicks(int ticks, int pause_at_ms, int pause_ms, int lag_at_s
   std::this_thread::sleep_for(std::chrono::milliseconds(lag_at_start_ms));
   for (int k = 0; k < ticks; ++k) {
     if (k == pause_at_ms) std::this_thread::sleep_for(std::chrono::milliseconds(pause_ms));
-    link.tick(static_cast<std::uint64_t>(k) * 1000u, true, nullptr, nullptr);
+    FeatureSet set{};
+    set.sequence = static_cast<std::uint8_t>(k);
+    const bool camera_frame = features_every > 0 && k % features_every == 0;
+    link.tick(static_cast<std::uint64_t>(k) * 1000u, true, camera_frame ? &set : nullptr, nullptr);
   }
   return link.stats();
 }
@@ -131,6 +135,24 @@ TEST(CanLinkPace, AStartingLagThatOnlyShrinksIsNoStall) {
   const CanLinkStats stats = freeRunTicks(200, -1, 0, 300);
   EXPECT_GE(stats.max_lateness_ms, 250.0);
   EXPECT_LT(stats.max_stall_ms, 50.0) << "the lag shrank from tick to tick";
+}
+
+TEST(CanLinkPace, AFeatureGapBeyondTheFirmwaresTimeoutIsCountedAndEndsTheFedTail) {
+  // A set every 33 ms; the simulation pauses 150 ms before tick 200 (the set of tick 198 was the
+  // last before it, the next goes out at tick 231, as the late ticks catch up at once): one gap
+  // of ~150 ms on the wall clock, beyond the 100 ms timeout.
+  const CanLinkStats stats = freeRunTicks(500, 200, 150, 0, 33);
+  EXPECT_EQ(stats.feature_gaps_over_timeout, 1u);
+  EXPECT_GE(stats.max_feature_gap_ms, 145.0);
+  EXPECT_NEAR(stats.fed_since_s, 0.231, 0.0015) << "fed again from the first set after the pause";
+  EXPECT_NEAR(stats.last_tick_s - stats.fed_since_s, 0.499 - 0.231, 0.0015);
+}
+
+TEST(CanLinkPace, SetsWithinTheTimeoutKeepTheWholeRunFed) {
+  const CanLinkStats stats = freeRunTicks(300, 100, 40, 0, 33);  // 33 + 40 ms < 100 ms
+  EXPECT_EQ(stats.feature_gaps_over_timeout, 0u);
+  EXPECT_EQ(stats.fed_since_s, 0.0);
+  EXPECT_LT(stats.max_feature_gap_ms, 100.0);
 }
 
 }  // namespace
