@@ -21,5 +21,8 @@ for preset in "${presets[@]}"; do
   cmake --build --preset "$preset"
   ctest --preset "$preset"
   summary+=("$preset: passed in $((SECONDS - start)) s")
+  # What the HIL could not judge on this run (a starved VM): said here, not only in its test logs.
+  notes=build/$preset/hil/hil-notes.txt
+  if [ -s "$notes" ]; then while IFS= read -r line; do summary+=("  $line"); done < "$notes"; fi
 done
 printf '%s\n' "=== all passed" "${summary[@]}"

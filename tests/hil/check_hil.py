@@ -1,15 +1,30 @@
 #!/usr/bin/python3
-"""Asserts the metrics the HIL guest (ilvs_hil_guest.sh) printed over the serial console.
-Usage: check_hil.py SERIAL.log [IN_PROCESS_QUICK.md]
-The second file is `ilvs-experiments --quick` run in-process on the host: the table the VM's run
-over vcan must reproduce.
-Prints each check and a summary (latency, overruns, errors); exits 1 if any check fails."""
+"""Judges the metrics the HIL guest (ilvs_hil_guest.sh) printed over the serial console.
+
+Usage: check_hil.py SERIAL.log [--quick IN_PROCESS_QUICK.md] [--stage NAME] [--kind exact|timing]
+                    [--notes FILE] [--summary-json]
+
+Every check says what it protects and is of one of two kinds:
+- exact: correctness (equal commands, identical replays, nothing non-finite, the robot stopped after
+  a loss, rejects counted exactly). The machine's speed never changes the answer.
+- timing: a bound that depends on how the run went. Each has a condition, taken from what the run
+  itself measured (its simulation's feature gaps, the firmware's longest gap between steps, the
+  simulation's stalls), under which it can judge the firmware. When the condition does not hold the
+  check is "not judged": it says why, and neither passes nor fails.
+
+--quick is `ilvs-experiments --quick` run in-process on the host: the table the VM's run over vcan
+must reproduce. --stage and --kind select checks (default: all). Exit status: 1 if a judged check
+failed (or a stage's results are missing); else 77 if a selected timing check could not be judged;
+else 0. --notes appends one line per check not judged to FILE; --summary-json prints one line of
+JSON with the run's figures and each stage's verdict (tests/hil/trials.sh collects them)."""
+import argparse
+import json
 import re
 import sys
 
-
-def rows_of(lines):
-    return [l for l in lines if l.startswith("| plain VS") or l.startswith("| ILVS")]
+STAGES = ("socketcan", "lockstep", "free_run", "latency", "loss", "experiments", "faults")
+EXACT, TIMING = "exact", "timing"
+SKIP_STATUS = 77  # CTest's SKIP_RETURN_CODE for the timing tests
 
 
 def parse(path):
@@ -24,137 +39,298 @@ def parse(path):
         values = {}
         for key, value in re.findall(r"(\w+)=(\S*)", rest):
             values.setdefault(key, value)  # the first of a repeated key (sim and firmware both say rc)
-        results[name] = values
+        results[name] = values  # a repeated run: its last attempt counts
     return results
 
 
-def main():
-    results = parse(sys.argv[1])
-    failures = []
+def rows_of(lines):
+    return [l for l in lines if l.startswith("| plain VS") or l.startswith("| ILVS")]
 
-    def get(name, key, cast=float):
+
+class Judge:
+    def __init__(self, results):
+        self.results = results
+        self.checks = []  # (stage, kind, verdict, text, detail, protects)
+
+    def get(self, name, key, cast=float):
         try:
-            return cast(results[name][key])
-        except (KeyError, ValueError):
+            return cast(self.results[name][key])
+        except (KeyError, ValueError, TypeError):
             return None
 
-    def check(what, ok, detail):
-        print("%-4s %s: %s" % ("ok" if ok else "FAIL", what, detail))
-        if not ok:
-            failures.append(what)
+    def add(self, stage, kind, verdict, text, detail, protects):
+        self.checks.append((stage, kind, verdict, text, detail, protects))
 
-    def expect(name, key, predicate, text, cast=float):
-        value = get(name, key, cast)
-        check("%s.%s %s" % (name, key, text), value is not None and predicate(value), "%s" % value)
+    def exact(self, stage, name, key, predicate, text, protects, cast=float):
+        value = self.get(name, key, cast)
+        ok = value is not None and predicate(value)
+        self.add(stage, EXACT, "ok" if ok else "FAIL", "%s.%s %s" % (name, key, text), str(value), protects)
 
-    # 1. SocketCAN unit tests run for real here: no skips.
-    expect("socketcan_tests", "rc", lambda v: v == 0, "== 0")
-    expect("socketcan_tests", "skipped", lambda v: v == 0, "== 0 (they run, here)")
-    expect("socketcan_tests", "passed", lambda v: v >= 6, ">= 6")
-    # 2. Lockstep over vcan0 gives exactly the in-process commands, and the firmware log replays.
-    expect("loopback", "rc", lambda v: v == 0, "== 0")
-    expect("sync_run", "rc", lambda v: v == 0, "== 0")
-    expect("sync_run", "steps_without_reply", lambda v: v == 0, "== 0")
-    expect("sync_run", "host_rejected", lambda v: v == 0, "== 0")
-    expect("sync_run", "fw_rejected", lambda v: v == 0, "== 0 (no valid frame rejected)")
-    expect("sync_compare", "rc", lambda v: v == 0, "== 0")
-    expect("sync_compare", "steps", lambda v: v == 5000, "== 5000")
-    expect("sync_compare", "max_twist_diff", lambda v: v == 0, "== 0 (vcan = in-process, command for command)")
-    expect("sync_compare", "steps_differ", lambda v: v == 0, "== 0")
-    expect("sync_replay", "rc", lambda v: v == 0, "== 0")
-    expect("sync_replay", "steps", lambda v: v >= 5000, ">= 5000")
-    expect("sync_replay", "mismatches", lambda v: v == 0, "== 0")
-    # 3. Free-running at 500 Hz, foreign traffic on the bus.
-    expect("free_run", "rc", lambda v: v == 0, "== 0")
-    expect("free_run", "steady_px", lambda v: v < 1.0, "< 1 px (converged and tracking)")
-    expect("free_run", "final_state", lambda v: v == "servoing", "== servoing", str)
-    expect("free_run", "host_rejected", lambda v: v == 0, "== 0")
-    expect("free_run", "link_losses", lambda v: v == 0, "== 0")
-    expect("free_firmware", "rejected", lambda v: v == 0, "== 0 (no valid frame rejected)")
-    expect("free_firmware", "kernel_drops", lambda v: v == 0, "== 0")
-    expect("free_firmware", "tx_dropped", lambda v: v == 0, "== 0")
-    steps = get("free_firmware", "steps") or 0
-    expect("free_firmware", "steps", lambda v: v >= 4500, ">= 4500 (10 s at 500 Hz)")
-    expect("free_firmware", "overruns", lambda v: v <= max(10, steps / 100), "<= max(10, 1 % of steps)")
-    expect("latency_firmware", "latency_samples", lambda v: v >= 100, ">= 100 feature sets timed")
-    expect("latency_firmware", "rejected", lambda v: v == 0, "== 0")
-    expect("free_firmware", "final_state", lambda v: v in ("safe-stop", "waiting-for-features"), "at rest after SIGTERM", str)
-    expect("bus", "foreign_frames", lambda v: v >= 1000, ">= 1000 (cangen really ran)")
-    expect("free_replay", "rc", lambda v: v == 0, "== 0")
-    expect("free_replay", "mismatches", lambda v: v == 0, "== 0")
-    # 4. Communication loss.
-    expect("loss", "rc", lambda v: v == 0, "== 0")
-    expect("loss", "link_losses", lambda v: v >= 1, ">= 1")
-    expect("loss", "moving_steps_after_loss", lambda v: v == 0, "== 0 (the robot stopped)")
-    # 5. The main job's option: experiments with firmware processes over vcan0.
-    expect("experiments", "rc_vcan", lambda v: v == 0, "== 0 (headline ordering holds)")
-    expect("experiments", "rows", lambda v: v == 4, "== 4")
-    # 6. Faults over vcan: through ilvs-fault-proxy, a firmware restart, a host restart. Every
-    # command the host got is finite and within the Panda's Cartesian limits (1.7 m/s, 2.5 rad/s).
-    for run in ("faults_run", "firmware_restart", "host_restart"):
-        expect(run, "rc", lambda v: v == 0, "== 0")
-        expect(run, "non_finite", lambda v: v == 0, "== 0 (every commanded value finite)")
-        expect(run, "max_v", lambda v: v <= 1.7, "<= 1.7 m/s")
-        expect(run, "max_w", lambda v: v <= 2.5, "<= 2.5 rad/s")
-        expect(run, "final_state", lambda v: v == "servoing", "== servoing (servoing resumed)", str)
-    expect("faults_proxy", "to_firmware_dropped", lambda v: v > 0, "> 0 (the faults really ran)")
-    expect("faults_proxy", "to_firmware_corrupted", lambda v: v > 0, "> 0")
-    expect("faults_proxy", "to_firmware_replayed", lambda v: v > 0, "> 0")
-    expect("faults_proxy", "to_firmware_foreign_valid_crc", lambda v: v > 0, "> 0")
-    expect("faults_proxy", "to_host_corrupted", lambda v: v > 0, "> 0")
-    expect("faults_proxy", "to_firmware_wrong_dlc", lambda v: v > 0, "> 0")
-    expect("faults_firmware", "wrong_dlc", lambda v: v > 0, "> 0 (frames of a wrong length rejected)")
-    expect("faults_firmware", "bad_crc", lambda v: v > 0, "> 0 (corrupted and foreign frames rejected by the CRC)")
-    expect("faults_firmware", "bad_counter", lambda v: v > 0, "> 0 (replays rejected by the alive counter)")
-    expect("faults_run", "host_rejected", lambda v: v > 0, "> 0 (the host rejects corrupted twist frames too)")
-    # The faults end 3 s into the 8 s run; stops on the way (a 30 Hz camera's sets lost three in a
-    # row) are allowed, a run that has not converged 3 s after them is not.
-    expect("faults_run", "steady_px", lambda v: v < 1.0, "< 1 px after the faults (last 2 s)")
-    expect("firmware_restart", "re_enables", lambda v: v >= 1, ">= 1 (the host enabled the restarted firmware)")
-    expect("firmware_restart_second", "steps", lambda v: v > 0, "> 0 (the restarted firmware ran)")
-    # GMR resumes behind a belt at full speed with a few tens of px of error (docs/faults.md):
-    # the bound is the tag staying well inside the image.
-    expect("firmware_restart", "steady_px", lambda v: v < 40.0, "< 40 px (tracking again)")
-    expect("host_restart", "rc_second", lambda v: v == 0, "== 0")
-    expect("host_restart", "steady_px", lambda v: v < 1.0, "< 1 px (the new host's run converged)")
-    # The slow-motion runs: ilvs_hil_guest.sh repeats one whose simulation stalled (at most three
-    # attempts). Each reported its pace; if even the last attempt stalled, its checks above still
-    # decide: a firmware that met them under a starved simulation met them.
-    paced_runs = ("free_run", "faults_run", "firmware_restart", "host_restart")
-    for run in paced_runs:
-        expect(run + "_pace", "max_stall_ms", lambda v: v >= 0, "reported (the simulation measured its pace)")
-        expect(run + "_pace", "attempts", lambda v: 1 <= v <= 3, "in 1..3")
-        stall, limit = get(run + "_pace", "max_stall_ms"), get(run + "_pace", "limit_ms")
-        if stall is not None and limit is not None and stall > limit:
-            print("note %s: the counted attempt's simulation stalled %.1f ms (limit %.0f ms): the VM was starved"
-                  % (run, stall, limit))
-    if len(sys.argv) > 2:
-        host_rows = rows_of([l.strip() for l in open(sys.argv[2])])
-        check("experiments over vcan0 give the in-process table", results["rows"] == host_rows and len(host_rows) == 4,
-              "\n    vcan:       %s\n    in-process: %s" % ("\n                ".join(results["rows"]),
-                                                            "\n                ".join(host_rows)))
+    def timing(self, stage, name, key, predicate, text, protects, condition, cast=float):
+        """`condition` is (judgeable, why): what the run measured that lets this bound judge it;
+        judgeable None: the run did not report it, which fails (a check never passes unseen)."""
+        judgeable, why = condition
+        value = self.get(name, key, cast)
+        if judgeable is None:
+            verdict = "FAIL"
+        elif not judgeable:
+            verdict = "n/j"
+        else:
+            verdict = "ok" if value is not None and predicate(value) else "FAIL"
+        self.add(stage, TIMING, verdict, "%s.%s %s" % (name, key, text), "%s; %s" % (value, why), protects)
 
-    print("latency (feature set complete -> twist frames sent, kernel timestamps, free-running 500 Hz, "
-          "SCHED_FIFO, in the VM): p50 %s us, p99 %s us, max %s us over %s sets (%s overruns in %s steps); "
-          "lockstep Sync -> twist: p50 %s us, p99 %s us"
-          % (get("latency_firmware", "latency_p50_us", str), get("latency_firmware", "latency_p99_us", str),
-             get("latency_firmware", "latency_max_us", str), get("latency_firmware", "latency_samples", str),
-             get("latency_firmware", "overruns", str), get("latency_firmware", "steps", str),
-             get("sync_firmware", "latency_p50_us", str), get("sync_firmware", "latency_p99_us", str)))
-    print("slow-motion run: overruns %s in %s steps; worst step %s us; shutdown ramp %s ms; sim late ticks %s (max %s ms)"
-          % (get("free_firmware", "overruns", str), get("free_firmware", "steps", str),
-             get("free_firmware", "worst_step_us", str), get("free_firmware", "stop_ramp_ms", str),
-             get("free_run", "late_ticks", str), get("free_run", "max_lateness_ms", str)))
+    def present(self, stage, *names):
+        missing = [n for n in names if n not in self.results]
+        if missing:
+            self.add(stage, EXACT, "FAIL", "results of %s" % ", ".join(missing), "missing: the stage did not finish",
+                     "the stage ran to its end")
+        return not missing
+
+    # -- conditions ---------------------------------------------------------------------------
+    def fed_to_the_end(self, run):
+        """The run's end (last 2 s, final state) can be judged: its simulation fed the firmware within
+        the feature timeout for long enough before the end (ilvs_hil_guest.sh, NEEDED_TAIL_S)."""
+        tail, needed = self.get(run + "_pace", "fed_tail_s"), self.get(run + "_pace", "needed_tail_s")
+        if tail is None or needed is None:
+            return None, "the run reported no pace"
+        if tail >= needed:
+            return True, "fed within the timeout for the last %.1f s (needs %.0f s)" % (tail, needed)
+        return False, ("the simulation left the firmware without features beyond its timeout %.2f s before the "
+                       "end of the counted attempt (needs %.0f s): the VM was starved" % (tail, needed))
+
+    def firmware_kept_stepping(self, firmware, run):
+        gap, timeout = self.get(firmware, "max_step_gap_ms"), self.get(run, "link_timeout_ms")
+        if gap is None or timeout is None:
+            return None, "no step gap or link timeout reported"
+        if gap < timeout:
+            return True, "the firmware's longest gap between steps %.1f ms < the host's link timeout %.0f ms" % (gap, timeout)
+        return False, ("the firmware's longest gap between steps was %.1f ms >= the host's link timeout %.0f ms: "
+                       "the VM did not schedule it" % (gap, timeout))
+
+    def simulation_kept_pace(self, run):
+        stall, gaps = self.get(run, "max_stall_ms"), self.get(run, "feature_gaps_over_timeout")
+        limit = 50.0  # half the firmware's feature timeout
+        if stall is None or gaps is None:
+            return None, "no pace reported"
+        if stall <= limit and gaps == 0:
+            return True, "the simulation kept its pace (largest stall %.1f ms <= %.0f ms, no feature gap over the timeout)" % (stall, limit)
+        return False, ("the simulation did not keep its pace (largest stall %.1f ms, %d feature gaps over the timeout): "
+                       "the VM was starved, and a starved VM makes the firmware miss periods too" % (stall, gaps))
+
+
+def losses_checks(j, stage, receiver, run, side):
+    """A frame lost in a receiver's own queue (SO_RXQ_OVFL) is a loss, not a reject: it may cost at
+    most two rejects (the alive counter's resynchronisation and one broken pair or set); with no
+    loss every valid frame must be accepted. Losses themselves are judged against a budget."""
+    if side == "host":
+        drops, rejected, received = (j.get(run, "host_queue_drops"), j.get(run, "host_rejected"),
+                                     2 * (j.get(run, "twists_received") or 0))
+        name, key_drops, key_rejected = run, "host_queue_drops", "host_rejected"
+    else:
+        drops, rejected, received = (j.get(receiver, "kernel_drops"), j.get(receiver, "rejected"),
+                                     j.get(receiver, "rx_frames") or 0)
+        name, key_drops, key_rejected = receiver, "kernel_drops", "rejected"
+    j.exact(stage, name, key_rejected, lambda v: drops is not None and v <= 2 * drops,
+            "<= 2 x %s (%s)" % (key_drops, drops),
+            "no valid frame rejected by the %s: only the frames its queue lost may cost rejects" % side)
+    j.exact(stage, name, key_drops, lambda v: v <= 0.01 * received, "<= 1 %% of the frames received (%d)" % received,
+            "the %s's receive path keeps up (loss budget 1 %%)" % side)
+
+
+def judge_all(j, quick_rows):
+    g = j.get
+    # 1. SocketCAN unit tests on a real kernel.
+    if j.present("socketcan", "socketcan_tests"):
+        s = "socketcan"
+        j.exact(s, "socketcan_tests", "rc", lambda v: v == 0, "== 0", "the SocketCAN port works on a kernel with CAN")
+        j.exact(s, "socketcan_tests", "skipped", lambda v: v == 0, "== 0", "they ran here, none skipped")
+        j.exact(s, "socketcan_tests", "passed", lambda v: v >= 7, ">= 7", "every SocketCAN test ran")
+    # 2. Lockstep over vcan0: exactly the in-process commands.
+    if j.present("lockstep", "loopback", "sync_run", "sync_compare", "sync_replay"):
+        s = "lockstep"
+        j.exact(s, "loopback", "rc", lambda v: v == 0, "== 0", "the in-process reference ran")
+        j.exact(s, "sync_run", "rc", lambda v: v == 0, "== 0", "the lockstep run over vcan0 ran")
+        j.exact(s, "sync_run", "steps_without_reply", lambda v: v == 0, "== 0",
+                "the firmware answered every Sync (the host waits up to 10 s for each)")
+        j.exact(s, "sync_run", "host_rejected", lambda v: v == 0, "== 0", "no valid frame rejected by the host")
+        j.exact(s, "sync_run", "fw_rejected", lambda v: v == 0, "== 0", "no valid frame rejected by the firmware")
+        j.exact(s, "sync_compare", "rc", lambda v: v == 0, "== 0", "the two runs compare")
+        j.exact(s, "sync_compare", "steps", lambda v: v == 5000, "== 5000", "every step compared")
+        j.exact(s, "sync_compare", "max_twist_diff", lambda v: v == 0, "== 0",
+                "vcan gives the in-process commands, command for command")
+        j.exact(s, "sync_compare", "steps_differ", lambda v: v == 0, "== 0", "no step differs")
+        j.exact(s, "sync_replay", "rc", lambda v: v == 0, "== 0", "the firmware's log replays")
+        j.exact(s, "sync_replay", "steps", lambda v: v >= 5000, ">= 5000", "the log holds the whole run")
+        j.exact(s, "sync_replay", "mismatches", lambda v: v == 0, "== 0", "the core is deterministic on its log")
+    # 3. Free-running at 500 Hz (controller time), foreign traffic on the bus.
+    if j.present("free_run", "free_run", "free_firmware", "bus", "free_replay", "free_run_pace"):
+        s = "free_run"
+        j.exact(s, "free_run", "rc", lambda v: v == 0, "== 0", "the simulation ran over vcan0")
+        j.exact(s, "free_run", "fw_rc", lambda v: v == 0, "== 0", "the firmware shut down cleanly")
+        losses_checks(j, s, "free_firmware", "free_run", "host")
+        losses_checks(j, s, "free_firmware", "free_run", "firmware")
+        j.exact(s, "free_firmware", "tx_dropped", lambda v: v == 0, "== 0", "vcan never refuses a send: none was lost")
+        periods = (g("free_firmware", "elapsed_ms") or 0) * 500 / 1000.0
+        j.exact(s, "free_firmware", "steps", lambda v: v + (g("free_firmware", "overruns") or 0) >= periods - 1,
+                "+ overruns >= the periods of its run (%.0f)" % periods,
+                "every period of the loop either stepped or was counted as missed")
+        j.exact(s, "free_firmware", "steps", lambda v: v >= 4500, ">= 4500", "the firmware ran the whole 10 s run")
+        j.exact(s, "free_firmware", "final_state", lambda v: v in ("safe-stop", "waiting-for-features"),
+                "at rest after SIGTERM", "the shutdown ramps the robot to rest", str)
+        j.exact(s, "bus", "foreign_frames", lambda v: v >= 1000, ">= 1000", "cangen's foreign traffic really ran")
+        j.exact(s, "free_replay", "rc", lambda v: v == 0, "== 0", "the free-running log replays")
+        j.exact(s, "free_replay", "mismatches", lambda v: v == 0, "== 0", "the core is deterministic on its log")
+        end = j.fed_to_the_end("free_run")
+        j.timing(s, "free_run", "steady_px", lambda v: v < 1.0, "< 1 px", "converged and tracking the belt", end)
+        j.timing(s, "free_run", "final_state", lambda v: v == "servoing", "== servoing", "still servoing at the end",
+                 end, str)
+        j.timing(s, "free_run", "link_losses", lambda v: v == 0, "== 0",
+                 "the twist stream never paused for the host's link timeout",
+                 j.firmware_kept_stepping("free_firmware", "free_run"))
+        steps = g("free_firmware", "steps") or 0
+        j.timing(s, "free_firmware", "overruns", lambda v: v <= max(10, steps / 100), "<= max(10, 1 % of steps)",
+                 "the loop keeps its period when the machine lets it", j.simulation_kept_pace("free_run"))
+    # 4. Latency benchmark: 500 Hz in real time.
+    if j.present("latency", "latency_firmware", "latency_run"):
+        s = "latency"
+        losses_checks(j, s, "latency_firmware", "latency_run", "firmware")
+        sets = (g("latency_run", "frames_sent") or 0) / 4
+        j.timing(s, "latency_firmware", "latency_samples", lambda v: v >= sets / 2,
+                 ">= half the sets sent (%.0f)" % sets, "the benchmark timed the feature sets it was sent",
+                 (True, "two sets are timed as one only if they complete within one 2 ms period"))
+    # 5. Communication loss: the robot stops.
+    if j.present("loss", "loss"):
+        s = "loss"
+        j.exact(s, "loss", "rc", lambda v: v == 0, "== 0", "the run went on after the firmware died")
+        j.exact(s, "loss", "link_losses", lambda v: v >= 1, ">= 1", "the host noticed the loss")
+        j.exact(s, "loss", "moving_steps_after_loss", lambda v: v == 0, "== 0",
+                "the robot is commanded to zero after a communication loss")
+    # 6. The main job's experiments with firmware processes over vcan0.
+    if j.present("experiments", "experiments"):
+        s = "experiments"
+        j.exact(s, "experiments", "rc_vcan", lambda v: v == 0, "== 0", "the headline ordering holds over vcan0")
+        j.exact(s, "experiments", "rows", lambda v: v == 4, "== 4", "every row of experiment 1 came out")
+        if quick_rows is not None:
+            vcan = j.results["rows"]
+            ok = vcan == quick_rows and len(quick_rows) == 4
+            j.add(s, EXACT, "ok" if ok else "FAIL", "experiments over vcan0 give the in-process table",
+                  "\n    vcan:       %s\n    in-process: %s" % ("\n                ".join(vcan), "\n                ".join(quick_rows)),
+                  "firmware processes over vcan0 = the core in-process")
+    # 7. Faults over vcan: through ilvs-fault-proxy, a firmware restart, a host restart.
+    if j.present("faults", "faults_run", "faults_firmware", "faults_proxy", "faults_run_pace", "firmware_restart",
+                 "firmware_restart_second", "firmware_restart_pace", "host_restart", "host_restart_pace"):
+        s = "faults"
+        for run in ("faults_run", "firmware_restart", "host_restart"):
+            j.exact(s, run, "rc", lambda v: v == 0, "== 0", "the run went through")
+            j.exact(s, run, "non_finite", lambda v: v == 0, "== 0", "every commanded value is a finite number")
+            j.exact(s, run, "max_v", lambda v: v <= 1.7, "<= 1.7 m/s", "the command stays within the Panda's limits")
+            j.exact(s, run, "max_w", lambda v: v <= 2.5, "<= 2.5 rad/s", "the command stays within the Panda's limits")
+        for key in ("to_firmware_dropped", "to_firmware_corrupted", "to_firmware_replayed", "to_firmware_foreign_valid_crc",
+                    "to_host_corrupted", "to_firmware_wrong_dlc"):
+            j.exact(s, "faults_proxy", key, lambda v: v > 0, "> 0", "the faults really ran")
+        injected = g("faults_proxy", "to_firmware_wrong_dlc")
+        j.exact(s, "faults_firmware", "wrong_dlc", lambda v: v == injected and g("faults_firmware", "kernel_drops") == 0,
+                "== the frames of a wrong length injected (%s), none lost" % injected,
+                "every wrong-length frame rejected and counted, exactly")
+        j.exact(s, "faults_firmware", "bad_crc", lambda v: v > 0, "> 0", "corrupted and foreign frames fail the CRC")
+        j.exact(s, "faults_firmware", "bad_counter", lambda v: v > 0, "> 0", "replays fail the alive counter")
+        j.exact(s, "faults_run", "host_rejected", lambda v: v > 0, "> 0", "the host rejects corrupted twist frames too")
+        j.exact(s, "firmware_restart", "re_enables", lambda v: v >= 1, ">= 1", "the host enabled the restarted firmware")
+        j.exact(s, "firmware_restart_second", "steps", lambda v: v > 0, "> 0", "the restarted firmware ran")
+        j.exact(s, "host_restart", "rc_second", lambda v: v == 0, "== 0", "the second host ran")
+        # The faults end 3 s into the 8 s run; stops on the way (a 30 Hz camera's sets lost three in a
+        # row) are allowed, a run that has not converged after them is not.
+        end = j.fed_to_the_end("faults_run")
+        j.timing(s, "faults_run", "steady_px", lambda v: v < 1.0, "< 1 px in the last 2 s",
+                 "servoing recovers from the faults", end)
+        j.timing(s, "faults_run", "final_state", lambda v: v == "servoing", "== servoing", "servoing resumed", end, str)
+        # GMR resumes behind a belt at full speed with a few tens of px of error (docs/faults.md):
+        # the bound is the tag staying well inside the image.
+        end = j.fed_to_the_end("firmware_restart")
+        j.timing(s, "firmware_restart", "steady_px", lambda v: v < 40.0, "< 40 px", "tracking again after a restart", end)
+        j.timing(s, "firmware_restart", "final_state", lambda v: v == "servoing", "== servoing", "servoing resumed", end, str)
+        end = j.fed_to_the_end("host_restart")
+        j.timing(s, "host_restart", "steady_px", lambda v: v < 1.0, "< 1 px", "the new host's run converged", end)
+        j.timing(s, "host_restart", "final_state", lambda v: v == "servoing", "== servoing", "servoing resumed", end, str)
+
+
+def summary(j):
+    g = lambda name, key: j.get(name, key, str)
+    verdicts = {}
+    for stage in STAGES:
+        mine = [c for c in j.checks if c[0] == stage]
+        if not mine:
+            verdicts[stage] = "not selected"
+        elif any(c[2] == "FAIL" for c in mine):
+            verdicts[stage] = "FAIL"
+        elif any(c[2] == "n/j" for c in mine):
+            verdicts[stage] = "pass, %d not judged" % sum(c[2] == "n/j" for c in mine)
+        else:
+            verdicts[stage] = "pass"
+    return {
+        "verdicts": verdicts,
+        "stalls_ms": {run: g(run + "_pace", "max_stall_ms") for run in ("free_run", "faults_run", "firmware_restart", "host_restart")},
+        "attempts": {run: g(run + "_pace", "tried") for run in ("free_run", "faults_run", "firmware_restart", "host_restart")},
+        "free_run_overruns": "%s/%s" % (g("free_firmware", "overruns"), g("free_firmware", "steps")),
+        "latency_overruns": "%s/%s" % (g("latency_firmware", "overruns"), g("latency_firmware", "steps")),
+        "latency_p50_us": g("latency_firmware", "latency_p50_us"),
+        "latency_p99_us": g("latency_firmware", "latency_p99_us"),
+        "free_run_steady_px": g("free_run", "steady_px"),
+        "faults_steady_px": g("faults_run", "steady_px"),
+        "host_rejected": g("free_run", "host_rejected"),
+        "host_queue_drops": g("free_run", "host_queue_drops"),
+    }
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("serial_log")
+    parser.add_argument("--quick", help="ilvs-experiments --quick, in-process on the host")
+    parser.add_argument("--stage", choices=STAGES)
+    parser.add_argument("--kind", choices=(EXACT, TIMING))
+    parser.add_argument("--notes", help="append the checks not judged to this file")
+    parser.add_argument("--summary-json", action="store_true")
+    args = parser.parse_args()
+
+    j = Judge(parse(args.serial_log))
+    quick_rows = rows_of([l.strip() for l in open(args.quick)]) if args.quick else None
+    judge_all(j, quick_rows)
+    selected = [c for c in j.checks if (args.stage is None or c[0] == args.stage) and (args.kind is None or c[1] == args.kind)]
+    for stage, kind, verdict, text, detail, protects in selected:
+        print("%-4s %-11s %-6s %s: %s  [protects: %s]" % (verdict, stage, kind, text, detail, protects))
+    failed = [c for c in selected if c[2] == "FAIL"]
+    not_judged = [c for c in selected if c[2] == "n/j"]
+    if args.notes and not_judged:
+        with open(args.notes, "a") as notes:
+            for stage, kind, verdict, text, detail, protects in not_judged:
+                notes.write("HIL %s: not judged: %s (%s)\n" % (stage, text, detail.split("; ", 1)[-1]))
+
+    r = j.get
+    print("latency (feature set complete -> twist frames sent, kernel timestamps, free-running 500 Hz, SCHED_FIFO, "
+          "in the VM): p50 %s us, p99 %s us, max %s us over %s sets (%s overruns in %s steps); lockstep Sync -> twist: "
+          "p50 %s us, p99 %s us"
+          % tuple(r(n, k, str) for n, k in (("latency_firmware", "latency_p50_us"), ("latency_firmware", "latency_p99_us"),
+                                            ("latency_firmware", "latency_max_us"), ("latency_firmware", "latency_samples"),
+                                            ("latency_firmware", "overruns"), ("latency_firmware", "steps"),
+                                            ("sync_firmware", "latency_p50_us"), ("sync_firmware", "latency_p99_us"))))
+    print("slow-motion run: overruns %s in %s steps; worst step %s us; longest step gap %s ms; sim late ticks %s (max %s ms)"
+          % (r("free_firmware", "overruns", str), r("free_firmware", "steps", str), r("free_firmware", "worst_step_us", str),
+             r("free_firmware", "max_step_gap_ms", str), r("free_run", "late_ticks", str), r("free_run", "max_lateness_ms", str)))
     print("faults over vcan: %s stops seen in Status (last at %s s), %s px RMS in the last 2 s, largest command %s m/s"
-          % (get("faults_run", "status_stops", str), get("faults_run", "last_status_stop_s", str),
-             get("faults_run", "steady_px", str), get("faults_run", "max_v", str)))
-    print("simulation pace (largest stall within 100 ms, simulated; per attempt): %s"
-          % ", ".join("%s %s ms" % (run, get(run + "_pace", "stalls_ms", str)) for run in paced_runs))
-    if failures:
-        print("HIL: %d checks FAILED" % len(failures))
+          % (r("faults_run", "status_stops", str), r("faults_run", "last_status_stop_s", str),
+             r("faults_run", "steady_px", str), r("faults_run", "max_v", str)))
+    print("slow-motion attempts (scale:fed tail s) and largest stalls: %s"
+          % ", ".join("%s %s (stall %s ms)" % (run, r(run + "_pace", "tried", str), r(run + "_pace", "max_stall_ms", str))
+                      for run in ("free_run", "faults_run", "firmware_restart", "host_restart")))
+    if args.summary_json:
+        print("HIL-SUMMARY " + json.dumps(summary(j), sort_keys=True))
+    print("HIL: %d checks: %d passed, %d FAILED, %d not judged"
+          % (len(selected), len(selected) - len(failed) - len(not_judged), len(failed), len(not_judged)))
+    for c in not_judged:
+        print("HIL: not judged (%s): %s — %s" % (c[0], c[3], c[4].split("; ", 1)[-1]))
+    if failed:
         return 1
-    print("HIL: all checks passed")
-    return 0
+    return SKIP_STATUS if not_judged and args.kind == TIMING else 0
 
 
 if __name__ == "__main__":

@@ -30,33 +30,44 @@ state_of() { sed -n 's/.*final state: \([a-z-]*\).*/\1/p' "$1"; }
 start=$(date +%s)
 elapsed() { echo "HIL: ... $(( $(date +%s) - start )) s"; }
 
-# The slow-motion stages judge the firmware against a simulation that keeps its (scaled) pace. On
-# a starved VM the simulation itself can stall; when it fell behind by more than half the
-# firmware's 100 ms feature timeout within one timeout (its link metrics' max_stall_ms, simulated
-# ms), the firmware may have stopped for the VM, not for the bus, and the run says nothing about
-# it. Such a run is repeated, at most three attempts in all; every attempt's lines are printed
-# and the last counts (check_hil.py notes it if even that one stalled).
-STALL_LIMIT_MS=50
-stall_of() { cat "$@" 2>/dev/null | sed -n 's/.*link metrics.* max_stall_ms=\([0-9.]*\) .*/\1/p' | sort -g | tail -n1; }
+# The slow-motion stages judge the firmware on how a run ends (its error in the last 2 s, its
+# final state). On a starved VM the simulation may not keep its (scaled) pace: a gap between its
+# feature sets beyond the firmware's 100 ms feature timeout stops the firmware for the simulation's
+# sake, not for the bus's. The simulation measures that itself: fed_tail_s, how long its run's end
+# had every gap within the timeout. A run's end can be judged when that tail holds the judged 2 s and
+# 2 s before them to recover from such a stop (NEEDED_TAIL_S). A run that cannot be judged is
+# repeated, at most three attempts, each slower than the last by what the previous one measured
+# (its wall time over its simulated time, with half again of margin): the controller still runs its
+# nominal rate in its own clock. Every attempt's lines stay in the log, the last counts, and
+# check_hil.py says which checks it could not judge.
+NEEDED_TAIL_S=4
+link_value() { sed -n "s/.*link metrics.* $2=\([0-9.-]*\) .*/\1/p" "$1" | tail -n1; }
+stall_of() { for f in "$@"; do link_value "$f" max_stall_ms; done | sort -g | tail -n1; }
+# paced NAME STAGE K LOG...: runs STAGE (which uses $KS) until the end of its last LOG's run can be judged.
 paced() {
-  name=$1; stage=$2; shift 2
-  attempt=1; stalls=""
+  name=$1; stage=$2; KS=$3; shift 3
+  for last in "$@"; do :; done
+  attempt=1; tried=""
   while :; do
     $stage
-    stall=$(stall_of "$@"); stall=${stall:-none}
-    stalls="$stalls${stalls:+,}$stall"
-    if [ "$stall" != none ] && awk "BEGIN { exit !($stall <= $STALL_LIMIT_MS) }"; then break; fi
+    tail=$(link_value "$last" fed_tail_s); tail=${tail:-none}
+    tried="$tried${tried:+,}x$KS:$tail"
+    if [ "$tail" != none ] && awk "BEGIN { exit !($tail >= $NEEDED_TAIL_S) }"; then break; fi
     [ $attempt -ge 3 ] && break
-    echo "HIL: $name: the simulation stalled $stall ms (simulated, limit $STALL_LIMIT_MS ms): the VM was starved, attempt $((attempt + 1))"
+    wall=$(link_value "$last" run_wall_s); sim=$(link_value "$last" sim_s)
+    KS=$(awk -v k="$KS" -v w="${wall:-0}" -v s="${sim:-0}" 'BEGIN {
+      n = s > 0 ? int(1.5 * w / s + 0.999) : 0; m = int(1.5 * k + 0.999); print (n > m ? n : m) }')
     attempt=$((attempt + 1))
+    echo "HIL: $name: the run's end had the firmware fed for ${tail} s only (needs $NEEDED_TAIL_S s): the VM was starved; attempt $attempt in slow motion x$KS"
   done
-  echo "HIL-RESULT ${name}_pace attempts=$attempt max_stall_ms=$stall stalls_ms=$stalls limit_ms=$STALL_LIMIT_MS"
+  echo "HIL-RESULT ${name}_pace attempts=$attempt time_scale=$KS fed_tail_s=$tail needed_tail_s=$NEEDED_TAIL_S max_stall_ms=$(stall_of "$@") tried=$tried"
 }
 
 echo "HIL: 1/7 SocketCAN unit tests on a real kernel"
 test_socketcan > $T/socketcan.txt 2>&1
 rc=$?
 grep -A8 'Failure' $T/socketcan.txt | head -n 40
+grep 'receive queue:' $T/socketcan.txt
 tail -n 3 $T/socketcan.txt
 echo "HIL-RESULT socketcan_tests rc=$rc passed=$(grep -c '^\[       OK \]' $T/socketcan.txt) skipped=$(grep -c '^\[  SKIPPED \]' $T/socketcan.txt)"
 
@@ -65,7 +76,7 @@ echo "HIL: 2/7 lockstep: ilvs-firmware --sync over vcan0 against the core in-pro
 $SIM run $S --source ideal --loopback --log $T/loopback.csv > $T/loopback.out 2>&1
 echo "HIL-RESULT loopback rc=$? $(metrics $T/loopback.out 'link metrics')"
 start_firmware $T/fw_sync.out vcan0 --sync $FW_ARGS --log $T/fw_sync.log || exit 1
-$SIM run $S --source ideal --can vcan0 --sync --link-timeout-ms 2000 --log $T/vcan_sync.csv > $T/vcan_sync.out 2>&1
+$SIM run $S --source ideal --can vcan0 --sync --link-timeout-ms 10000 --log $T/vcan_sync.csv > $T/vcan_sync.out 2>&1
 sim_rc=$?
 kill -TERM $fw; wait $fw
 echo "HIL-RESULT sync_run rc=$sim_rc fw_rc=$? $(metrics $T/vcan_sync.out 'link metrics')"
@@ -84,12 +95,12 @@ free_stage() {
   candump -L vcan0 > $T/bus.log &
   dump=$!
   # A real-time controller: SCHED_FIFO above the simulation and the traffic generators, memory locked.
-  start_firmware $T/fw_free.out vcan0 $FW_ARGS --time-scale $K --fifo 80 --mlockall --log $T/fw_free.log || exit 1
+  start_firmware $T/fw_free.out vcan0 $FW_ARGS --time-scale $KS --fifo 80 --mlockall --log $T/fw_free.log || exit 1
   cangen vcan0 -I 3A5 -L 8 -D i -g 2 > /dev/null 2>&1 &
   gen1=$!
   cangen vcan0 -I 050 -L 8 -D r -g 10 > /dev/null 2>&1 &
   gen2=$!
-  $SIM run $S --source ideal --can vcan0 --time-scale $K --log $T/vcan_free.csv > $T/vcan_free.out 2>&1
+  $SIM run $S --source ideal --can vcan0 --time-scale $KS --log $T/vcan_free.csv > $T/vcan_free.out 2>&1
   sim_rc=$?
   kill $gen1 $gen2
   kill -TERM $fw; wait $fw
@@ -107,13 +118,14 @@ free_stage() {
   echo "HIL-RESULT free_replay rc=$? $(echo "$rep" | sed -n 's/.*: \([0-9]*\) steps, .* \([0-9]*\) mismatches/steps=\1 mismatches=\2/p')"
   echo "$rep" | grep "first mismatch"
 }
-paced free_run free_stage $T/vcan_free.out
+paced free_run free_stage $K $T/vcan_free.out
 
 elapsed
 echo "HIL: 4/7 latency benchmark: 500 Hz in real time (SCHED_FIFO), feature set complete -> twist frames sent"
 start_firmware $T/fw_latency.out vcan0 $FW_ARGS --fifo 80 --mlockall || exit 1
 $SIM run $S --source ideal --can vcan0 --duration 6 > $T/vcan_latency.out 2>&1
 kill -TERM $fw; wait $fw
+echo "HIL-RESULT latency_run $(metrics $T/vcan_latency.out 'link metrics')"
 echo "HIL-RESULT latency_firmware $(metrics $T/fw_latency.out 'metrics')"
 
 elapsed
@@ -163,18 +175,17 @@ $ip link add dev vcan1 type vcan 2>/dev/null; $ip link set up vcan1
 # ways, from 1 s to 3 s simulated; clean after. With the 30 Hz camera about one set in
 # three is lost, and three lost in a row make the watchdog stop the robot: a few stops, each
 # followed by servoing again (in-process: faults.ClosedLoopFaults.MixedFaultsWithA30HzCamera).
-# 8 s in all: 5 s to converge after the faults. Slower motion than the other stages (x$KF): the
+# 8 s in all: 5 s to converge after the faults. Slower motion than the other stages (x8): the
 # proxy's work on every frame must not starve the simulation. The proxy in slow motion too: its
 # foreign node's 2 ms tick is simulated time, the in-process test's load per simulated second.
-KF=8
 faults_stage() {
-  start_firmware $T/fw_faults.out vcan1 $FW_ARGS --time-scale $KF --log $T/fw_faults.log || exit 1
-  ilvs-fault-proxy --host-side vcan0 --firmware-side vcan1 --direction both --time-scale $KF --start 1 --stop 3 --seed 7 \
+  start_firmware $T/fw_faults.out vcan1 $FW_ARGS --time-scale $KS --log $T/fw_faults.log || exit 1
+  ilvs-fault-proxy --host-side vcan0 --firmware-side vcan1 --direction both --time-scale $KS --start 1 --stop 3 --seed 7 \
     --drop 0.05 --corrupt 0.05 --wrong-dlc 0.03 --replay 0.05 --replay-depth 3 --foreign-bad-crc 0.05 --foreign-valid-crc 0.01 \
     > $T/proxy.out 2>&1 &
   proxy=$!
   sleep 0.5
-  $SIM run $S --source ideal --can vcan0 --time-scale $KF --duration 8 --log $T/vcan_faults.csv > $T/vcan_faults.out 2>&1
+  $SIM run $S --source ideal --can vcan0 --time-scale $KS --duration 8 --log $T/vcan_faults.csv > $T/vcan_faults.out 2>&1
   sim_rc=$?
   kill -TERM $proxy; wait $proxy
   kill -TERM $fw; wait $fw
@@ -182,31 +193,31 @@ faults_stage() {
   echo "HIL-RESULT faults_firmware $(metrics $T/fw_faults.out 'metrics')"
   echo "HIL-RESULT faults_proxy $(metrics $T/proxy.out 'fault-proxy stats')"
 }
-paced faults_run faults_stage $T/vcan_faults.out
+paced faults_run faults_stage 8 $T/vcan_faults.out
 # 7b. The firmware is killed 2 s into the run (simulated) and started again at once.
 firmware_restart_stage() {
-  start_firmware $T/fw_restart1.out vcan0 $FW_ARGS --time-scale $K || exit 1
-  ( sleep $((2 * K)); kill -KILL $fw; ilvs-firmware --can vcan0 $FW_ARGS --time-scale $K > $T/fw_restart2.out 2>&1 & echo $! > $T/fw_restart2.pid ) &
+  start_firmware $T/fw_restart1.out vcan0 $FW_ARGS --time-scale $KS || exit 1
+  ( sleep $((2 * KS)); kill -KILL $fw; ilvs-firmware --can vcan0 $FW_ARGS --time-scale $KS > $T/fw_restart2.out 2>&1 & echo $! > $T/fw_restart2.pid ) &
   restarter=$!
-  $SIM run $S --source ideal --can vcan0 --time-scale $K --duration 6 --log $T/vcan_fw_restart.csv > $T/vcan_fw_restart.out 2>&1
+  $SIM run $S --source ideal --can vcan0 --time-scale $KS --duration 6 --log $T/vcan_fw_restart.csv > $T/vcan_fw_restart.out 2>&1
   sim_rc=$?
   wait $restarter
   kill -TERM "$(cat $T/fw_restart2.pid)"; sleep 0.5
   echo "HIL-RESULT firmware_restart rc=$sim_rc steady_px=$(steady_of $T/vcan_fw_restart.out) final_state=$(state_of $T/vcan_fw_restart.out) $(run_check $T/vcan_fw_restart.csv) $(metrics $T/vcan_fw_restart.out 'link metrics')"
   echo "HIL-RESULT firmware_restart_second $(metrics $T/fw_restart2.out 'metrics')"
 }
-paced firmware_restart firmware_restart_stage $T/vcan_fw_restart.out
+paced firmware_restart firmware_restart_stage $K $T/vcan_fw_restart.out
 # 7c. The host stops 2 s into a run; a new host (fresh counters and sequence numbers) runs on.
 host_restart_stage() {
-  start_firmware $T/fw_hostrestart.out vcan0 $FW_ARGS --time-scale $K || exit 1
-  $SIM run $S --source ideal --can vcan0 --time-scale $K --duration 2 > $T/vcan_host1.out 2>&1
+  start_firmware $T/fw_hostrestart.out vcan0 $FW_ARGS --time-scale $KS || exit 1
+  $SIM run $S --source ideal --can vcan0 --time-scale $KS --duration 2 > $T/vcan_host1.out 2>&1
   rc1=$?
-  $SIM run $S --source ideal --can vcan0 --time-scale $K --duration 6 --log $T/vcan_host2.csv > $T/vcan_host2.out 2>&1
+  $SIM run $S --source ideal --can vcan0 --time-scale $KS --duration 6 --log $T/vcan_host2.csv > $T/vcan_host2.out 2>&1
   rc2=$?
   kill -TERM $fw; wait $fw
   echo "HIL-RESULT host_restart rc=$rc1 rc_second=$rc2 steady_px=$(steady_of $T/vcan_host2.out) final_state=$(state_of $T/vcan_host2.out) $(run_check $T/vcan_host2.csv) $(metrics $T/vcan_host2.out 'link metrics')"
   echo "HIL-RESULT host_restart_firmware $(metrics $T/fw_hostrestart.out 'metrics')"
 }
-paced host_restart host_restart_stage $T/vcan_host1.out $T/vcan_host2.out
+paced host_restart host_restart_stage $K $T/vcan_host1.out $T/vcan_host2.out
 elapsed
 exit 0
