@@ -135,7 +135,7 @@ Scenario parseScenario(const std::string& text, const std::string& name) {
   s.q0 = arm.vector<7>("q0", s.q0, true);
 
   const Table belt = root.sub("conveyor");
-  belt.allowOnly({"speed_mps", "ramp_s", "direction", "start_m", "tag_yaw_deg", "displacements"});
+  belt.allowOnly({"speed_mps", "ramp_s", "direction", "start_m", "tag_yaw_deg", "speed_changes", "displacements"});
   s.tag_yaw_rad = belt.number("tag_yaw_deg", 0) * 3.14159265358979323846 / 180.0;
   if (!std::isfinite(s.tag_yaw_rad)) throw ScenarioError(name + ": conveyor.tag_yaw_deg: too large to be an angle");
   s.conveyor.speed_mps = belt.number("speed_mps", s.conveyor.speed_mps, false, true);
@@ -144,6 +144,23 @@ Scenario parseScenario(const std::string& text, const std::string& name) {
   if (!(direction.cwiseAbs().maxCoeff() > 0)) throw ScenarioError(name + ": conveyor.direction: must not be zero");
   s.conveyor.direction = direction.stableNormalized();  // normalized() under- or overflows beyond ~1e±154
   s.conveyor.start_m = belt.vector<3>("start_m", s.conveyor.start_m, true);
+  if (const toml::array* changes = belt.array("speed_changes")) {
+    for (const toml::node& node : *changes) {
+      const Table change(name, *node.as_table(), "conveyor.speed_changes");
+      change.allowOnly({"time_s", "speed_mps", "ramp_s"});
+      SpeedChange c;
+      c.time_s = change.number("time_s", -1, false, true);
+      if (!change.has("time_s") || !change.has("speed_mps")) {
+        throw ScenarioError(name + ": conveyor.speed_changes: each needs time_s and speed_mps");
+      }
+      c.speed_mps = change.number("speed_mps", 0, false, true);
+      c.ramp_s = change.number("ramp_s", 0, false, true);
+      if (!s.conveyor.speed_changes.empty() && c.time_s < s.conveyor.speed_changes.back().time_s) {
+        throw ScenarioError(name + ": conveyor.speed_changes: time_s must not decrease");
+      }
+      s.conveyor.speed_changes.push_back(c);
+    }
+  }
   if (const toml::array* events = belt.array("displacements")) {
     for (const toml::node& node : *events) {
       const Table event(name, *node.as_table(), "conveyor.displacements");

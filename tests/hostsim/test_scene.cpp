@@ -38,6 +38,35 @@ TEST(Conveyor, RampsThenRunsAtConstantSpeedAndJumpsOnDisplacements) {
   EXPECT_NEAR((belt.tagCentreAt(5.0) - belt.tagCentreAt(4.999)).y(), 0.01 + 0.1 * 0.001, 1e-9);
 }
 
+TEST(Conveyor, SpeedChangesRampFromTheSpeedTheBeltHad) {
+  ConveyorProfile belt;
+  belt.speed_mps = 0.1;
+  belt.ramp_s = 1.0;
+  belt.speed_changes = {{3.0, 0.15, 0.5}, {5.0, 0.0, 0.0}, {6.0, 0.05, 2.0}, {6.5, 0.2, 0.0}};
+  EXPECT_DOUBLE_EQ(belt.speedAt(2.9), 0.1);
+  EXPECT_NEAR(belt.speedAt(3.25), 0.125, 1e-12);  // halfway up the step's ramp
+  EXPECT_DOUBLE_EQ(belt.speedAt(4.0), 0.15);
+  EXPECT_DOUBLE_EQ(belt.speedAt(5.5), 0.0);       // stopped at once
+  EXPECT_NEAR(belt.speedAt(6.4), 0.01, 1e-12);     // the slow restart, cut short at 6.5 s
+  EXPECT_DOUBLE_EQ(belt.speedAt(7.0), 0.2);
+  EXPECT_NEAR(belt.distanceAt(5.5) - belt.distanceAt(5.0), 0.0, 1e-12);
+  double integral = 0;
+  for (int i = 0; i < 8000; ++i) integral += belt.speedAt((i + 0.5) * 1e-3) * 1e-3;
+  EXPECT_NEAR(integral, belt.distanceAt(8.0), 1e-9) << "the distance is the integral of the speed";
+  const Scenario sc = parseScenario(
+      "name = \"x\"\n[arm]\nq0 = [0, -0.7, 0, -2.3, 0, 1.5, 0.7]\n[conveyor]\nstart_m = [0.4, 0, 0.4]\n"
+      "[[conveyor.speed_changes]]\ntime_s = 3\nspeed_mps = 0.15\nramp_s = 0.5\n"
+      "[[conveyor.speed_changes]]\ntime_s = 5\nspeed_mps = 0\n",
+      "t.toml");
+  ASSERT_EQ(sc.conveyor.speed_changes.size(), 2u);
+  EXPECT_DOUBLE_EQ(sc.conveyor.speed_changes[0].ramp_s, 0.5);
+  EXPECT_DOUBLE_EQ(sc.conveyor.speed_changes[1].ramp_s, 0.0);
+  EXPECT_THROW(parseScenario("name = \"x\"\n[arm]\nq0 = [0, -0.7, 0, -2.3, 0, 1.5, 0.7]\n[conveyor]\nstart_m = [0.4, 0, 0.4]\n"
+                             "[[conveyor.speed_changes]]\ntime_s = 3\n",
+                             "t.toml"),
+               ScenarioError);
+}
+
 TEST(Scenario, ShippedFilesParse) {
   for (const char* name : {"demonstrations.toml", "same_as_demo.toml", "similar_start.toml", "unseen_position.toml",
                            "unseen_position_orientation.toml", "sudden_displacement.toml",
