@@ -9,7 +9,7 @@
 #include "ilvs/model.hpp"
 
 // The layout these tables were written for; a firmware with another one must not compile them.
-static_assert(ilvs::kModelFormatVersion == 1, "model table format changed: regenerate");
+static_assert(ilvs::kModelFormatVersion == 2, "model table format changed: regenerate");
 static_assert(ilvs::kFeatureDim == 8 && ilvs::kTwistDim == 6 && ilvs::kGmrDim == 6, "feature or twist dimension changed: regenerate");
 static_assert(6 <= ilvs::kGmrMaxComponents, "more GMR components than the firmware supports");
 
@@ -17,7 +17,7 @@ namespace ilvs::generated::default_model {
 
 inline constexpr std::uint32_t kModelVersion = 1;
 inline constexpr int kComponents = 6;
-inline constexpr std::uint32_t kCrc32 = 0xA04D8B01u;
+inline constexpr std::uint32_t kCrc32 = 0xE6C90C90u;
 
 inline constexpr GeometryTables kGeometry = {
     {1396.80872, 1396.80872, 960.0, 540.0, 1920, 1080},  // camera: fx, fy, cx, cy [px], width, height

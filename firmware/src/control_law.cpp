@@ -60,9 +60,24 @@ void stepKalman(const KalmanConfig& config, KalmanState& state, const Twist& eps
   if (allFinite(next)) state = next;  // a non-finite ε is not a measurement
 }
 
-void computeLawInto(const FeatureVector& s_px, const GeometryTables& geometry, const GmrView& gmr,
-                    const LawConfig& config, LawState& state, Scalar dt, bool output_limited, bool fresh_features,
-                    const Twist& previous_command, LawOutput& out) {
+void setIlvsPlusFilters(const IlvsPlusTables& tables, LawConfig& config) {
+  config.plus_fast = KalmanConfig{};
+  config.plus_fast.process_noise = Eigen::Map<const Twist>(tables.fast_process_noise);
+  config.plus_fast.measurement_variance = Eigen::Map<const Twist>(tables.measurement_variance);
+  config.plus_fast.initial_epsilon_variance = config.plus_fast.measurement_variance;
+  config.plus_slow = config.plus_fast;
+  config.plus_slow.process_noise = Eigen::Map<const Twist>(tables.slow_process_noise);
+}
+
+Scalar ilvsPlusFade(const IlvsPlusTables& tables, Scalar log_density) {
+  const Scalar w = (log_density - tables.fade_zero_log_density) /
+                   (tables.fade_full_log_density - tables.fade_zero_log_density);
+  return std::min(std::max(w, Scalar(0)), Scalar(1));
+}
+
+void computeLawInto(const FeatureVector& s_px, const ModelView& model, const LawConfig& config, LawState& state,
+                    Scalar dt, bool output_limited, bool fresh_features, const Twist& previous_command, LawOutput& out) {
+  const GeometryTables& geometry = *model.geometry;
   out.gmr_status = GmrStatus::kOk;
   out.error_px = s_px - Eigen::Map<const FeatureVector>(geometry.desired_px);
   out.epsilon = PinvMap(&geometry.lplus[0][0]) * out.error_px;  // ε = L̂⁺ e (eq. 7)
@@ -72,7 +87,7 @@ void computeLawInto(const FeatureVector& s_px, const GeometryTables& geometry, c
       out.compensation.setZero();
       break;
     case CompensationMode::kGmr:
-      out.gmr_status = evaluateGmr(gmr, out.epsilon, out.compensation);  // ρ̂ = r_GMR(ε) (eq. 8)
+      out.gmr_status = evaluateGmr(model.gmr, out.epsilon, out.compensation);  // ρ̂ = r_GMR(ε) (eq. 8)
       break;
     case CompensationMode::kIntegral: {
       for (int i = 0; i < kTwistDim; ++i) {
@@ -87,9 +102,25 @@ void computeLawInto(const FeatureVector& s_px, const GeometryTables& geometry, c
     }
     case CompensationMode::kKalman:
       stepKalman(config.kalman, state.kalman, out.epsilon, previous_command, dt, fresh_features);
+      out.fast_motion = state.kalman.disturbance;
       // ρ̂ = −d̂ (paper eq. 4, ρ = −L̂⁺ ∂e/∂t, with the estimate), |ρ̂ᵢ| ≤ limit
       out.compensation = (-state.kalman.disturbance).cwiseMax(-config.kalman.limit).cwiseMin(config.kalman.limit);
       break;
+    case CompensationMode::kIlvsPlus: {
+      stepKalman(config.plus_fast, state.kalman, out.epsilon, previous_command, dt, fresh_features);
+      stepKalman(config.plus_slow, state.slow, out.epsilon, previous_command, dt, fresh_features);
+      out.fast_motion = state.kalman.disturbance;
+      out.slow_motion = state.slow.disturbance;
+      Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1> x;
+      x << out.epsilon, out.fast_motion - out.slow_motion;  // x = (ε, Δ)
+      Scalar log_density = 0;
+      out.gmr_status = evaluateGmr(model.plus_gmr, x, out.correction, &log_density);  // c(x)
+      out.fade = out.gmr_status == GmrStatus::kOk ? ilvsPlusFade(*model.plus, log_density) : Scalar(0);
+      // ρ̂ = −d̂_f + w c, |ρ̂ᵢ| ≤ limit
+      out.compensation =
+          (out.fade * out.correction - out.fast_motion).cwiseMax(-config.plus_fast.limit).cwiseMin(config.plus_fast.limit);
+      break;
+    }
   }
   out.velocity = -config.lambda * out.epsilon + out.compensation;  // v = −λ ε + ρ̂(ε) (eq. 5)
 }

@@ -37,6 +37,7 @@ ModelCheck Controller::init(const ModelView& model, const ControllerConfig& conf
   law_config_.integral_gain = config.integral_gain;
   law_config_.integral_limit = config.integral_limit;
   law_config_.kalman = config.kalman;
+  if (model_ok_ && model.hasIlvsPlus()) setIlvsPlusFilters(*model.plus, law_config_);
   enabled_ = config.start_enabled;
   supervisor_ = SupervisorState{};
   law_state_ = LawState{};
@@ -60,7 +61,9 @@ bool Controller::featuresValid(const FeatureSet& features) const {
 }
 
 bool Controller::modeAvailable() const {
-  return law_config_.mode != CompensationMode::kGmr || !model_.gmr.empty();
+  if (law_config_.mode == CompensationMode::kGmr) return !model_.gmr.empty();
+  if (law_config_.mode == CompensationMode::kIlvsPlus) return model_.hasIlvsPlus();
+  return true;
 }
 
 void Controller::applyCommand(const HostCommand& command) {
@@ -115,8 +118,8 @@ ControllerOutputs Controller::step(std::uint64_t now_us, const ControllerInputs&
     // Servoing (re)starts: fresh integral, the Kalman filter restarts from this set.
     if (supervisor_.state != ControllerState::kServoing) law_state_ = LawState{};
     // output_ is still the previous step's command: what moved the camera since the last step.
-    computeLawInto(last_features_px_, *model_.geometry, model_.gmr, law_config_, law_state_, dt_s_, output_limited_,
-                   seen.fresh_valid_features, output_.velocity, out.law);
+    computeLawInto(last_features_px_, model_, law_config_, law_state_, dt_s_, output_limited_, seen.fresh_valid_features,
+                   output_.velocity, out.law);
     out.law_evaluated = true;
     if (out.law.gmr_status == GmrStatus::kOk && out.law.velocity.allFinite()) {
       desired = out.law.velocity;

@@ -12,6 +12,7 @@ const char* toString(ModelCheck check) {
     case ModelCheck::kBadComponentCount: return "too many GMR components";
     case ModelCheck::kBadCholesky: return "an inverse Cholesky factor is not lower triangular with a positive diagonal";
     case ModelCheck::kBadScaling: return "a GMR input scale is not positive";
+    case ModelCheck::kBadIlvsPlus: return "ILVS+ filter noises are not positive, or its fade's densities are in the wrong order";
     case ModelCheck::kCrcMismatch: return "CRC-32 of the tables does not match the stored CRC";
   }
   return "unknown";

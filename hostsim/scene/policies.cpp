@@ -66,9 +66,11 @@ Policy oraclePolicy(std::function<Features8d()> target_feature_rate, const Model
     bool seen = false;
   };
   auto state = std::make_shared<OracleState>();
+  ModelView geometry_only;
+  geometry_only.geometry = model.geometry;
   const GeometryTables* geometry = model.geometry;
-  return [state, geometry, target_feature_rate, lambda, control_rate_hz](std::uint64_t, const FeatureSet* features,
-                                                                         ControllerState* reported) {
+  return [state, geometry, geometry_only, target_feature_rate, lambda, control_rate_hz](
+             std::uint64_t, const FeatureSet* features, ControllerState* reported) {
     const Scalar dt = Scalar(1.0 / control_rate_hz);
     if (features != nullptr) {
       state->s_px = Eigen::Map<const FeatureVectorT<float>>(features->corners_px).cast<Scalar>();
@@ -79,7 +81,7 @@ Policy oraclePolicy(std::function<Features8d()> target_feature_rate, const Model
       LawConfig ibvs;
       ibvs.mode = CompensationMode::kNone;
       ibvs.lambda = Scalar(lambda);
-      const LawOutput law = computeLaw(state->s_px, *geometry, GmrView{}, ibvs, state->law, dt, false);
+      const LawOutput law = computeLaw(state->s_px, geometry_only, ibvs, state->law, dt, false);
       using PinvMap = Eigen::Map<const Eigen::Matrix<Scalar, kTwistDim, kFeatureDim, Eigen::RowMajor>>;
       const FeatureVector de_dt = target_feature_rate().cast<Scalar>();
       desired = law.velocity - PinvMap(&geometry->lplus[0][0]) * de_dt;  // eq. 3

@@ -202,7 +202,7 @@ TEST(Gmr, FastExpIsWithinTwoUlp) {
 TEST(Gmr, EmptyModelIsReportedAndGivesZero) {
   GmrViewT<float> empty;
   Vec6f rho = Vec6f::Constant(1);
-  EXPECT_EQ(evaluateGmr<float>(empty, Vec6f::Zero(), rho), GmrStatus::kNoModel);
+  EXPECT_EQ(evaluateGmr<float>(empty, Vec6f(Vec6f::Zero()), rho), GmrStatus::kNoModel);
   EXPECT_TRUE(rho.isZero(0));
 }
 

@@ -14,6 +14,16 @@
 namespace ilvs {
 namespace {
 
+// The default model's geometry without its GMR tables: what the non-learned modes need.
+const ModelView& geometryOnly() {
+  static const ModelView view = [] {
+    ModelView v;
+    v.geometry = defaultModel().geometry;
+    return v;
+  }();
+  return view;
+}
+
 constexpr double kDt = 0.002;       // control period [s]
 constexpr double kFrameDt = 1.0 / 30;  // camera period [s]
 constexpr double kTwoPi = 6.283185307179586;
@@ -239,12 +249,12 @@ TEST(Kalman, NonFiniteInputNeverReachesTheState) {
   const GeometryTables& g = *defaultModel().geometry;
   FeatureVector s = Eigen::Map<const FeatureVector>(g.desired_px);
   s(3) = nan;
-  const LawOutput out = computeLaw(s, g, GmrView{}, law, law_state, Scalar(kDt), false, true, Twist::Zero());
+  const LawOutput out = computeLaw(s, geometryOnly(), law, law_state, Scalar(kDt), false, true, Twist::Zero());
   EXPECT_FALSE(out.velocity.allFinite());
   EXPECT_TRUE(out.compensation.allFinite());
   EXPECT_EQ(law_state.kalman.disturbance, state.disturbance);
   s(3) = g.desired_px[3];
-  const LawOutput good = computeLaw(s, g, GmrView{}, law, law_state, Scalar(kDt), false, true, Twist::Zero());
+  const LawOutput good = computeLaw(s, geometryOnly(), law, law_state, Scalar(kDt), false, true, Twist::Zero());
   EXPECT_TRUE(good.velocity.allFinite());
   EXPECT_NE(law_state.kalman.disturbance, state.disturbance) << "updated again";
 }
@@ -260,7 +270,7 @@ TEST(Kalman, CompensationIsMinusTheEstimateClampedToTheLimit) {
   state.kalman.disturbance = twistOf(0.8, -0.8, 0.1, -0.1, 0.3, -0.25);
   const GeometryTables& g = *defaultModel().geometry;
   const FeatureVector s = Eigen::Map<const FeatureVector>(g.desired_px);
-  const LawOutput out = computeLaw(s, g, GmrView{}, law, state, Scalar(kDt), false, false, Twist::Zero());
+  const LawOutput out = computeLaw(s, geometryOnly(), law, state, Scalar(kDt), false, false, Twist::Zero());
   EXPECT_TRUE(out.compensation.isApprox(twistOf(-0.5, 0.5, -0.1, 0.1, -0.2, 0.2)));
   EXPECT_TRUE(out.velocity.isApprox(-law.lambda * out.epsilon + out.compensation));
   EXPECT_TRUE(state.kalman.disturbance.isApprox(twistOf(0.8, -0.8, 0.1, -0.1, 0.3, -0.25))) << "d̂ is not clamped";
@@ -277,8 +287,8 @@ TEST(Kalman, OtherModesIgnoreFreshnessAndCommand) {
     law.mode = mode;
     LawState a, b;
     for (int k = 0; k < 20; ++k) {
-      const LawOutput with_defaults = computeLaw(s, g, GmrView{}, law, a, Scalar(kDt), false);
-      const LawOutput with_args = computeLaw(s, g, GmrView{}, law, b, Scalar(kDt), false, k % 3 == 0,
+      const LawOutput with_defaults = computeLaw(s, geometryOnly(), law, a, Scalar(kDt), false);
+      const LawOutput with_args = computeLaw(s, geometryOnly(), law, b, Scalar(kDt), false, k % 3 == 0,
                                              Twist::Constant(Scalar(0.7)));
       ASSERT_EQ(with_defaults.velocity, with_args.velocity);
     }

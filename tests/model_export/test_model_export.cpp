@@ -261,7 +261,7 @@ TEST(Compile, HeaderCarriesTheFirmwaresCrcAndLayoutChecks) {
   std::snprintf(crc, sizeof crc, "0x%08Xu", defaultModel().crc32);
   EXPECT_THAT(header, HasSubstr(std::string("kCrc32 = ") + crc));
   EXPECT_THAT(header, HasSubstr("namespace ilvs::generated::unit_test"));
-  EXPECT_THAT(header, HasSubstr("static_assert(ilvs::kModelFormatVersion == 1"));
+  EXPECT_THAT(header, HasSubstr("static_assert(ilvs::kModelFormatVersion == 2"));
   EXPECT_THAT(header, HasSubstr("ilvs::kGmrDim == 6"));
 }
 

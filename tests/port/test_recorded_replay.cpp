@@ -12,12 +12,11 @@
 namespace ilvs::port {
 namespace {
 
-constexpr std::uint32_t kRecordedModelCrc = 0xA04D8B01u;  // see the recording's header
 constexpr float kTolerance = 1.5e-4f;                     // 1.5 steps of the twist encoding
 
 TEST(RecordedReplay, ThisBuildSendsTheRecordedCommands) {
-  ASSERT_EQ(defaultModel().crc32, kRecordedModelCrc)
-      << "the default model changed: re-record firmware/targets/replay/recorded_similar_start.hpp (commands in it)";
+  ASSERT_EQ(defaultModel().crc32, replay::kSimilarStartFramesModelCrc)
+      << "the default model changed: re-record the run (bash firmware/targets/replay/record.sh)";
   const ReplayResult r = replayRecordedRun(replay::kSimilarStartFrames, replay::kSimilarStartFramesCount, defaultModel(),
                                            lockstepConfig(CompensationMode::kGmr, 2, 500), kTolerance);
   EXPECT_TRUE(r.passed());

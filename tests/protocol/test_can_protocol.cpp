@@ -510,7 +510,7 @@ TEST(ControllerRx, HostCommandFieldRanges) {
     const CanFrame frame = rawFrame(kIdHostCommand, {0, static_cast<std::uint8_t>(request << 4), 0}, next());
     EXPECT_TRUE(rejectedBy(rx, frame, FrameCheck::kOutOfRange, &RejectCounters::out_of_range)) << int(request);
   }
-  for (int mode : {4, 5, 0x80, 0xFF}) {
+  for (int mode : {5, 6, 0x80, 0xFF}) {
     const CanFrame frame = rawFrame(kIdHostCommand, {0, 0x10, static_cast<std::uint8_t>(mode)}, next());
     EXPECT_TRUE(rejectedBy(rx, frame, FrameCheck::kOutOfRange, &RejectCounters::out_of_range)) << mode;
   }
@@ -849,20 +849,28 @@ TEST(HostRx, StatusFieldRanges) {
         << "reason " << reason;
   }
   EXPECT_TRUE(rejectedBy(rx, variant(3, 0x80), FrameCheck::kOutOfRange, &RejectCounters::out_of_range));  // fault bit 7
-  for (int bit = 3; bit < 8; ++bit) {  // bits 35–39
+  for (int bit = 4; bit < 8; ++bit) {  // bits 36–39
     EXPECT_TRUE(rejectedBy(rx, variant(4, static_cast<std::uint8_t>(1u << bit)), FrameCheck::kOutOfRange,
                            &RejectCounters::out_of_range))
         << "bit " << 32 + bit;
   }
-  const HostRxEvent event = acceptOk(rx, variant(4, 0x06));  // mode 2, enabled
+  for (int mode = kCompensationModeCount; mode < 8; ++mode) {  // bits 32–34: 5..7 are no mode
+    EXPECT_TRUE(rejectedBy(rx, variant(4, static_cast<std::uint8_t>(mode)), FrameCheck::kOutOfRange,
+                           &RejectCounters::out_of_range))
+        << "mode " << mode;
+  }
+  const HostRxEvent event = acceptOk(rx, variant(4, 0x0A));  // mode 2, enabled
   ASSERT_TRUE(event.has_status);
   EXPECT_EQ(event.status.mode, CompensationMode::kIntegral);
   EXPECT_TRUE(event.status.enabled);
-  // Every 2-bit mode value is a mode: 3 is Kalman, not out of range.
   const HostRxEvent kalman = acceptOk(rx, variant(4, 0x03));  // mode 3, not enabled
   ASSERT_TRUE(kalman.has_status);
   EXPECT_EQ(kalman.status.mode, CompensationMode::kKalman);
   EXPECT_FALSE(kalman.status.enabled);
+  const HostRxEvent plus = acceptOk(rx, variant(4, 0x0C));  // mode 4, enabled
+  ASSERT_TRUE(plus.has_status);
+  EXPECT_EQ(plus.status.mode, CompensationMode::kIlvsPlus);
+  EXPECT_TRUE(plus.status.enabled);
 }
 
 TEST(RoundTrip, StatusCarriesModeKalman) {
@@ -873,7 +881,7 @@ TEST(RoundTrip, StatusCarriesModeKalman) {
   status.mode = CompensationMode::kKalman;
   status.enabled = true;
   const CanFrame frame = encodeStatus(status, tx);
-  EXPECT_EQ(frame.data[4], 0x07);  // bits 32–33 = 3, bit 34 enabled
+  EXPECT_EQ(frame.data[4], 0x0B);  // bits 32–34 = 3, bit 35 enabled
   const HostRxEvent event = acceptOk(rx, frame);
   ASSERT_TRUE(event.has_status);
   EXPECT_EQ(event.status.mode, CompensationMode::kKalman);

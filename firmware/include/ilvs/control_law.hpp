@@ -9,7 +9,21 @@
 //   kIntegral  ρ̂ = −k_i ∫ ε dt                              (classic PI baseline)
 //   kKalman    ρ̂ = −d̂, d̂ the Kalman estimate of L̂⁺ ∂e/∂t   (paper eq. 4 with an estimated ∂e/∂t;
 //                                                            Chaumette & Santos 1993)
+//   kIlvsPlus  ρ̂ = −d̂_f + w(x) c(x), x = (ε, Δ), Δ = d̂_f − d̂_s    (ILVS+, below)
 // L̂⁺ is the constant table of the model (its value at s*, Z*), never recomputed here.
+//
+// ILVS+: the paper's ρ̂(ε) cannot know the belt's speed (at steady state ε → 0 at every speed), and
+// a Kalman estimate of the target's motion trades precision for responsiveness through its process
+// noise q. ILVS+ runs two of the filters below on the same ε and command: a fast one (d̂_f: follows
+// a speed change within a few frames, noisy) and a slow one (d̂_s, a much smaller q: precise at a
+// constant speed, lags a change). A GMR (gmr.hpp), trained by imitation of the oracle over the
+// whole envelope (model_export), gives the correction c(x) to the fast estimate's feedforward from
+// the regression input x = (ε, Δ): where the two filters agree it can learn to trust the slow one
+// (c ≈ Δ), where they part (a speed change, a start) the fast one (c ≈ 0). The GMM's own density of
+// x fades the learned term out: w = 1 inside the training data, 0 far from it (log p(x) below the
+// model's fade_zero_log_density), linear between; with w = 0 the law is a Kalman feedforward on
+// the fast filter, a safe fallback. |ρ̂ᵢ| ≤ the Kalman limit. The filters' q and r are the model's
+// (the regression learned the states they produce).
 //
 // PI anti-windup: each axis of k_i ∫ε is clamped to ±integral_limit, and integration is
 // frozen while the output stage is limiting the command and integrating would grow |∫ε|.
@@ -67,7 +81,16 @@ struct LawConfig {
   Scalar integral_gain = 1;      // k_i [1/s²]; λ²/4 makes the PI loop critically damped
   Twist integral_limit = Twist::Constant(Scalar(0.5));  // bound on |k_i ∫ε| per axis [m/s, rad/s]
   KalmanConfig kalman{};         // kKalman
+  KalmanConfig plus_fast{};      // kIlvsPlus: its two filters, from the model (setIlvsPlusFilters())
+  KalmanConfig plus_slow{};
 };
+
+// Sets the two ILVS+ filters of `config` from a model's tables: the kKalman defaults with the
+// model's q (fast, slow) and r.
+void setIlvsPlusFilters(const IlvsPlusTables& tables, LawConfig& config);
+
+// ILVS+'s fade weight for the GMM's log-density of its input (model.hpp, IlvsPlusTables).
+Scalar ilvsPlusFade(const IlvsPlusTables& tables, Scalar log_density);
 
 // The 6 filters of kKalman. P = [[p_ee, p_ed], [p_ed, p_dd]] per axis: stored as its 3 distinct
 // entries, so it is symmetric by construction.
@@ -82,7 +105,8 @@ struct KalmanState {
 
 struct LawState {
   Twist integral = Twist::Zero();  // ∫ ε dt [m·s, rad·s]
-  KalmanState kalman{};
+  KalmanState kalman{};            // kKalman's filter, and ILVS+'s fast one
+  KalmanState slow{};              // ILVS+'s slow filter
 };
 
 struct LawOutput {
@@ -91,6 +115,12 @@ struct LawOutput {
   Twist compensation = Twist::Zero();              // ρ̂(ε)
   Twist velocity = Twist::Zero();                  // v before the output stage
   GmrStatus gmr_status = GmrStatus::kOk;
+  // kKalman and kIlvsPlus: the filters' estimates d̂ of the target's motion (kKalman: the fast one
+  // only); kIlvsPlus: the learned correction c and its weight w (left as they were in other modes).
+  Twist fast_motion = Twist::Zero();
+  Twist slow_motion = Twist::Zero();
+  Twist correction = Twist::Zero();
+  Scalar fade = 0;
 };
 
 // One control period of the kKalman filters. Not started: starts at ε̂ = ε, d̂ = 0, P = P₀ (if ε is
@@ -102,18 +132,18 @@ void stepKalman(const KalmanConfig& config, KalmanState& state, const Twist& eps
 // One evaluation of the law for features s, updating the PI or Kalman state over dt [s].
 // `output_limited` says whether the output stage limited the previous command (anti-windup).
 // `fresh_features`: s is a set that arrived in this step (not a held one); `previous_command`: the
-// limited twist commanded in the previous step [m/s, rad/s]. Only kKalman uses these two; their
-// defaults (a fresh set every call, a camera at rest) suit the other modes' callers.
-// computeLawInto() writes every field of `out` (the controller's own, so no temporary is zeroed and
-// copied in the control loop); computeLaw() returns a fresh one.
-void computeLawInto(const FeatureVector& s_px, const GeometryTables& geometry, const GmrView& gmr,
-                    const LawConfig& config, LawState& state, Scalar dt, bool output_limited, bool fresh_features,
-                    const Twist& previous_command, LawOutput& out);
-inline LawOutput computeLaw(const FeatureVector& s_px, const GeometryTables& geometry, const GmrView& gmr,
-                            const LawConfig& config, LawState& state, Scalar dt, bool output_limited,
-                            bool fresh_features = true, const Twist& previous_command = Twist::Zero()) {
+// limited twist commanded in the previous step [m/s, rad/s]. Only kKalman and kIlvsPlus use these
+// two; their defaults (a fresh set every call, a camera at rest) suit the other modes' callers.
+// `model`: its geometry (s*, L̂⁺), its GMR (kGmr) and its ILVS+ tables (kIlvsPlus).
+// computeLawInto() writes every field of `out` its mode uses (the controller's own, fresh each
+// step, so no temporary is zeroed and copied in the control loop); computeLaw() returns a fresh one.
+void computeLawInto(const FeatureVector& s_px, const ModelView& model, const LawConfig& config, LawState& state,
+                    Scalar dt, bool output_limited, bool fresh_features, const Twist& previous_command, LawOutput& out);
+inline LawOutput computeLaw(const FeatureVector& s_px, const ModelView& model, const LawConfig& config,
+                            LawState& state, Scalar dt, bool output_limited, bool fresh_features = true,
+                            const Twist& previous_command = Twist::Zero()) {
   LawOutput out;
-  computeLawInto(s_px, geometry, gmr, config, state, dt, output_limited, fresh_features, previous_command, out);
+  computeLawInto(s_px, model, config, state, dt, output_limited, fresh_features, previous_command, out);
   return out;
 }
 

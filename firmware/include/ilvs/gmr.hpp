@@ -1,4 +1,6 @@
-// Gaussian Mixture Regression over static tables: ρ̂ = r_GMR(ε) (paper eq. 8), 6 → 6.
+// Gaussian Mixture Regression over static tables: ρ̂ = r_GMR(ε) (paper eq. 8), 6 → 6, and the
+// same regression for other input and output sizes (the model's tables say which, model.hpp):
+// ILVS+ regresses its correction on (ε, Δ), 12 → 6 (control_law.hpp).
 //
 // A GMM over the joint (ε, ρ) with K components gives, for each component k,
 //   h_k(ε) ∝ π_k 𝒩(ε; μ_ε,k, Σ_εε,k)                       (responsibility)
@@ -10,7 +12,10 @@
 //   log_weight     = log π_k − ½ log det Σ_εε,k   (the common −3 log 2π is dropped)
 //   gain           = Σ_ρε,k Σ_εε,k⁻¹               (regression matrix)
 //   output_mean    = μ_ρ,k                          (offset of the local linear model at μ_ε,k)
-// so log h_k = log_weight − ½ ‖C_k⁻¹ (ε − μ_ε,k)‖² up to a common constant.
+// so log h_k = log_weight − ½ ‖C_k⁻¹ (ε − μ_ε,k)‖² up to a common constant, and
+//   log p(ε) = log Σ_k h_k                          (the GMM's density of the input, in standardized
+//                                                    units, without the common −(n/2) log 2π)
+// comes out of the same log-sum-exp: how far an input is from everything the model was trained on.
 //
 // The GMM may have been fitted on standardized data; then ε is mapped in with
 //   ε_std = (ε − input_shift) ⊙ input_inv_scale   and   ρ = output_shift + output_scale ⊙ ρ_std.
@@ -47,25 +52,27 @@ inline constexpr double kGmrNegligibleLogRatio = 60.0;
 
 // Matrices are stored column-major ([column][row]): a matrix-vector product is then a sum of
 // scaled columns, which vectorizes (~1.8× faster than row-major dot products on x86-64).
-template <typename T> struct GmrComponentT {
-  T input_mean[kGmrDim];
-  T input_inv_chol[kGmrDim][kGmrDim];  // column-major, lower triangular: [c][r] == 0 for r < c
+template <typename T, int In = kGmrDim, int Out = kGmrDim> struct GmrComponentT {
+  T input_mean[In];
+  T input_inv_chol[In][In];  // column-major, lower triangular: [c][r] == 0 for r < c
   T log_weight;
-  T gain[kGmrDim][kGmrDim];  // column-major
-  T output_mean[kGmrDim];
+  T gain[In][Out];  // column-major
+  T output_mean[Out];
 };
 
-template <typename T> struct GmrScalingT {
-  T input_shift[kGmrDim];
-  T input_inv_scale[kGmrDim];
-  T output_shift[kGmrDim];
-  T output_scale[kGmrDim];
+template <typename T, int In = kGmrDim, int Out = kGmrDim> struct GmrScalingT {
+  T input_shift[In];
+  T input_inv_scale[In];
+  T output_shift[Out];
+  T output_scale[Out];
 };
 
 // Non-owning view on tables that live in flash (or wherever the caller keeps them).
-template <typename T> struct GmrViewT {
-  const GmrScalingT<T>* scaling = nullptr;
-  const GmrComponentT<T>* components = nullptr;
+template <typename T, int In = kGmrDim, int Out = kGmrDim> struct GmrViewT {
+  static constexpr int kInputDim = In;
+  static constexpr int kOutputDim = Out;
+  const GmrScalingT<T, In, Out>* scaling = nullptr;
+  const GmrComponentT<T, In, Out>* components = nullptr;
   int count = 0;
   bool empty() const { return count == 0 || components == nullptr || scaling == nullptr; }
 };
@@ -116,18 +123,21 @@ inline float expNonPositive(float x) {
 }
 inline double expNonPositive(double x) { return std::exp(x); }
 
-template <bool kScalar, typename T>
-GmrStatus evaluateGmrWith(const GmrViewT<T>& model, const Eigen::Matrix<T, kGmrDim, 1>& epsilon,
-                          Eigen::Matrix<T, kGmrDim, 1>& rho) {
-  using Vec = Eigen::Matrix<T, kGmrDim, 1>;
+template <bool kScalar, typename T, int In, int Out>
+GmrStatus evaluateGmrWith(const GmrViewT<T, In, Out>& model, const Eigen::Matrix<T, In, 1>& epsilon,
+                          Eigen::Matrix<T, Out, 1>& rho, T* log_density = nullptr) {
+  using Vec = Eigen::Matrix<T, In, 1>;
+  using OutVec = Eigen::Matrix<T, Out, 1>;
   using VecMap = Eigen::Map<const Vec>;
-  using MatMap = Eigen::Map<const Eigen::Matrix<T, kGmrDim, kGmrDim, Eigen::ColMajor>>;
+  using OutMap = Eigen::Map<const OutVec>;
+  using MatMap = Eigen::Map<const Eigen::Matrix<T, In, In, Eigen::ColMajor>>;
+  using GainMap = Eigen::Map<const Eigen::Matrix<T, Out, In, Eigen::ColMajor>>;
   rho.setZero();
   if (model.empty() || model.count > kGmrMaxComponents) return GmrStatus::kNoModel;
 
   if (!epsilon.allFinite()) return GmrStatus::kNonFinite;  // garbage in is reported, not clamped
 
-  const GmrScalingT<T>& scaling = *model.scaling;
+  const GmrScalingT<T, In, Out>& scaling = *model.scaling;
   const T clamp = T(kGmrInputClampStd);
   const Vec x = ((epsilon - VecMap(scaling.input_shift)).cwiseProduct(VecMap(scaling.input_inv_scale)))
                     .cwiseMax(-clamp)
@@ -139,16 +149,16 @@ GmrStatus evaluateGmrWith(const GmrViewT<T>& model, const Eigen::Matrix<T, kGmrD
   Vec centred[kGmrMaxComponents];
   T best = -std::numeric_limits<T>::infinity();
   for (int k = 0; k < model.count; ++k) {
-    const GmrComponentT<T>& c = model.components[k];
+    const GmrComponentT<T, In, Out>& c = model.components[k];
     centred[k] = x - VecMap(c.input_mean);
     T squared_norm;
     if constexpr (kScalar) {
-      T w[kGmrDim] = {};
-      for (int col = 0; col < kGmrDim; ++col) {
-        for (int row = col; row < kGmrDim; ++row) w[row] += c.input_inv_chol[col][row] * centred[k](col);
+      T w[In] = {};
+      for (int col = 0; col < In; ++col) {
+        for (int row = col; row < In; ++row) w[row] += c.input_inv_chol[col][row] * centred[k](col);
       }
       squared_norm = T(0);
-      for (int row = 0; row < kGmrDim; ++row) squared_norm += w[row] * w[row];
+      for (int row = 0; row < In; ++row) squared_norm += w[row] * w[row];
     } else {
       squared_norm = (MatMap(&c.input_inv_chol[0][0]) * centred[k]).squaredNorm();
     }
@@ -159,37 +169,39 @@ GmrStatus evaluateGmrWith(const GmrViewT<T>& model, const Eigen::Matrix<T, kGmrD
 
   // Pass 2: ρ_std = Σ h_k ρ_k / Σ h_k with h_k = exp(log h_k − best) ∈ (0, 1] (the best has h = 1)
   // and ρ_k = μ_ρ,k + gain_k d_k.
-  Vec weighted = Vec::Zero();
+  OutVec weighted = OutVec::Zero();
   T total = T(0);
   for (int k = 0; k < model.count; ++k) {
     const T log_ratio = log_h[k] - best;
     if (!(log_ratio >= -T(kGmrNegligibleLogRatio))) continue;  // negligible (or NaN from an overflow)
-    const GmrComponentT<T>& c = model.components[k];
+    const GmrComponentT<T, In, Out>& c = model.components[k];
     if constexpr (kScalar) {
       const T h = expNonPositive(log_ratio);
       const Vec hd = h * centred[k];  // h_k ρ_k = h_k μ_ρ,k + gain_k (h_k d_k), column by column
-      weighted += h * VecMap(c.output_mean);
-      for (int col = 0; col < kGmrDim; ++col) weighted += VecMap(c.gain[col]) * hd(col);
+      weighted += h * OutMap(c.output_mean);
+      for (int col = 0; col < In; ++col) weighted += OutMap(c.gain[col]) * hd(col);
       total += h;
     } else {
       const T h = std::exp(log_ratio);
-      weighted += h * (VecMap(c.output_mean) + MatMap(&c.gain[0][0]) * centred[k]);
+      weighted += h * (OutMap(c.output_mean) + GainMap(&c.gain[0][0]) * centred[k]);
       total += h;
     }
   }
-  const Vec out = VecMap(scaling.output_shift) + VecMap(scaling.output_scale).cwiseProduct(weighted / total);
+  const OutVec out = OutMap(scaling.output_shift) + OutMap(scaling.output_scale).cwiseProduct(weighted / total);
   if (!out.allFinite()) return GmrStatus::kNonFinite;
   rho = out;
+  if (log_density != nullptr) *log_density = best + std::log(total);  // log Σ_k h_k, total ∈ [1, K]
   return GmrStatus::kOk;
 }
 
 }  // namespace detail
 
-// ρ̂ = r_GMR(ε). On kOk `rho` is finite; otherwise `rho` is set to zero.
-template <typename T>
-GmrStatus evaluateGmr(const GmrViewT<T>& model, const Eigen::Matrix<T, kGmrDim, 1>& epsilon,
-                      Eigen::Matrix<T, kGmrDim, 1>& rho) {
-  return detail::evaluateGmrWith<kGmrScalarKernel>(model, epsilon, rho);
+// ρ̂ = r_GMR(ε). On kOk `rho` is finite; otherwise `rho` is set to zero. `log_density` (if given)
+// receives log p(ε) on kOk, in the model's standardized units.
+template <typename T, int In, int Out>
+GmrStatus evaluateGmr(const GmrViewT<T, In, Out>& model, const Eigen::Matrix<T, In, 1>& epsilon,
+                      Eigen::Matrix<T, Out, 1>& rho, T* log_density = nullptr) {
+  return detail::evaluateGmrWith<kGmrScalarKernel>(model, epsilon, rho, log_density);
 }
 
 }  // namespace ilvs

@@ -61,8 +61,9 @@ enum class CompensationMode : std::uint8_t {
   kGmr = 1,       // learned ILVS compensation, paper eq. 5 and 8
   kIntegral = 2,  // PI baseline: integral of ε with anti-windup
   kKalman = 3,    // Kalman-filter feedforward of the target's motion (Chaumette & Santos 1993)
+  kIlvsPlus = 4,  // ILVS+: a learned fusion of a slow and a fast target-motion estimate (control_law.hpp)
 };
-inline constexpr std::uint8_t kCompensationModeCount = 4;
+inline constexpr std::uint8_t kCompensationModeCount = 5;
 // Lower-case names, as command lines and logs spell the modes.
 constexpr const char* compensationModeName(CompensationMode mode) {
   switch (mode) {
@@ -70,6 +71,7 @@ constexpr const char* compensationModeName(CompensationMode mode) {
     case CompensationMode::kGmr: return "gmr";
     case CompensationMode::kIntegral: return "integral";
     case CompensationMode::kKalman: return "kalman";
+    case CompensationMode::kIlvsPlus: return "ilvs-plus";
   }
   return "unknown";
 }

@@ -45,7 +45,7 @@ FrameCheck decodeHostCommand(const CanFrame& frame, HostCommand& out) {
   const std::uint8_t mode = frame.data[2];
   bool valid = true;
   valid = valid && (request < kHostRequestCount);    // bits 12–15: HostRequest 0..3
-  valid = valid && (mode < kCompensationModeCount);  // bits 16–23: CompensationMode 0..3
+  valid = valid && (mode < kCompensationModeCount);  // bits 16–23: CompensationMode 0..4
   valid = valid && zeroBytes(frame, 3, 8);           // bytes 3..7: reserved, 0
   out.request = static_cast<HostRequest>(request);
   out.mode = static_cast<CompensationMode>(mode);
@@ -94,24 +94,24 @@ FrameCheck decodeTwistHalf(const CanFrame& frame, TwistHalf& out) {
   return valid ? FrameCheck::kOk : FrameCheck::kOutOfRange;
 }
 
-static_assert(kCompensationModeCount <= 4, "the Status frame's mode field is 2 bits wide");
+static_assert(kCompensationModeCount <= 8, "the Status frame's mode field is 3 bits wide");
 
 FrameCheck decodeStatus(const CanFrame& frame, ControllerStatus& out) {
   const std::uint8_t state = highNibble(frame);
   const std::uint8_t reason = frame.data[2];
   const std::uint8_t faults = frame.data[3];
-  const std::uint8_t mode = frame.data[4] & 0x03u;
+  const std::uint8_t mode = frame.data[4] & 0x07u;
   bool valid = true;
   valid = valid && (state < kControllerStateCount);    // bits 12–15: ControllerState 0..3
   valid = valid && (reason < kStopReasonCount);        // byte 2: StopReason 0..8
   valid = valid && ((faults & ~kFaultBitsMask) == 0);  // byte 3: fault bits 0–6, bit 7 reserved 0
-  valid = valid && (mode < kCompensationModeCount);    // bits 32–33: CompensationMode 0..3 (all 2-bit values)
-  valid = valid && ((frame.data[4] & 0xF8u) == 0);     // bits 35–39: reserved, 0
+  valid = valid && (mode < kCompensationModeCount);    // bits 32–34: CompensationMode 0..4, 5..7 rejected
+  valid = valid && ((frame.data[4] & 0xF0u) == 0);     // bits 36–39: reserved, 0
   out.state = static_cast<ControllerState>(state);
   out.reason = static_cast<StopReason>(reason);
   out.fault_bits = faults;
   out.mode = static_cast<CompensationMode>(mode);
-  out.enabled = (frame.data[4] & 0x04u) != 0;  // bit 34
+  out.enabled = (frame.data[4] & 0x08u) != 0;  // bit 35
   out.rejected_frames = getU16(frame, 5);      // bytes 5–6, wraps
   out.overruns = frame.data[7];                // byte 7, wraps
   return valid ? FrameCheck::kOk : FrameCheck::kOutOfRange;
@@ -217,8 +217,8 @@ CanFrame encodeStatus(const ControllerStatus& status, E2eSender& tx) {
   frame.data[1] = static_cast<std::uint8_t>((static_cast<std::uint8_t>(status.state) & 0x0Fu) << 4);
   frame.data[2] = static_cast<std::uint8_t>(status.reason);
   frame.data[3] = static_cast<std::uint8_t>(status.fault_bits & kFaultBitsMask);
-  frame.data[4] = static_cast<std::uint8_t>((static_cast<std::uint8_t>(status.mode) & 0x03u) |
-                                            (status.enabled ? 0x04u : 0x00u));
+  frame.data[4] = static_cast<std::uint8_t>((static_cast<std::uint8_t>(status.mode) & 0x07u) |
+                                            (status.enabled ? 0x08u : 0x00u));
   putU16(frame, 5, static_cast<std::uint16_t>(status.rejected_frames & 0xFFFFu));
   frame.data[7] = static_cast<std::uint8_t>(status.overruns & 0xFFu);
   protect(frame, tx.next(frame.id));

@@ -5,7 +5,8 @@ Every ilvs frame of the log is kept in log order, whichever side sent it; timest
 interface names are dropped (a bus-synchronous replay steps on the Sync frames' own times).
 Lines with other IDs are skipped; a malformed line is an error naming it.
 
-  candump_to_header.py LOG -o HEADER --name kFrames [--namespace ilvs::replay] [--made-with CMD]... [--note TEXT]...
+  candump_to_header.py LOG -o HEADER --name kFrames [--namespace ilvs::replay] [--model-crc 0x...]
+                       [--made-with CMD]... [--note TEXT]...
 """
 import argparse
 import re
@@ -43,10 +44,13 @@ def main():
     parser.add_argument("--made-with", action="append", default=[],
                         help="command that made the log, recorded in the comment (this script's own is added)")
     parser.add_argument("--note", action="append", default=[], help="a line of comment (e.g. how to replay it)")
+    parser.add_argument("--model-crc", help="CRC-32 of the model the run was recorded with: <name>ModelCrc")
     args = parser.parse_args()
     own = ["firmware/targets/replay/candump_to_header.py", args.log, "-o", args.output, "--name", args.name]
     if args.namespace != "ilvs::replay":
         own += ["--namespace", args.namespace]
+    if args.model_crc:
+        own += ["--model-crc", args.model_crc]
     own += [arg for note in args.note for arg in ("--note", note)]
     made_with = args.made_with + [shlex.join(own) + "".join(f" --made-with {shlex.quote(c)}" for c in args.made_with)]
 
@@ -63,9 +67,11 @@ def main():
     out += [f"//   {command}" for command in made_with]
     out += [f"// {note}" for note in args.note]
     out.append("// Frames per ID: " + ", ".join(f"0x{i:03X} x{n}" for i, n in sorted(counts.items())))
-    out += ["#pragma once", "", "#include <cstddef>", "", '#include "ilvs/protocol/can_protocol.hpp"', "",
-            f"namespace {args.namespace} {{", "",
-            f"inline constexpr can::CanFrame {args.name}[] = {{"]
+    out += ["#pragma once", "", "#include <cstddef>", "#include <cstdint>", "", '#include "ilvs/protocol/can_protocol.hpp"', "",
+            f"namespace {args.namespace} {{", ""]
+    if args.model_crc:
+        out += [f"inline constexpr std::uint32_t {args.name}ModelCrc = 0x{int(args.model_crc, 16):08X}u;", ""]
+    out += [f"inline constexpr can::CanFrame {args.name}[] = {{"]
     for can_id, data in frames:
         padded = data + bytes(8 - len(data))
         out.append(f"    {{0x{can_id:03X}, {len(data)}, {{" + ", ".join(f"0x{b:02X}" for b in padded) + "}},")

@@ -39,7 +39,9 @@ template <typename T, int R, int C> void toFloat(const double (&in)[R][C], T (&o
 
 }  // namespace
 
-bool precomputeGmr(const GmmJoint& gmm, std::vector<GmrComponentT<double>>& components, std::string* error) {
+template <int In, int Out>
+bool precomputeGmrOf(const GmmJointT<In, Out>& gmm, std::vector<GmrComponentT<double, In, Out>>& components,
+                     std::string* error) {
   const std::size_t k_count = gmm.weights.size();
   auto fail = [error](const std::string& why) {
     if (error != nullptr) *error = why;
@@ -51,40 +53,46 @@ bool precomputeGmr(const GmmJoint& gmm, std::vector<GmrComponentT<double>>& comp
   if (k_count > static_cast<std::size_t>(kGmrMaxComponents)) return fail("more components than kGmrMaxComponents");
   components.clear();
   for (std::size_t k = 0; k < k_count; ++k) {
-    using Mat6 = Eigen::Matrix<double, 6, 6>;
-    const Mat6 s_ee = gmm.covariances[k].topLeftCorner<6, 6>();
-    const Mat6 s_re = gmm.covariances[k].bottomLeftCorner<6, 6>();
-    const Eigen::LLT<Mat6> llt(s_ee);
+    using MatIn = Eigen::Matrix<double, In, In>;
+    const MatIn s_ee = gmm.covariances[k].template topLeftCorner<In, In>();
+    const Eigen::Matrix<double, Out, In> s_re = gmm.covariances[k].template bottomLeftCorner<Out, In>();
+    const Eigen::LLT<MatIn> llt(s_ee);
     if (llt.info() != Eigen::Success || !(gmm.weights[k] > 0)) {
       return fail("component " + std::to_string(k) + ": Sigma_ee is not positive definite or its weight is not positive");
     }
-    const Mat6 chol = llt.matrixL();
-    const Mat6 inv_chol = chol.triangularView<Eigen::Lower>().solve(Mat6::Identity());
-    const Mat6 gain = llt.solve(s_re.transpose()).transpose();  // Σ_ρε Σ_εε⁻¹
-    GmrComponentT<double> c{};
-    for (int r = 0; r < 6; ++r) {
+    const MatIn chol = llt.matrixL();
+    const MatIn inv_chol = chol.template triangularView<Eigen::Lower>().solve(MatIn::Identity());
+    const Eigen::Matrix<double, Out, In> gain = llt.solve(s_re.transpose()).transpose();  // Σ_ρε Σ_εε⁻¹
+    GmrComponentT<double, In, Out> c{};
+    for (int r = 0; r < In; ++r) {
       c.input_mean[r] = gmm.means[k](r);
-      c.output_mean[r] = gmm.means[k](6 + r);
-      for (int col = 0; col < 6; ++col) {  // tables are column-major: [col][row]
-        c.input_inv_chol[col][r] = col <= r ? inv_chol(r, col) : 0.0;
-        c.gain[col][r] = gain(r, col);
-      }
+      for (int col = 0; col < In; ++col) c.input_inv_chol[col][r] = col <= r ? inv_chol(r, col) : 0.0;  // [col][row]
+    }
+    for (int r = 0; r < Out; ++r) {
+      c.output_mean[r] = gmm.means[k](In + r);
+      for (int col = 0; col < In; ++col) c.gain[col][r] = gain(r, col);
     }
     c.log_weight = std::log(gmm.weights[k]) - chol.diagonal().array().log().sum();  // log π − ½ log det Σ_εε
     components.push_back(c);
   }
   return true;
 }
+template bool precomputeGmrOf(const GmmJointT<kIlvsPlusInputDim, kTwistDim>&, std::vector<PlusComponent>&, std::string*);
 
-template <typename T>
-GmrTables<T> roundToFloat(const GmrScalingT<double>& scaling, const std::vector<GmrComponentT<double>>& components) {
-  GmrTables<T> out;
+bool precomputeGmr(const GmmJoint& gmm, std::vector<GmrComponentT<double>>& components, std::string* error) {
+  return precomputeGmrOf(gmm, components, error);
+}
+
+template <typename T, int In, int Out>
+GmrTables<T, In, Out> roundToFloat(const GmrScalingT<double, In, Out>& scaling,
+                                   const std::vector<GmrComponentT<double, In, Out>>& components) {
+  GmrTables<T, In, Out> out;
   toFloat(scaling.input_shift, out.scaling.input_shift);
   toFloat(scaling.input_inv_scale, out.scaling.input_inv_scale);
   toFloat(scaling.output_shift, out.scaling.output_shift);
   toFloat(scaling.output_scale, out.scaling.output_scale);
   for (const auto& c : components) {
-    GmrComponentT<T> f{};
+    GmrComponentT<T, In, Out> f{};
     toFloat(c.input_mean, f.input_mean);
     toFloat(c.input_inv_chol, f.input_inv_chol);
     f.log_weight = static_cast<T>(static_cast<float>(c.log_weight));
@@ -96,6 +104,18 @@ GmrTables<T> roundToFloat(const GmrScalingT<double>& scaling, const std::vector<
 }
 template GmrTables<float> roundToFloat(const GmrScalingT<double>&, const std::vector<GmrComponentT<double>>&);
 template GmrTables<double> roundToFloat(const GmrScalingT<double>&, const std::vector<GmrComponentT<double>>&);
+template GmrTables<float, kIlvsPlusInputDim, kTwistDim> roundToFloat(const PlusScaling&, const std::vector<PlusComponent>&);
+template GmrTables<double, kIlvsPlusInputDim, kTwistDim> roundToFloat(const PlusScaling&, const std::vector<PlusComponent>&);
+
+IlvsPlusTablesT<float> roundToFloat(const IlvsPlusTablesT<double>& tables) {
+  IlvsPlusTablesT<float> out{};
+  toFloat(tables.fast_process_noise, out.fast_process_noise);
+  toFloat(tables.slow_process_noise, out.slow_process_noise);
+  toFloat(tables.measurement_variance, out.measurement_variance);
+  out.fade_full_log_density = static_cast<float>(tables.fade_full_log_density);
+  out.fade_zero_log_density = static_cast<float>(tables.fade_zero_log_density);
+  return out;
+}
 
 ModelViewT<float> FirmwareTables::view() const {
   ModelViewT<float> v;
@@ -103,6 +123,10 @@ ModelViewT<float> FirmwareTables::view() const {
   v.model_version = model_version;
   v.geometry = &geometry;
   if (!gmr.components.empty()) v.gmr = gmr.view();
+  if (!plus_gmr.components.empty()) {
+    v.plus_gmr = plus_gmr.view();
+    v.plus = &plus;
+  }
   v.crc32 = crc32;
   return v;
 }
@@ -119,6 +143,10 @@ FirmwareTables toFirmwareTables(const ModelData& data) {
   t.geometry.lambda = float(g.lambda);
   toFloat(g.lplus, t.geometry.lplus);
   t.gmr = roundToFloat<float>(data.gmr_scaling, data.gmr_components);
+  if (!data.plus_components.empty()) {
+    t.plus_gmr = roundToFloat<float>(data.plus_scaling, data.plus_components);
+    t.plus = roundToFloat(data.plus);
+  }
   t.crc32 = modelCrc(t.view());
   return t;
 }
@@ -173,12 +201,42 @@ std::string generateModelHeader(const ModelData& data, const std::string& name) 
     }
     out << "};\n\n";
   }
+  const std::size_t plus_k = data.plus_components.size();
+  if (plus_k > 0) {
+    const auto& s = data.plus_scaling;
+    const auto& p = data.plus;
+    out << "// ILVS+ (model.hpp): its regression c(eps, Delta), 12 -> 6, and the filters and fade it was trained with.\n"
+        << "static_assert(ilvs::kIlvsPlusInputDim == " << kIlvsPlusInputDim << " && " << plus_k
+        << " <= ilvs::kGmrMaxComponents, \"ILVS+ layout changed: regenerate\");\n"
+        << "inline constexpr int kPlusComponents = " << plus_k << ";\n"
+        << "inline constexpr GmrScalingT<Scalar, kIlvsPlusInputDim, kTwistDim> kPlusScaling = {\n"
+        << "    " << row(s.input_shift) << ",  // input shift\n    " << row(s.input_inv_scale) << ",  // input 1/scale\n    "
+        << row(s.output_shift) << ",  // output shift\n    " << row(s.output_scale) << ",  // output scale\n};\n\n"
+        << "inline constexpr GmrComponentT<Scalar, kIlvsPlusInputDim, kTwistDim> kPlusComponents_[kPlusComponents] = {\n";
+    for (const auto& c : data.plus_components) {
+      out << "    {" << row(c.input_mean) << ",\n     " << matrix(c.input_inv_chol, ind + " ") << ",\n     "
+          << literal(c.log_weight) << ",\n     " << matrix(c.gain, ind + " ") << ",\n     " << row(c.output_mean)
+          << "},\n";
+    }
+    out << "};\n\n"
+        << "inline constexpr IlvsPlusTables kPlus = {\n"
+        << "    " << row(p.fast_process_noise) << ",  // fast filter q\n"
+        << "    " << row(p.slow_process_noise) << ",  // slow filter q\n"
+        << "    " << row(p.measurement_variance) << ",  // r\n"
+        << "    " << literal(p.fade_full_log_density) << ",  // full weight from this log-density\n"
+        << "    " << literal(p.fade_zero_log_density) << ",  // zero weight below this one\n"
+        << "};\n\n";
+  }
   out << "inline ModelView view() {\n"
       << "  ModelView model;\n"
       << "  model.format_version = kModelFormatVersion;\n"
       << "  model.model_version = kModelVersion;\n"
       << "  model.geometry = &kGeometry;\n";
   if (k > 0) out << "  model.gmr = {&kGmrScaling, kGmrComponents, kComponents};\n";
+  if (plus_k > 0) {
+    out << "  model.plus_gmr = {&kPlusScaling, kPlusComponents_, kPlusComponents};\n"
+        << "  model.plus = &kPlus;\n";
+  }
   out << "  model.crc32 = kCrc32;\n"
       << "  return model;\n}\n\n}  // namespace ilvs::generated::" << name << "\n";
   return out.str();

@@ -14,43 +14,57 @@
 
 namespace ilvs::codegen {
 
+using PlusScaling = GmrScalingT<double, kIlvsPlusInputDim, kTwistDim>;
+using PlusComponent = GmrComponentT<double, kIlvsPlusInputDim, kTwistDim>;
+
 struct ModelData {
   std::uint32_t model_version = 1;
   GeometryTablesT<double> geometry{};
   GmrScalingT<double> gmr_scaling{};
   std::vector<GmrComponentT<double>> gmr_components;  // empty: no GMR compiled in
+  // ILVS+ (model.hpp): its regression on (ε, Δ) and its filters and fade; no components: none.
+  PlusScaling plus_scaling{};
+  std::vector<PlusComponent> plus_components;
+  IlvsPlusTablesT<double> plus{};
   std::vector<std::string> provenance;                // comment lines put at the top of the file
 };
 
-// A full-covariance GMM over the joint vector (ε, ρ) (ε first), possibly on standardized data.
-struct GmmJoint {
-  std::vector<double> weights;                           // π_k, sum 1
-  std::vector<Eigen::Matrix<double, 12, 1>> means;       // μ_k = (μ_ε, μ_ρ)
-  std::vector<Eigen::Matrix<double, 12, 12>> covariances;  // Σ_k
+// A full-covariance GMM over the joint vector (input, output) (input first), possibly on
+// standardized data: (ε, ρ) for the paper's GMR, ((ε, Δ), c) for ILVS+'s.
+template <int In, int Out> struct GmmJointT {
+  std::vector<double> weights;                                        // π_k, sum 1
+  std::vector<Eigen::Matrix<double, In + Out, 1>> means;              // μ_k = (μ_in, μ_out)
+  std::vector<Eigen::Matrix<double, In + Out, In + Out>> covariances;  // Σ_k
 };
+using GmmJoint = GmmJointT<kGmrDim, kGmrDim>;
 
-// Precomputes the GMR tables of gmr.hpp from a GMM: C⁻¹ of Σ_εε, log π − ½ log det Σ_εε,
-// Σ_ρε Σ_εε⁻¹, μ_ε and μ_ρ. Returns false (and says why) if a Σ_εε is not positive definite
-// or the sizes disagree.
+// Precomputes the GMR tables of gmr.hpp from a GMM: C⁻¹ of Σ_in,in, log π − ½ log det Σ_in,in,
+// Σ_out,in Σ_in,in⁻¹, μ_in and μ_out. Returns false (and says why) if a Σ_in,in is not positive
+// definite or the sizes disagree.
+template <int In, int Out>
+bool precomputeGmrOf(const GmmJointT<In, Out>& gmm, std::vector<GmrComponentT<double, In, Out>>& components,
+                     std::string* error);
 bool precomputeGmr(const GmmJoint& gmm, std::vector<GmrComponentT<double>>& components, std::string* error);
 
 // GMR tables as the firmware stores them: every value rounded to float, held as T (T = double
 // only in the double-precision check build, where the tables still carry float values).
-template <typename T> struct GmrTables {
-  GmrScalingT<T> scaling{};
-  std::vector<GmrComponentT<T>> components;
-  GmrViewT<T> view() const { return {&scaling, components.data(), static_cast<int>(components.size())}; }
+template <typename T, int In = kGmrDim, int Out = kGmrDim> struct GmrTables {
+  GmrScalingT<T, In, Out> scaling{};
+  std::vector<GmrComponentT<T, In, Out>> components;
+  GmrViewT<T, In, Out> view() const { return {&scaling, components.data(), static_cast<int>(components.size())}; }
 };
-template <typename T>
-GmrTables<T> roundToFloat(const GmrScalingT<double>& scaling, const std::vector<GmrComponentT<double>>& components);
-extern template GmrTables<float> roundToFloat(const GmrScalingT<double>&, const std::vector<GmrComponentT<double>>&);
-extern template GmrTables<double> roundToFloat(const GmrScalingT<double>&, const std::vector<GmrComponentT<double>>&);
+template <typename T, int In = kGmrDim, int Out = kGmrDim>
+GmrTables<T, In, Out> roundToFloat(const GmrScalingT<double, In, Out>& scaling,
+                                   const std::vector<GmrComponentT<double, In, Out>>& components);
+IlvsPlusTablesT<float> roundToFloat(const IlvsPlusTablesT<double>& tables);
 
 // The tables exactly as the firmware holds them (every value rounded to float).
 struct FirmwareTables {
   std::uint32_t model_version = 0;
   GeometryTablesT<float> geometry{};
   GmrTables<float> gmr;
+  GmrTables<float, kIlvsPlusInputDim, kTwistDim> plus_gmr;
+  IlvsPlusTablesT<float> plus{};
   std::uint32_t crc32 = 0;  // tablesCrc()
   ModelViewT<float> view() const;
 };
