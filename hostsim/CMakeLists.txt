@@ -22,7 +22,7 @@ add_executable(ilvs-demo apps/ilvs_demo.cpp)
 target_link_libraries(ilvs-demo PRIVATE ilvs_kinematic_sim ilvs::default_model CLI11::CLI11)
 
 # The Simbody work cell and ilvs-sim.
-add_library(ilvs_sim_scene STATIC sim/scenario.cpp sim/arm_scene.cpp sim/experiments.cpp sim/run_log_compare.cpp link/can_link.cpp
+add_library(ilvs_sim_scene STATIC sim/scenario.cpp sim/arm_scene.cpp sim/run_log_compare.cpp sim/ilvs_plus_replay.cpp sim/loaded_model.cpp link/can_link.cpp
                                link/firmware_process.cpp)
 target_include_directories(ilvs_sim_scene PUBLIC sim link)
 target_link_libraries(ilvs_sim_scene PUBLIC ilvs_kinematic_sim ilvs_sim_arm ilvs_sim_camera ilvs_export
@@ -34,8 +34,15 @@ target_compile_definitions(ilvs-sim PRIVATE
   ILVS_SCENARIO_DIR="${CMAKE_CURRENT_SOURCE_DIR}/scenarios"
   ILVS_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/scripts/plot_run.py")
 
+# The experiments (docs/results.md) and ILVS+'s training runs: above the scene (sim/) and the
+# link (link/), which they both use.
+add_library(ilvs_experiments STATIC experiments/experiments.cpp experiments/envelope.cpp experiments/parallel.cpp
+                                    experiments/ilvs_plus_training.cpp)
+target_include_directories(ilvs_experiments PUBLIC experiments)
+target_link_libraries(ilvs_experiments PUBLIC ilvs_sim_scene)
+
 add_executable(ilvs-experiments apps/ilvs_experiments.cpp)
-target_link_libraries(ilvs-experiments PRIVATE ilvs_sim_scene ilvs::default_model CLI11::CLI11)
+target_link_libraries(ilvs-experiments PRIVATE ilvs_experiments ilvs::default_model CLI11::CLI11)
 target_compile_definitions(ilvs-experiments PRIVATE
   ILVS_SCENARIO_DIR="${CMAKE_CURRENT_SOURCE_DIR}/scenarios"
   ILVS_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/scripts/plot_run.py")

@@ -12,6 +12,7 @@ add_library(ilvs_export STATIC
   src/model_file.cpp
   src/model_selection.cpp
   src/compile.cpp
+  src/ilvs_plus.cpp
 )
 target_include_directories(ilvs_export PUBLIC src)
 target_link_libraries(ilvs_export PUBLIC ilvs_export_em ilvs::core ilvs_model_codegen nlohmann_json::nlohmann_json

@@ -73,7 +73,7 @@ void usage(std::FILE* out) {
                "       ilvs-firmware --replay LOG [options]     replay a --log file into the core, compare\n"
                "options:\n"
                "  --rate HZ            control rate (default 500)\n"
-               "  --mode M             compensation at start: none, gmr, integral, kalman (default gmr);\n"
+               "  --mode M             compensation at start: none, gmr, integral, kalman, ilvs-plus (default gmr);\n"
                "                       the host may change it at rest with HostCommand SetMode\n"
                "  --lambda L           gain [1/s] (default: the model's)\n"
                "  --ki K               integral gain of the PI mode [1/s^2] (default 1)\n"
@@ -127,7 +127,7 @@ int parseOptions(int argc, char** argv, Options& o) {
         for (int m = 0; m < ilvs::kCompensationModeCount; ++m) {
           if (std::strcmp(optarg, ilvs::compensationModeName(static_cast<CompensationMode>(m))) == 0) found = m;
         }
-        if (found < 0) return bad("--mode must be none, gmr, integral or kalman", optarg);
+        if (found < 0) return bad("--mode must be none, gmr, integral, kalman or ilvs-plus", optarg);
         o.mode = static_cast<CompensationMode>(found);
         break;
       }

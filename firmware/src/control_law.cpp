@@ -69,6 +69,20 @@ void setIlvsPlusFilters(const IlvsPlusTables& tables, LawConfig& config) {
   config.plus_slow.process_noise = Eigen::Map<const Twist>(tables.slow_process_noise);
 }
 
+IlvsPlusTables defaultIlvsPlusFilters() {
+  const KalmanConfig kalman{};
+  IlvsPlusTables t{};
+  for (int i = 0; i < kTwistDim; ++i) {
+    t.fast_process_noise[i] = kalman.process_noise(i) * Scalar(3);
+    t.slow_process_noise[i] = kalman.process_noise(i) * Scalar(1e-5);
+    t.measurement_variance[i] = kalman.measurement_variance(i);
+  }
+  t.error_gain = 1;
+  t.fade_full_log_density = 0;
+  t.fade_zero_log_density = 0;
+  return t;
+}
+
 Scalar ilvsPlusFade(const IlvsPlusTables& tables, Scalar log_density) {
   const Scalar w = (log_density - tables.fade_zero_log_density) /
                    (tables.fade_full_log_density - tables.fade_zero_log_density);
@@ -111,14 +125,26 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
       stepKalman(config.plus_slow, state.slow, out.epsilon, previous_command, dt, fresh_features);
       out.fast_motion = state.kalman.disturbance;
       out.slow_motion = state.slow.disturbance;
+      const Twist delta = out.fast_motion - out.slow_motion;
       Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1> x;
-      x << out.epsilon, out.fast_motion - out.slow_motion;  // x = (ε, Δ)
+      x << out.epsilon, delta;  // x = (ε, Δ)
+      Eigen::Matrix<Scalar, kIlvsPlusOutputDim, 1> trust;
       Scalar log_density = 0;
-      out.gmr_status = evaluateGmr(model.plus_gmr, x, out.correction, &log_density);  // c(x)
-      out.fade = out.gmr_status == GmrStatus::kOk ? ilvsPlusFade(*model.plus, log_density) : Scalar(0);
-      // ρ̂ = −d̂_f + w c, |ρ̂ᵢ| ≤ limit
-      out.compensation =
-          (out.fade * out.correction - out.fast_motion).cwiseMax(-config.plus_fast.limit).cwiseMin(config.plus_fast.limit);
+      out.gmr_status = evaluateGmr(model.plus_gmr, x, trust, &log_density);  // τ(x)
+      const bool ok = out.gmr_status == GmrStatus::kOk;
+      out.trust = ok ? std::min(std::max(trust(0), Scalar(0)), Scalar(1)) : Scalar(0);
+      out.fade = ok ? ilvsPlusFade(*model.plus, log_density) : Scalar(0);
+      // t = w [τ ≥ ½]: the slow filter is trusted, or not (a blend would pass a share of the fast
+      // filter's noise on at every speed); ρ̂ = −((1 − t) d̂_f + t d̂_s) − κ ε, |ρ̂ᵢ| ≤ limit.
+      const Scalar t = out.fade * (out.trust >= Scalar(0.5) ? Scalar(1) : Scalar(0));
+      out.compensation = (t * delta - out.fast_motion - model.plus->error_gain * out.epsilon)
+                             .cwiseMax(-config.plus_fast.limit)
+                             .cwiseMin(config.plus_fast.limit);
+      // Interaction (as in an interacting-multiple-model filter): while the slow filter is not
+      // trusted it restarts from the fast one, state and covariance, so a speed change does not
+      // leave it lagging: once trusted again its averaging starts over from there, quickly at first
+      // (the fast filter's covariance), ever more precisely after (its own small q).
+      if (ok && fresh_features && t < Scalar(1)) state.slow = state.kalman;
       break;
     }
   }

@@ -4,6 +4,9 @@
 //   ilvs-experiments [--out docs/results.md] [--figures docs/results] [--logs DIR] [--demos DEMOS.csv]
 //   ilvs-experiments --quick     experiment 1 with ideal features; exit status 1 if the headline
 //                                ordering (ILVS < 2 px, ILVS < λ5 < λ2 < λ1) does not hold
+//   ilvs-experiments --record-plus SAMPLES.csv [--plan-count N] [--plan-seed S] [--learner MODEL.json]
+//                                ILVS+'s demonstrations over a plan of envelope cases: the oracle
+//                                drives, or (DAgger) ILVS+ with MODEL drives and the oracle labels
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -13,6 +16,9 @@
 
 #include "arm_model.hpp"
 #include "experiments.hpp"
+#include "ilvs_plus_training.hpp"
+#include "loaded_model.hpp"
+#include "scenario.hpp"
 #include "model/default_model.hpp"
 #include "port/socketcan/socketcan_bus.hpp"
 
@@ -40,6 +46,20 @@ int main(int argc, char** argv) {
   app.add_option("--can", options.link.can_interface,
                  "run the firmware as ilvs-firmware processes on this SocketCAN interface (default: in-process, loopback bus)");
   app.add_option("--firmware", options.link.firmware_binary, "ilvs-firmware to start with --can")->check(CLI::ExistingFile);
+  std::string record_plus_path, learner_path;
+  ilvs::sim::EnvelopeOptions plan;
+  plan.seed = 101;
+  plan.count = 120;
+  plan.ideal_only = true;
+  app.add_option("--record-plus", record_plus_path, "record ILVS+'s demonstrations over a plan of envelope cases to this file");
+  app.add_option("--plan-count", plan.count, "cases in the demonstration plan")->check(CLI::Range(2, 100000))->capture_default_str();
+  app.add_option("--plan-seed", plan.seed, "seed of the demonstration plan")->capture_default_str();
+  app.add_option("--learner", learner_path, "DAgger: ILVS+ with this model drives, the oracle labels")->check(CLI::ExistingFile);
+  ilvs::IlvsPlusTables filters = ilvs::defaultIlvsPlusFilters();
+  double fast_q = filters.fast_process_noise[0], slow_q = filters.slow_process_noise[0];
+  app.add_option("--plus-fast-q", fast_q, "the first round's fast filter q, every axis [m^2/s^3, rad^2/s^3]")->capture_default_str();
+  app.add_option("--plus-slow-q", slow_q, "the first round's slow filter q")->capture_default_str();
+  app.add_option("--plus-error-gain", filters.error_gain, "the first round's feedback gain kappa on eps [1/s]")->capture_default_str();
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -47,6 +67,28 @@ int main(int argc, char** argv) {
   }
   try {
     const ilvs::ModelView model = ilvs::defaultModel();
+    if (!record_plus_path.empty()) {
+      std::unique_ptr<ilvs::sim::LoadedModel> learner;
+      if (!learner_path.empty()) learner = ilvs::sim::LoadedModel::fromFile(learner_path);
+      if (learner && !learner->view().hasIlvsPlus()) throw std::runtime_error(learner_path + ": no ILVS+ part to drive with");
+      const ilvs::sim::Scenario base = ilvs::sim::readScenario(options.scenario_dir + "/similar_start.toml");
+      const auto cases = ilvs::sim::drawEnvelope(base, model.geometry->depth_m, options.urdf_path, plan);
+      ilvs::sim::PlusRecording how;
+      how.geometry = &model;
+      for (int i = 0; i < ilvs::kTwistDim; ++i) {
+        filters.fast_process_noise[i] = static_cast<ilvs::Scalar>(fast_q);
+        filters.slow_process_noise[i] = static_cast<ilvs::Scalar>(slow_q);
+      }
+      how.filters = filters;
+      how.learner = learner ? &learner->view() : nullptr;
+      how.urdf_path = options.urdf_path;
+      how.source = "ilvs-experiments --record-plus: " + std::to_string(plan.count) + " envelope cases, seed " +
+                   std::to_string(plan.seed) + (learner ? ", ILVS+ of " + learner_path + " driving (DAgger)" : ", the oracle driving");
+      const auto samples = ilvs::sim::recordIlvsPlusSamples(cases, how, &std::cout);
+      ilvs::model_export::writePlusSamples(record_plus_path, samples);
+      std::printf("wrote %s: %zu samples of %zu runs\n", record_plus_path.c_str(), samples.samples.size(), cases.size());
+      return 0;
+    }
     if (!options.link.can_interface.empty()) {
       if (options.link.firmware_binary.empty()) throw std::runtime_error("--can needs --firmware PATH (ilvs-firmware)");
       std::string reason;

@@ -25,38 +25,16 @@
 #include "port/socketcan/socketcan_bus.hpp"
 #include "run_log_compare.hpp"
 #include "model/default_model.hpp"
+#include "loaded_model.hpp"
 #include "model_file.hpp"
 
 namespace {
 
-// A model file turned into firmware tables at run time, kept alive for the run.
-struct LoadedModel {
-  ilvs::codegen::FirmwareTables float_tables;
-  ilvs::GeometryTables geometry{};
-  ilvs::codegen::GmrTables<ilvs::Scalar> gmr;
-  ilvs::ModelView view;
-};
-
-ilvs::ModelView loadModel(const std::string& path, LoadedModel& storage) {
+// No path: the compiled-in default model; else the file, kept alive in `storage` for the run.
+ilvs::ModelView loadModel(const std::string& path, std::unique_ptr<ilvs::sim::LoadedModel>& storage) {
   if (path.empty()) return ilvs::defaultModel();
-  const auto data = ilvs::model_export::toModelData(ilvs::model_export::readModelFile(path));
-  storage.float_tables = ilvs::codegen::toFirmwareTables(data);
-  const auto& g = storage.float_tables.geometry;
-  storage.geometry.camera = {g.camera.fx_px, g.camera.fy_px, g.camera.cx_px, g.camera.cy_px, g.camera.width_px,
-                             g.camera.height_px};
-  for (int i = 0; i < ilvs::kFeatureDim; ++i) storage.geometry.desired_px[i] = g.desired_px[i];
-  storage.geometry.depth_m = g.depth_m;
-  storage.geometry.tag_size_m = g.tag_size_m;
-  storage.geometry.lambda = g.lambda;
-  for (int r = 0; r < ilvs::kTwistDim; ++r)
-    for (int c = 0; c < ilvs::kFeatureDim; ++c) storage.geometry.lplus[r][c] = g.lplus[r][c];
-  storage.gmr = ilvs::codegen::roundToFloat<ilvs::Scalar>(data.gmr_scaling, data.gmr_components);
-  storage.view.format_version = ilvs::kModelFormatVersion;
-  storage.view.model_version = data.model_version;
-  storage.view.geometry = &storage.geometry;
-  storage.view.gmr = storage.gmr.view();
-  storage.view.crc32 = storage.float_tables.crc32;
-  return storage.view;
+  storage = ilvs::sim::LoadedModel::fromFile(path);
+  return storage->view();
 }
 
 void printSummary(const ilvs::sim::Scenario& sc, const ilvs::sim::RunResult& result) {
@@ -188,7 +166,7 @@ int main(int argc, char** argv) {
                   (cam.translation() - target.translation()).norm());
       return 0;
     }
-    LoadedModel storage;
+    std::unique_ptr<ilvs::sim::LoadedModel> storage;
     const ilvs::ModelView model = loadModel(model_path, storage);
     if (bench->parsed() && scenario_path.empty()) scenario_path = ILVS_SCENARIO_DIR "/similar_start.toml";
     ilvs::sim::Scenario sc = ilvs::sim::readScenario(scenario_path);

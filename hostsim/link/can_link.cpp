@@ -12,17 +12,6 @@
 
 namespace ilvs::sim {
 
-CompensationMode compensationModeOf(ControllerKind kind) {
-  switch (kind) {
-    case ControllerKind::kIbvs: return CompensationMode::kNone;
-    case ControllerKind::kIntegral: return CompensationMode::kIntegral;
-    case ControllerKind::kKalman: return CompensationMode::kKalman;
-    case ControllerKind::kIlvs:
-    case ControllerKind::kOracle: break;
-  }
-  return CompensationMode::kGmr;
-}
-
 CanNodeConfig firmwareConfigFor(const ControllerSettings& settings, bool bus_synchronous) {
   CanNodeConfig config = port::lockstepConfig(compensationModeOf(settings.kind), static_cast<Scalar>(settings.lambda),
                                               static_cast<Scalar>(settings.rate_hz));

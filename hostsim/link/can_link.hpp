@@ -134,7 +134,6 @@ class LoopbackFirmware {
 
 // The firmware's configuration for a scenario's controller settings (mode, λ, k_i, rate).
 CanNodeConfig firmwareConfigFor(const ControllerSettings& settings, bool bus_synchronous);
-CompensationMode compensationModeOf(ControllerKind kind);
 
 }  // namespace ilvs::sim
 

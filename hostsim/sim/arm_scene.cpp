@@ -92,10 +92,7 @@ RunResult ArmScene::run(const JointVector& q0) {
     config.rate_hz = static_cast<Scalar>(sc.controller.rate_hz);
     config.lambda = static_cast<Scalar>(sc.controller.lambda);
     config.integral_gain = static_cast<Scalar>(sc.controller.integral_gain);
-    config.mode = sc.controller.kind == ControllerKind::kIbvs       ? CompensationMode::kNone
-                  : sc.controller.kind == ControllerKind::kIntegral ? CompensationMode::kIntegral
-                  : sc.controller.kind == ControllerKind::kKalman   ? CompensationMode::kKalman
-                                                                    : CompensationMode::kGmr;
+    config.mode = compensationModeOf(sc.controller.kind);
     config.start_enabled = true;
     const ModelCheck check = controller.init(s.model, config);
     if (check != ModelCheck::kOk) throw ScenarioError(std::string("the controller rejected the model: ") + toString(check));
@@ -168,6 +165,7 @@ RunResult ArmScene::run(const JointVector& q0) {
       sample.tag_m = s.worldTag(now_s).translation();
       sample.q = s.arm.q();
       sample.error_rms_px = std::sqrt((truth - s.desired_px).squaredNorm() / kFeatureDim);
+      sample.target_rate_px_s = target_feature_rate();
       result.samples.push_back(sample);
     }
 

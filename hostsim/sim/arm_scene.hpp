@@ -36,6 +36,7 @@ struct RunSample {
   Eigen::Vector3d tag_m = Eigen::Vector3d::Zero();  // tag centre, world
   JointVector q = JointVector::Zero();
   double error_rms_px = 0;  // RMS of s − s* over the 8 coordinates (true features)
+  Features8d target_rate_px_s = Features8d::Zero();  // ∂s/∂t caused by the belt alone (the oracle's knowledge)
 };
 
 struct RunResult {

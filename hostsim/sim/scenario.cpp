@@ -111,8 +111,21 @@ const char* toString(ControllerKind kind) {
     case ControllerKind::kIntegral: return "pi";
     case ControllerKind::kIlvs: return "ilvs";
     case ControllerKind::kKalman: return "kf";
+    case ControllerKind::kIlvsPlus: return "ilvs-plus";
   }
   return "unknown";
+}
+
+CompensationMode compensationModeOf(ControllerKind kind) {
+  switch (kind) {
+    case ControllerKind::kIbvs: return CompensationMode::kNone;
+    case ControllerKind::kIntegral: return CompensationMode::kIntegral;
+    case ControllerKind::kKalman: return CompensationMode::kKalman;
+    case ControllerKind::kIlvsPlus: return CompensationMode::kIlvsPlus;
+    case ControllerKind::kIlvs:
+    case ControllerKind::kOracle: break;
+  }
+  return CompensationMode::kGmr;
 }
 
 Scenario parseScenario(const std::string& text, const std::string& name) {
@@ -202,8 +215,10 @@ Scenario parseScenario(const std::string& text, const std::string& name) {
     s.controller.kind = ControllerKind::kIlvs;
   } else if (kind == "kf") {
     s.controller.kind = ControllerKind::kKalman;
+  } else if (kind == "ilvs-plus") {
+    s.controller.kind = ControllerKind::kIlvsPlus;
   } else {
-    throw ScenarioError(name + ": controller.kind: '" + kind + "' is not one of oracle, ibvs, pi, kf, ilvs");
+    throw ScenarioError(name + ": controller.kind: '" + kind + "' is not one of oracle, ibvs, pi, kf, ilvs, ilvs-plus");
   }
   s.controller.lambda = controller.number("lambda", s.controller.lambda, true);
   s.controller.integral_gain = controller.number("integral_gain", s.controller.integral_gain, true);

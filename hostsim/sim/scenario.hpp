@@ -13,6 +13,7 @@
 #include <Eigen/Core>
 
 #include "conveyor.hpp"
+#include "ilvs/types.hpp"
 
 namespace ilvs::sim {
 
@@ -22,8 +23,10 @@ class ScenarioError : public std::runtime_error {
 };
 
 enum class FeatureSource { kIdeal, kRendered };
-enum class ControllerKind { kOracle, kIbvs, kIntegral, kIlvs, kKalman };
+enum class ControllerKind { kOracle, kIbvs, kIntegral, kIlvs, kKalman, kIlvsPlus };
 const char* toString(ControllerKind kind);
+// The firmware mode a controller kind runs (the oracle: none, it runs in the simulation).
+CompensationMode compensationModeOf(ControllerKind kind);
 
 struct CameraSettings {
   double rate_hz = 30;

@@ -6,6 +6,9 @@
 //   ilvs-export check   MODEL.json                validate the model as the firmware will
 //   ilvs-export info    MODEL.json                what is in a model file
 //   ilvs-export training-set DEMOS.csv -o T.csv   the standardized training set, to train elsewhere
+//   ilvs-export train-plus SAMPLES.csv... --base MODEL.json -o OUT.json
+//                                                 ILVS+'s GMM on samples of its filters (DAgger rounds
+//                                                 together), added to a model file
 #include <cstdio>
 #include <fstream>
 #include <iostream>
@@ -15,6 +18,7 @@
 #include <CLI/CLI.hpp>
 
 #include "compile.hpp"
+#include "ilvs_plus.hpp"
 #include "model_file.hpp"
 #include "model_selection.hpp"
 #include "training_set.hpp"
@@ -135,6 +139,27 @@ int main(int argc, char** argv) {
   training_set->add_option("--scaling", scaling_path, "JSON to write with the scaling and the metadata (default: OUTPUT.scaling.json)");
   training_set->add_option("--scale-floor", set_scale_floor, "see train --scale-floor")->check(CLI::Range(0.0, 1.0))->capture_default_str();
 
+  std::vector<std::string> plus_paths;
+  std::string base_path;
+  int plus_k_max = 4;
+  mx::PlusTrainOptions plus_defaults;
+  CLI::App* train_plus = app.add_subcommand(
+      "train-plus", "fit ILVS+'s GMM of its trust tau(eps, Delta) on samples of its filters and add it to a model file (docs/model_export.md)");
+  train_plus->add_option("samples", plus_paths, "ILVS+ sample files (several: DAgger rounds, trained together)")
+      ->required()->check(CLI::ExistingFile);
+  train_plus->add_option("--base", base_path, "model file the ILVS+ part is added to (its paper GMM and geometry stay)")
+      ->required()->check(CLI::ExistingFile);
+  train_plus->add_option("-o,--output", output_path, "model file to write (JSON)")->required();
+  train_plus->add_option("-k,--components", components_text, "K, or 'auto': the lowest fold error in 1..--max-k")->capture_default_str();
+  train_plus->add_option("--max-k", plus_k_max, "largest K for 'auto' (the Cortex-M7 step budget holds about 4)")
+      ->check(CLI::Range(1, 32))->capture_default_str();
+  train_plus->add_option("--folds", plus_defaults.folds, "folds of whole demonstrations for 'auto'")->check(CLI::Range(2, 100))->capture_default_str();
+  train_plus->add_option("--fade-quantile", plus_defaults.fade_full_quantile, "full weight from this quantile of the training inputs' log-density")
+      ->check(CLI::Range(0.0, 1.0))->capture_default_str();
+  train_plus->add_option("--fade-width", plus_defaults.fade_width, "zero weight this many nats below it")->check(CLI::PositiveNumber)->capture_default_str();
+  train_plus->add_flag("-q,--quiet", quiet, "no progress output");
+  em.add(*train_plus);
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -184,6 +209,45 @@ int main(int argc, char** argv) {
       std::printf("wrote %s: K = %d, mean log-likelihood %.4f, %d iterations%s, training RMSE of rho %.6g\n",
                   output_path.c_str(), components, trained.fit.mean_log_likelihood, trained.fit.iterations,
                   trained.fit.converged ? "" : " (not converged)", mx::predictionRmse(trained.model, set));
+      return 0;
+    }
+
+    if (train_plus->parsed()) {
+      std::vector<mx::PlusSamples> parts;
+      std::string hashes;
+      for (const std::string& path : plus_paths) {
+        parts.push_back(mx::readPlusSamples(path));
+        hashes += (hashes.empty() ? "" : " ") + mx::fileSha256(path);
+      }
+      const mx::PlusSamples samples = mx::mergePlusSamples(parts);
+      std::fprintf(stderr, "ILVS+: %zu samples in %zu demonstrations\n", samples.samples.size(), samples.demoIds().size());
+      mx::PlusTrainOptions options = plus_defaults;
+      options.base = em.options(false);
+      int components = 0;
+      nlohmann::json selection_json;
+      if (components_text == "auto") {
+        const mx::Selection selection = mx::selectPlusComponents(samples, 1, plus_k_max, options, quiet ? nullptr : &std::cerr);
+        components = selection.chosen;
+        selection_json = mx::toJson(selection);
+        std::printf("ILVS+: chosen K = %d (lowest %d-fold error of the trust)\n", components, options.folds);
+      } else {
+        components = std::stoi(components_text);
+        if (components < 1 || components > ilvs::kGmrMaxComponents) throw mx::TrainingError("--components out of range");
+      }
+      mx::ModelFile model = mx::readModelFile(base_path);
+      if (!(model.metadata.desired_px - samples.metadata.desired_px).isZero(1e-6) ||
+          std::abs(model.metadata.depth_m - samples.metadata.depth_m) > 1e-9) {
+        throw mx::TrainingError("the ILVS+ samples were recorded with another geometry than " + base_path + "'s");
+      }
+      mx::IlvsPlusModel plus = mx::trainIlvsPlus(samples, components, options);
+      plus.training["data_files"] = plus_paths;
+      plus.training["data_sha256"] = hashes;
+      if (!selection_json.is_null()) plus.training["selection"] = selection_json;
+      model.plus = plus;
+      mx::writeModelFile(output_path, model);
+      std::printf("wrote %s: ILVS+ K = %d, training RMSE of the trust %.6g, fade %.2f .. %.2f (log-density)\n", output_path.c_str(),
+                  components, mx::plusPredictionRmse(plus, samples), plus.tables.fade_zero_log_density,
+                  plus.tables.fade_full_log_density);
       return 0;
     }
 
@@ -255,6 +319,10 @@ int main(int argc, char** argv) {
       std::printf("camera         fx %g fy %g cx %g cy %g px, %u x %u\n", m.camera.fx_px, m.camera.fy_px, m.camera.cx_px,
                   m.camera.cy_px, m.camera.width_px, m.camera.height_px);
       std::printf("tables CRC-32  0x%08X\n", ilvs::codegen::tablesCrc(mx::toModelData(model)));
+      if (model.plus) {
+        std::printf("ILVS+          K = %d over ((eps, Delta), tau), 13-D; fade %g .. %g\n", model.plus->gmm.components(),
+                    model.plus->tables.fade_zero_log_density, model.plus->tables.fade_full_log_density);
+      }
       if (!model.training.empty()) std::printf("training       %s\n", model.training.dump().c_str());
       return 0;
     }

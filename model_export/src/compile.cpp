@@ -4,6 +4,20 @@
 
 namespace ilvs::model_export {
 
+namespace {
+// The firmware's GMR scaling (gmr.hpp) from a GMM's standardization, input dimensions first.
+template <int In, int Out> void setScaling(const Scaling& scaling, GmrScalingT<double, In, Out>& out) {
+  for (int i = 0; i < In; ++i) {
+    out.input_shift[i] = scaling.shift(i);
+    out.input_inv_scale[i] = 1.0 / scaling.scale(i);
+  }
+  for (int i = 0; i < Out; ++i) {
+    out.output_shift[i] = scaling.shift(In + i);
+    out.output_scale[i] = scaling.scale(In + i);
+  }
+}
+}  // namespace
+
 codegen::ModelData toModelData(const ModelFile& model) {
   codegen::ModelData data;
   data.model_version = model.model_version;
@@ -19,13 +33,22 @@ codegen::ModelData toModelData(const ModelFile& model) {
   }
   std::string error;
   if (!codegen::precomputeGmr(joint, data.gmr_components, &error)) throw TrainingError(error);
-  for (int i = 0; i < kGmrDim; ++i) {
-    data.gmr_scaling.input_shift[i] = model.scaling.shift(i);
-    data.gmr_scaling.input_inv_scale[i] = 1.0 / model.scaling.scale(i);
-    data.gmr_scaling.output_shift[i] = model.scaling.shift(kGmrDim + i);
-    data.gmr_scaling.output_scale[i] = model.scaling.scale(kGmrDim + i);
-  }
+  setScaling(model.scaling, data.gmr_scaling);
+  if (model.plus) addPlusTables(*model.plus, data);
   return data;
+}
+
+void addPlusTables(const IlvsPlusModel& plus, codegen::ModelData& data) {
+  codegen::GmmJointT<kIlvsPlusInputDim, kIlvsPlusOutputDim> joint;
+  for (int k = 0; k < plus.gmm.components(); ++k) {
+    joint.weights.push_back(plus.gmm.weights(k));
+    joint.means.push_back(plus.gmm.means[static_cast<std::size_t>(k)]);
+    joint.covariances.push_back(plus.gmm.covariances[static_cast<std::size_t>(k)]);
+  }
+  std::string error;
+  if (!codegen::precomputeGmrOf(joint, data.plus_components, &error)) throw TrainingError("ilvs_plus: " + error);
+  setScaling(plus.scaling, data.plus_scaling);
+  data.plus = plus.tables;
 }
 
 std::string compileHeader(const ModelFile& model, const std::string& name, const std::string& source_name) {
@@ -39,7 +62,8 @@ std::string compileHeader(const ModelFile& model, const std::string& name, const
   const auto slash = source_name.find_last_of('/');
   data.provenance.push_back("Source: " + (slash == std::string::npos ? source_name : source_name.substr(slash + 1)));
   data.provenance.push_back("Model version " + std::to_string(model.model_version) + ", K = " +
-                            std::to_string(model.gmm.components()));
+                            std::to_string(model.gmm.components()) +
+                            (model.plus ? ", ILVS+ K = " + std::to_string(model.plus->gmm.components()) : std::string()));
   if (model.training.contains("data_sha256")) {
     data.provenance.push_back("Training data SHA-256: " + model.training["data_sha256"].get<std::string>());
   }

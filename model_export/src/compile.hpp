@@ -11,6 +11,8 @@ namespace ilvs::model_export {
 
 // Throws TrainingError if L(s*, Z*) is rank-deficient or a Σ_εε is not positive definite.
 codegen::ModelData toModelData(const ModelFile& model);
+// The ILVS+ part of the tables (its GMR precomputed, its filters and fade), into `data`.
+void addPlusTables(const IlvsPlusModel& plus, codegen::ModelData& data);
 
 // The header of constexpr tables for namespace ilvs::generated::<name>. Throws TrainingError, as
 // toModelData(), and also if the firmware would reject the tables (validateModel() on their floats).

@@ -16,16 +16,6 @@ namespace {
 
 const char* const kColumns =
     "time_s,demo,e0_px,e1_px,e2_px,e3_px,e4_px,e5_px,e6_px,e7_px,vx_mps,vy_mps,vz_mps,wx_radps,wy_radps,wz_radps";
-constexpr int kColumnCount = 2 + kFeatureDim + kTwistDim;
-
-class LineError {
- public:
-  LineError(const std::string& name, int line) : prefix_(name + ":" + std::to_string(line) + ": ") {}
-  [[noreturn]] void fail(const std::string& message) const { throw FormatError(prefix_ + message); }
-
- private:
-  std::string prefix_;
-};
 
 std::string trim(const std::string& text) {
   const auto first = text.find_first_not_of(" \t\r");
@@ -33,6 +23,8 @@ std::string trim(const std::string& text) {
   const auto last = text.find_last_not_of(" \t\r");
   return text.substr(first, last - first + 1);
 }
+
+using detail::LineError;
 
 double parseNumber(const std::string& token, const LineError& where, const std::string& what) {
   const std::string t = trim(token);
@@ -72,22 +64,27 @@ std::vector<int> Demonstrations::demoIds() const {
   return {ids.begin(), ids.end()};
 }
 
-Demonstrations parseDemonstrations(const std::string& text, const std::string& name) {
-  Demonstrations demos;
+namespace detail {
+
+DemoMetadata parseSampleTable(const std::string& text, const std::string& name, const SampleTableSchema& schema) {
+  DemoMetadata metadata;
   std::istringstream in(text);
   std::string raw;
   int line_number = 0;
   bool header_seen = false;
+  int rows = 0;
   std::set<std::string> keys_seen;
   std::map<int, double> last_time_of_demo;
-  const std::set<std::string> required = {"lambda", "depth_m", "camera_px", "desired_px"};
+  std::set<std::string> required = {"lambda", "depth_m", "camera_px", "desired_px"};
+  required.insert(schema.extra_required.begin(), schema.extra_required.end());
+  const std::vector<std::string> columns = splitCsv(schema.columns);
 
   while (std::getline(in, raw)) {
     ++line_number;
     const LineError where(name, line_number);
     const std::string line = trim(raw);
     if (line_number == 1) {
-      if (line != kDemonstrationMagic) where.fail(std::string("not an ilvs demonstration file: the first line must be '") + kDemonstrationMagic + "'");
+      if (line != schema.magic) where.fail(std::string("not an ") + schema.what + " file: the first line must be '" + schema.magic + "'");
       continue;
     }
     if (line.empty()) continue;
@@ -100,26 +97,27 @@ Demonstrations parseDemonstrations(const std::string& text, const std::string& n
       const std::string value = trim(body.substr(colon + 1));
       if (!keys_seen.insert(key).second) where.fail("metadata '" + key + "' given twice");
       if (key == "lambda") {
-        demos.metadata.lambda = parseNumbers(value, 1, where, key)[0];
-        if (demos.metadata.lambda <= 0) where.fail("lambda must be positive");
+        metadata.lambda = parseNumbers(value, 1, where, key)[0];
+        if (metadata.lambda <= 0) where.fail("lambda must be positive");
       } else if (key == "depth_m") {
-        demos.metadata.depth_m = parseNumbers(value, 1, where, key)[0];
-        if (demos.metadata.depth_m <= 0) where.fail("depth_m must be positive");
+        metadata.depth_m = parseNumbers(value, 1, where, key)[0];
+        if (metadata.depth_m <= 0) where.fail("depth_m must be positive");
       } else if (key == "tag_size_m") {
-        demos.metadata.tag_size_m = parseNumbers(value, 1, where, key)[0];
-        if (demos.metadata.tag_size_m <= 0) where.fail("tag_size_m must be positive");
+        metadata.tag_size_m = parseNumbers(value, 1, where, key)[0];
+        if (metadata.tag_size_m <= 0) where.fail("tag_size_m must be positive");
       } else if (key == "camera_px") {
         const auto v = parseNumbers(value, 6, where, "camera_px (fx fy cx cy width height)");
         const double values[6] = {v[0], v[1], v[2], v[3], v[4], v[5]};
-        const std::string wrong = cameraFromValues(values, demos.metadata.camera);
+        const std::string wrong = cameraFromValues(values, metadata.camera);
         if (!wrong.empty()) where.fail("camera_px: " + wrong);
       } else if (key == "desired_px") {
         const auto v = parseNumbers(value, kFeatureDim, where, "desired_px (u0 v0 ... u3 v3)");
-        for (int i = 0; i < kFeatureDim; ++i) demos.metadata.desired_px(i) = v[static_cast<std::size_t>(i)];
+        for (int i = 0; i < kFeatureDim; ++i) metadata.desired_px(i) = v[static_cast<std::size_t>(i)];
       } else if (key == "source") {
-        demos.metadata.source = value;
-      } else {
-        where.fail("unknown metadata '" + key + "' (known: lambda, depth_m, camera_px, desired_px, tag_size_m, source)");
+        metadata.source = value;
+      } else if (!schema.extra_key || !schema.extra_key(key, value, where)) {
+        where.fail("unknown metadata '" + key + "' (known: lambda, depth_m, camera_px, desired_px, tag_size_m, source" +
+                   schema.extra_keys + ")");
       }
       continue;
     }
@@ -127,31 +125,66 @@ Demonstrations parseDemonstrations(const std::string& text, const std::string& n
       for (const auto& key : required) {
         if (!keys_seen.count(key)) where.fail("metadata '" + key + "' is missing before the column header");
       }
-      if (line != kColumns) where.fail(std::string("the column header must be '") + kColumns + "'");
+      if (line != schema.columns) where.fail(std::string("the column header must be '") + schema.columns + "'");
       header_seen = true;
       continue;
     }
     const auto fields = splitCsv(line);
-    if (static_cast<int>(fields.size()) != kColumnCount) {
-      where.fail("expected " + std::to_string(kColumnCount) + " values, got " + std::to_string(fields.size()));
+    if (fields.size() != columns.size()) {
+      where.fail("expected " + std::to_string(columns.size()) + " values, got " + std::to_string(fields.size()));
     }
-    DemoSample sample;
-    sample.t_s = parseNumber(fields[0], where, "time_s");
-    const double demo = parseNumber(fields[1], where, "demo");
+    std::vector<double> values(fields.size());
+    for (std::size_t i = 0; i < fields.size(); ++i) values[i] = parseNumber(fields[i], where, columns[i]);
+    const double demo = values[1];  // every table starts time_s, demo
     if (demo < 0 || demo != std::floor(demo) || demo > 1e6) where.fail("demo must be a whole number ≥ 0");
-    sample.demo = static_cast<int>(demo);
-    for (int i = 0; i < kFeatureDim; ++i) sample.e_px(i) = parseNumber(fields[2 + i], where, "e" + std::to_string(i) + "_px");
-    for (int i = 0; i < kTwistDim; ++i) sample.v(i) = parseNumber(fields[2 + kFeatureDim + i], where, "twist " + std::to_string(i));
-    const auto last = last_time_of_demo.find(sample.demo);
-    if (last != last_time_of_demo.end() && sample.t_s < last->second) {
-      where.fail("time goes backwards in demonstration " + std::to_string(sample.demo));
+    const auto last = last_time_of_demo.find(static_cast<int>(demo));
+    if (last != last_time_of_demo.end() && values[0] < last->second) {
+      where.fail("time goes backwards in demonstration " + std::to_string(static_cast<int>(demo)));
     }
-    last_time_of_demo[sample.demo] = sample.t_s;
-    demos.samples.push_back(sample);
+    last_time_of_demo[static_cast<int>(demo)] = values[0];
+    schema.row(values);
+    ++rows;
   }
   if (line_number == 0) throw FormatError(name + ": empty file");
   if (!header_seen) throw FormatError(name + ":" + std::to_string(line_number) + ": no column header");
-  if (demos.samples.empty()) throw FormatError(name + ":" + std::to_string(line_number) + ": no samples");
+  if (rows == 0) throw FormatError(name + ":" + std::to_string(line_number) + ": no samples");
+  return metadata;
+}
+
+std::string formatMetadata(const DemoMetadata& m) {
+  std::ostringstream out;
+  out.precision(10);
+  if (!m.source.empty()) out << "# source: " << m.source << "\n";
+  out << "# lambda: " << m.lambda << "\n# depth_m: " << m.depth_m << "\n";
+  if (m.tag_size_m > 0) out << "# tag_size_m: " << m.tag_size_m << "\n";
+  out << "# camera_px: " << m.camera.fx_px << " " << m.camera.fy_px << " " << m.camera.cx_px << " " << m.camera.cy_px
+      << " " << m.camera.width_px << " " << m.camera.height_px << "\n# desired_px:";
+  for (int i = 0; i < kFeatureDim; ++i) out << " " << m.desired_px(i);
+  out << "\n";
+  return out.str();
+}
+
+std::vector<double> parseValues(const std::string& text, std::size_t count, const LineError& where, const std::string& what) {
+  return parseNumbers(text, count, where, what);
+}
+
+}  // namespace detail
+
+Demonstrations parseDemonstrations(const std::string& text, const std::string& name) {
+  Demonstrations demos;
+  detail::SampleTableSchema schema;
+  schema.magic = kDemonstrationMagic;
+  schema.what = "ilvs demonstration";
+  schema.columns = kColumns;
+  schema.row = [&demos](const std::vector<double>& v) {
+    DemoSample sample;
+    sample.t_s = v[0];
+    sample.demo = static_cast<int>(v[1]);
+    for (int i = 0; i < kFeatureDim; ++i) sample.e_px(i) = v[static_cast<std::size_t>(2 + i)];
+    for (int i = 0; i < kTwistDim; ++i) sample.v(i) = v[static_cast<std::size_t>(2 + kFeatureDim + i)];
+    demos.samples.push_back(sample);
+  };
+  demos.metadata = detail::parseSampleTable(text, name, schema);
   return demos;
 }
 
@@ -177,17 +210,9 @@ std::string cameraFromValues(const double (&v)[6], CameraIntrinsicsT<double>& ca
 Demonstrations readDemonstrations(const std::string& path) { return parseDemonstrations(readTextFile(path), path); }
 
 std::string formatDemonstrations(const Demonstrations& demos) {
-  const auto& m = demos.metadata;
   std::ostringstream out;
   out.precision(10);
-  out << kDemonstrationMagic << "\n";
-  if (!m.source.empty()) out << "# source: " << m.source << "\n";
-  out << "# lambda: " << m.lambda << "\n# depth_m: " << m.depth_m << "\n";
-  if (m.tag_size_m > 0) out << "# tag_size_m: " << m.tag_size_m << "\n";
-  out << "# camera_px: " << m.camera.fx_px << " " << m.camera.fy_px << " " << m.camera.cx_px << " " << m.camera.cy_px
-      << " " << m.camera.width_px << " " << m.camera.height_px << "\n# desired_px:";
-  for (int i = 0; i < kFeatureDim; ++i) out << " " << m.desired_px(i);
-  out << "\n" << kColumns << "\n";
+  out << kDemonstrationMagic << "\n" << detail::formatMetadata(demos.metadata) << kColumns << "\n";
   for (const auto& s : demos.samples) {
     out << s.t_s << "," << s.demo;
     for (int i = 0; i < kFeatureDim; ++i) out << "," << s.e_px(i);

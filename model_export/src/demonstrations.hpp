@@ -5,6 +5,9 @@
 // line ("demos.csv:17: expected 16 values, got 15"); it never returns a partial data set.
 #pragma once
 
+#include <functional>
+#include <set>
+
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -57,5 +60,34 @@ std::string cameraFromValues(const double (&values)[6], CameraIntrinsicsT<double
 // Hex SHA-256 of a file's bytes (identifies the training data in a model file).
 std::string fileSha256(const std::string& path);
 std::string formatDemonstrations(const Demonstrations& demos);
+
+namespace detail {
+// "NAME:LINE: message" errors of a text file.
+class LineError {
+ public:
+  LineError(const std::string& name, int line) : prefix_(name + ":" + std::to_string(line) + ": ") {}
+  [[noreturn]] void fail(const std::string& message) const { throw FormatError(prefix_ + message); }
+
+ private:
+  std::string prefix_;
+};
+
+// A table of samples in this file's layout: a magic first line, "# key: value" metadata (the
+// geometry of DemoMetadata, plus what `extra_key` accepts), a column header starting
+// "time_s,demo", then rows of numbers; time never goes backwards within a demonstration.
+struct SampleTableSchema {
+  const char* magic = "";
+  const char* what = "";     // "ilvs demonstration", for messages
+  const char* columns = "";  // the header line
+  std::set<std::string> extra_required;
+  std::string extra_keys;    // ", a, b": the known extra keys, for messages
+  // Parses one extra metadata line; false if the key is unknown.
+  std::function<bool(const std::string& key, const std::string& value, const LineError& where)> extra_key;
+  std::function<void(const std::vector<double>& values)> row;  // one row, every value finite
+};
+DemoMetadata parseSampleTable(const std::string& text, const std::string& name, const SampleTableSchema& schema);
+std::string formatMetadata(const DemoMetadata& metadata);  // the "# key: value" lines
+std::vector<double> parseValues(const std::string& text, std::size_t count, const LineError& where, const std::string& what);
+}  // namespace detail
 
 }  // namespace ilvs::model_export

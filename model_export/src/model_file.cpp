@@ -76,6 +76,96 @@ json matrixJson(const Eigen::MatrixXd& m) {
   return rows;
 }
 
+// A GMM in scikit-learn's layout (weights, means, covariances, full) and its standardization
+// ("scaling": shift, scale), `dim` dimensions, under `at` (the file's root, or its ILVS+ section).
+void parseGmm(const Field& at, std::size_t dim, Gmm& gmm, Scaling& scaling) {
+  if (at.at("covariance_type").text() != "full") at.at("covariance_type").fail("only \"full\" is supported");
+  const Field weights = at.at("weights");
+  const std::size_t k = weights.arraySize(0);
+  if (k == 0) weights.fail("at least one component is needed");
+  if (k > static_cast<std::size_t>(kGmrMaxComponents)) {
+    weights.fail(std::to_string(k) + " components; the firmware holds at most " + std::to_string(kGmrMaxComponents));
+  }
+  gmm.weights = weights.vector(k);
+  for (std::size_t i = 0; i < k; ++i) {
+    if (!(gmm.weights(static_cast<Eigen::Index>(i)) > 0)) weights.at(i).fail("weights must be positive");
+  }
+  if (std::abs(gmm.weights.sum() - 1.0) > 1e-6) weights.fail("weights must sum to 1");
+  const Field means = at.at("means");
+  const Field covariances = at.at("covariances");
+  means.arraySize(k);
+  covariances.arraySize(k);
+  for (std::size_t i = 0; i < k; ++i) {
+    gmm.means.push_back(means.at(i).vector(dim));
+    const Eigen::MatrixXd cov = covariances.at(i).matrix(dim, dim);
+    if (!cov.isApprox(cov.transpose(), 1e-9)) covariances.at(i).fail("not symmetric");
+    if (Eigen::LLT<Eigen::MatrixXd>(cov).info() != Eigen::Success) covariances.at(i).fail("not positive definite");
+    gmm.covariances.push_back(cov);
+  }
+  const Field scale_field = at.at("scaling");
+  scaling.shift = scale_field.at("shift").vector(dim);
+  scaling.scale = scale_field.at("scale").vector(dim);
+  for (std::size_t i = 0; i < dim; ++i) {
+    if (!(scaling.scale(static_cast<Eigen::Index>(i)) > 0)) scale_field.at("scale").at(i).fail("scales must be positive");
+  }
+}
+
+void gmmJson(const Gmm& gmm, const Scaling& scaling, json& document) {
+  document["covariance_type"] = "full";
+  document["n_components"] = gmm.components();
+  document["weights"] = vectorJson(gmm.weights);
+  document["means"] = json::array();
+  document["covariances"] = json::array();
+  for (int k = 0; k < gmm.components(); ++k) {
+    document["means"].push_back(vectorJson(gmm.means[static_cast<std::size_t>(k)]));
+    document["covariances"].push_back(matrixJson(gmm.covariances[static_cast<std::size_t>(k)]));
+  }
+  document["scaling"] = {{"shift", vectorJson(scaling.shift)}, {"scale", vectorJson(scaling.scale)}};
+}
+
+template <std::size_t N> void positiveNumbers(const Field& field, double (&out)[N]) {
+  const Eigen::VectorXd v = field.vector(N);
+  for (std::size_t i = 0; i < N; ++i) {
+    out[i] = v(static_cast<Eigen::Index>(i));
+    if (!(out[i] > 0)) field.at(i).fail("must be positive");
+  }
+}
+
+IlvsPlusModel parsePlus(const Field& at) {
+  IlvsPlusModel plus;
+  parseGmm(at, kPlusJointDim, plus.gmm, plus.scaling);
+  const Field filters = at.at("filters");
+  positiveNumbers(filters.at("fast_process_noise"), plus.tables.fast_process_noise);
+  positiveNumbers(filters.at("slow_process_noise"), plus.tables.slow_process_noise);
+  positiveNumbers(filters.at("measurement_variance"), plus.tables.measurement_variance);
+  plus.tables.error_gain = at.at("error_gain").number();
+  if (!(plus.tables.error_gain >= 0)) at.at("error_gain").fail("must not be negative");
+  const Field fade = at.at("fade");
+  plus.tables.fade_full_log_density = fade.at("full_log_density").number();
+  plus.tables.fade_zero_log_density = fade.at("zero_log_density").number();
+  if (!(plus.tables.fade_full_log_density > plus.tables.fade_zero_log_density)) {
+    fade.fail("full_log_density must be above zero_log_density");
+  }
+  if (at.has("training")) plus.training = at.at("training").raw();
+  return plus;
+}
+
+json plusJson(const IlvsPlusModel& plus) {
+  json section;
+  section["input"] = "epsilon (6), Delta = fast - slow motion estimate (6)";
+  section["output"] = "tau: trust in the slow estimate, fast error^2 / (fast error^2 + slow error^2) against the truth";
+  gmmJson(plus.gmm, plus.scaling, section);
+  const auto& t = plus.tables;
+  section["filters"] = {{"fast_process_noise", std::vector<double>(std::begin(t.fast_process_noise), std::end(t.fast_process_noise))},
+                        {"slow_process_noise", std::vector<double>(std::begin(t.slow_process_noise), std::end(t.slow_process_noise))},
+                        {"measurement_variance",
+                         std::vector<double>(std::begin(t.measurement_variance), std::end(t.measurement_variance))}};
+  section["error_gain"] = t.error_gain;
+  section["fade"] = {{"full_log_density", t.fade_full_log_density}, {"zero_log_density", t.fade_zero_log_density}};
+  section["training"] = plus.training;
+  return section;
+}
+
 }  // namespace
 
 ModelFile parseModelFile(const std::string& text, const std::string& name) {
@@ -94,37 +184,7 @@ ModelFile parseModelFile(const std::string& text, const std::string& name) {
   const long version = root.at("model_version").integer();
   if (version < 0 || version > 0xFFFFFFFFL) root.at("model_version").fail("must fit in 32 bits");
   model.model_version = static_cast<std::uint32_t>(version);
-  if (root.at("covariance_type").text() != "full") root.at("covariance_type").fail("only \"full\" is supported");
-
-  const Field weights = root.at("weights");
-  const std::size_t k = weights.arraySize(0);
-  if (k == 0) weights.fail("at least one component is needed");
-  if (k > static_cast<std::size_t>(kGmrMaxComponents)) {
-    weights.fail(std::to_string(k) + " components; the firmware holds at most " + std::to_string(kGmrMaxComponents));
-  }
-  model.gmm.weights = weights.vector(k);
-  for (std::size_t i = 0; i < k; ++i) {
-    if (!(model.gmm.weights(static_cast<Eigen::Index>(i)) > 0)) weights.at(i).fail("weights must be positive");
-  }
-  if (std::abs(model.gmm.weights.sum() - 1.0) > 1e-6) weights.fail("weights must sum to 1");
-  const Field means = root.at("means");
-  const Field covariances = root.at("covariances");
-  means.arraySize(k);
-  covariances.arraySize(k);
-  for (std::size_t i = 0; i < k; ++i) {
-    model.gmm.means.push_back(means.at(i).vector(kJointDim));
-    const Eigen::MatrixXd cov = covariances.at(i).matrix(kJointDim, kJointDim);
-    if (!cov.isApprox(cov.transpose(), 1e-9)) covariances.at(i).fail("not symmetric");
-    if (Eigen::LLT<Eigen::MatrixXd>(cov).info() != Eigen::Success) covariances.at(i).fail("not positive definite");
-    model.gmm.covariances.push_back(cov);
-  }
-
-  const Field scaling = root.at("scaling");
-  model.scaling.shift = scaling.at("shift").vector(kJointDim);
-  model.scaling.scale = scaling.at("scale").vector(kJointDim);
-  for (int i = 0; i < kJointDim; ++i) {
-    if (!(model.scaling.scale(i) > 0)) scaling.at("scale").at(std::size_t(i)).fail("scales must be positive");
-  }
+  parseGmm(root, kJointDim, model.gmm, model.scaling);
 
   const Field meta = root.at("metadata");
   DemoMetadata& m = model.metadata;
@@ -145,6 +205,7 @@ ModelFile parseModelFile(const std::string& text, const std::string& name) {
     if (training.has("data_sha256")) training.at("data_sha256").text();  // compile copies it into the header
     model.training = training.raw();
   }
+  if (root.has("ilvs_plus")) model.plus = parsePlus(root.at("ilvs_plus"));
   return model;
 }
 
@@ -155,16 +216,7 @@ json toJson(const ModelFile& model) {
   document["format"] = kModelFormat;
   document["format_version"] = kModelFileVersion;
   document["model_version"] = model.model_version;
-  document["covariance_type"] = "full";
-  document["n_components"] = model.gmm.components();
-  document["weights"] = vectorJson(model.gmm.weights);
-  document["means"] = json::array();
-  document["covariances"] = json::array();
-  for (int k = 0; k < model.gmm.components(); ++k) {
-    document["means"].push_back(vectorJson(model.gmm.means[static_cast<std::size_t>(k)]));
-    document["covariances"].push_back(matrixJson(model.gmm.covariances[static_cast<std::size_t>(k)]));
-  }
-  document["scaling"] = {{"shift", vectorJson(model.scaling.shift)}, {"scale", vectorJson(model.scaling.scale)}};
+  gmmJson(model.gmm, model.scaling, document);
   const DemoMetadata& m = model.metadata;
   document["metadata"] = {
       {"lambda", m.lambda},
@@ -175,6 +227,7 @@ json toJson(const ModelFile& model) {
   if (m.tag_size_m > 0) document["metadata"]["tag_size_m"] = m.tag_size_m;
   if (!m.source.empty()) document["metadata"]["source"] = m.source;
   document["training"] = model.training;
+  if (model.plus) document["ilvs_plus"] = plusJson(*model.plus);
   return document;
 }
 

@@ -6,6 +6,8 @@
 // ("model.json: covariances[3]: not positive definite"); it never returns a partial model.
 #pragma once
 
+#include <optional>
+
 #include <cstdint>
 #include <string>
 
@@ -20,12 +22,23 @@ namespace ilvs::model_export {
 inline constexpr const char* kModelFormat = "ilvs-gmm";
 inline constexpr int kModelFileVersion = 1;
 
+// ILVS+ (firmware control_law.hpp): a GMM over ((ε, Δ), τ), 13-D, the filters its samples were
+// recorded behind and its fade. Format: docs/model_export.md ("ILVS+").
+inline constexpr int kPlusJointDim = kIlvsPlusInputDim + kIlvsPlusOutputDim;
+struct IlvsPlusModel {
+  Gmm gmm;                          // K components in 13-D, input first, in the standardized space
+  Scaling scaling;                  // x_std = (x − shift) / scale
+  IlvsPlusTablesT<double> tables{};  // filters (q fast, q slow, r) and fade (log-densities)
+  nlohmann::json training = nlohmann::json::object();
+};
+
 struct ModelFile {
   std::uint32_t model_version = 1;
   Gmm gmm;                  // K components in 12-D, ε first, in the standardized space
   Scaling scaling;          // x_std = (x − shift) / scale
   DemoMetadata metadata;    // λ, Z*, camera, s*, tag size
   nlohmann::json training = nlohmann::json::object();  // data hash, options, selection table
+  std::optional<IlvsPlusModel> plus;  // "ilvs_plus": ILVS+, trained beside the paper's GMM
 };
 
 ModelFile readModelFile(const std::string& path);

@@ -48,14 +48,19 @@ Scaling fitScaling(const SampleMatrix& joint, double floor_fraction) {
   scaling.shift = joint.colwise().mean().transpose();
   const SampleMatrix centred = joint.rowwise() - scaling.shift.transpose();
   scaling.scale = (centred.colwise().squaredNorm() / double(joint.rows())).cwiseSqrt().transpose();
-  for (int group = 0; group < 2; ++group) {
+  // Groups of 6: (ε, ρ) for the paper's GMM, (ε, Δ) for ILVS+'s (its trust, a 13th, stands alone).
+  static const char* const kGroupNames[] = {"the first", "the second", "the third", "a later"};
+  for (int group = 0; group < joint.cols() / kTwistDim; ++group) {
     auto block = scaling.scale.segment(group * kTwistDim, kTwistDim);
     const double largest = block.maxCoeff();
     if (!(largest > 0)) {
-      throw TrainingError(std::string("every ") + (group == 0 ? "epsilon" : "rho") +
-                          " dimension is constant in the training data: nothing to learn");
+      throw TrainingError(std::string("every dimension of ") + kGroupNames[std::min(group, 3)] +
+                          " group of 6 (epsilon, then rho or Delta) is constant in the training data: nothing to learn");
     }
     block = block.cwiseMax(floor_fraction * largest);
+  }
+  for (Eigen::Index i = (joint.cols() / kTwistDim) * kTwistDim; i < joint.cols(); ++i) {
+    if (!(scaling.scale(i) > 0)) throw TrainingError("dimension " + std::to_string(i) + " is constant in the training data");
   }
   return scaling;
 }

@@ -9,21 +9,24 @@
 //   kIntegral  ρ̂ = −k_i ∫ ε dt                              (classic PI baseline)
 //   kKalman    ρ̂ = −d̂, d̂ the Kalman estimate of L̂⁺ ∂e/∂t   (paper eq. 4 with an estimated ∂e/∂t;
 //                                                            Chaumette & Santos 1993)
-//   kIlvsPlus  ρ̂ = −d̂_f + w(x) c(x), x = (ε, Δ), Δ = d̂_f − d̂_s    (ILVS+, below)
+//   kIlvsPlus  ρ̂ = −((1 − t) d̂_f + t d̂_s) − κ ε, t = w(x)·[τ(x) ≥ ½], x = (ε, Δ)  (ILVS+, below)
 // L̂⁺ is the constant table of the model (its value at s*, Z*), never recomputed here.
 //
 // ILVS+: the paper's ρ̂(ε) cannot know the belt's speed (at steady state ε → 0 at every speed), and
 // a Kalman estimate of the target's motion trades precision for responsiveness through its process
 // noise q. ILVS+ runs two of the filters below on the same ε and command: a fast one (d̂_f: follows
 // a speed change within a few frames, noisy) and a slow one (d̂_s, a much smaller q: precise at a
-// constant speed, lags a change). A GMR (gmr.hpp), trained by imitation of the oracle over the
-// whole envelope (model_export), gives the correction c(x) to the fast estimate's feedforward from
-// the regression input x = (ε, Δ): where the two filters agree it can learn to trust the slow one
-// (c ≈ Δ), where they part (a speed change, a start) the fast one (c ≈ 0). The GMM's own density of
-// x fades the learned term out: w = 1 inside the training data, 0 far from it (log p(x) below the
-// model's fade_zero_log_density), linear between; with w = 0 the law is a Kalman feedforward on
-// the fast filter, a safe fallback. |ρ̂ᵢ| ≤ the Kalman limit. The filters' q and r are the model's
-// (the regression learned the states they produce).
+// constant speed, lags a change), and feeds one of them forward, chosen by a learned trust in the
+// slow one: a GMR (gmr.hpp) trained over the whole envelope (model_export) on states labelled with
+// which estimate the simulation's truth found closer, τ(x) from the regression input x = (ε, Δ),
+// Δ = d̂_f − d̂_s; the slow one is used where τ ≥ ½ (where the filters agree), the fast one where
+// they part (a speed change, a start): a learned interacting-multiple-model filter. The GMM's own
+// density of x fades the learned trust out: w = 1 inside the training data, 0 far from it (log p(x)
+// below the model's fade_zero_log_density), linear between; with w = 0 the law is a Kalman
+// feedforward on the fast filter, a safe fallback. While not trusted, the slow filter restarts
+// from the fast one (below). κ ε adds feedback beside the paper's λ: a speed step leaves a lag of
+// some 40 px that λ = 2 alone takes about 2 s to work off. |ρ̂ᵢ| ≤ the Kalman limit. The filters'
+// q and r and κ are the model's (the regression learned the states they produce).
 //
 // PI anti-windup: each axis of k_i ∫ε is clamped to ±integral_limit, and integration is
 // frozen while the output stage is limiting the command and integrating would grow |∫ε|.
@@ -92,6 +95,12 @@ void setIlvsPlusFilters(const IlvsPlusTables& tables, LawConfig& config);
 // ILVS+'s fade weight for the GMM's log-density of its input (model.hpp, IlvsPlusTables).
 Scalar ilvsPlusFade(const IlvsPlusTables& tables, Scalar log_density);
 
+// The filters and gain ILVS+ samples are recorded behind unless told otherwise (model_export copies
+// them into the model): fast = 3 × the kKalman filter's q, its r; slow = the kKalman q / 10⁵, precise
+// to ~0.1 px at a constant belt speed under 0.3 px of corner noise; κ = 1/s. The fade is left unset
+// (no regression yet). The ablation in docs/results.md measured these choices.
+IlvsPlusTables defaultIlvsPlusFilters();
+
 // The 6 filters of kKalman. P = [[p_ee, p_ed], [p_ed, p_dd]] per axis: stored as its 3 distinct
 // entries, so it is symmetric by construction.
 struct KalmanState {
@@ -116,10 +125,11 @@ struct LawOutput {
   Twist velocity = Twist::Zero();                  // v before the output stage
   GmrStatus gmr_status = GmrStatus::kOk;
   // kKalman and kIlvsPlus: the filters' estimates d̂ of the target's motion (kKalman: the fast one
-  // only); kIlvsPlus: the learned correction c and its weight w (left as they were in other modes).
+  // only); kIlvsPlus: the learned trust τ in the slow one and its fade weight w (left as they were in
+  // other modes).
   Twist fast_motion = Twist::Zero();
   Twist slow_motion = Twist::Zero();
-  Twist correction = Twist::Zero();
+  Scalar trust = 0;
   Scalar fade = 0;
 };
 

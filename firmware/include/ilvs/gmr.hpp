@@ -131,7 +131,8 @@ GmrStatus evaluateGmrWith(const GmrViewT<T, In, Out>& model, const Eigen::Matrix
   using VecMap = Eigen::Map<const Vec>;
   using OutMap = Eigen::Map<const OutVec>;
   using MatMap = Eigen::Map<const Eigen::Matrix<T, In, In, Eigen::ColMajor>>;
-  using GainMap = Eigen::Map<const Eigen::Matrix<T, Out, In, Eigen::ColMajor>>;
+  // Column-major; with one output row the [In][1] table is that row, which Eigen must call row-major.
+  using GainMap = Eigen::Map<const Eigen::Matrix<T, Out, In, Out == 1 ? Eigen::RowMajor : Eigen::ColMajor>>;
   rho.setZero();
   if (model.empty() || model.count > kGmrMaxComponents) return GmrStatus::kNoModel;
 

@@ -1,7 +1,7 @@
 // The model the controller runs with: camera geometry, desired features, the constant L̂⁺,
 // the trained gain λ and (optionally) the GMR tables of the paper's law (ε → ρ, 6 → 6) and those of
-// ILVS+ (its correction given (ε, Δ), 12 → 6, with the two filters it was trained behind and its
-// fade), plus an integrity record.
+// ILVS+ (its trust in the slow filter given (ε, Δ), 12 → 1, with the two filters it was trained
+// behind and its fade), plus an integrity record.
 //
 // Invariants (checked once at init by validateModel(), never assumed):
 // - geometry is present and finite; fx, fy, Z*, λ > 0;
@@ -38,8 +38,9 @@ template <typename T> struct GeometryTablesT {
 using GeometryTables = GeometryTablesT<Scalar>;
 
 // ILVS+ (CompensationMode::kIlvsPlus, control_law.hpp): the regression input is (ε, Δ), Δ the fast
-// filter's estimate of the target's motion minus the slow one's.
+// filter's estimate of the target's motion minus the slow one's; its output the trust in the slow one.
 inline constexpr int kIlvsPlusInputDim = 2 * kTwistDim;
+inline constexpr int kIlvsPlusOutputDim = 1;
 
 // What ILVS+ was trained behind: the regression learned the states these two filters produce, so
 // they belong to the model, not to the controller's configuration. Per axis of ε.
@@ -47,6 +48,7 @@ template <typename T> struct IlvsPlusTablesT {
   T fast_process_noise[kTwistDim];    // q of the responsive filter [m²/s³, rad²/s³]
   T slow_process_noise[kTwistDim];    // q of the precise one
   T measurement_variance[kTwistDim];  // r of both [m², rad²]
+  T error_gain;                       // κ ≥ 0 [1/s]: ILVS+'s feedback on ε beside the paper's λ
   // Fade: weight 1 where log p(ε, Δ) ≥ fade_full_log_density (inside the training data), 0 where
   // it is ≤ fade_zero_log_density, linear between (gmr.hpp's log p, standardized units).
   T fade_full_log_density;
@@ -58,13 +60,13 @@ template <typename T> struct ModelViewT {
   std::uint32_t model_version = 0;
   const GeometryTablesT<T>* geometry = nullptr;
   GmrViewT<T> gmr;                                        // the paper's ρ̂(ε) (kGmr)
-  GmrViewT<T, kIlvsPlusInputDim, kTwistDim> plus_gmr;     // ILVS+'s correction given (ε, Δ) (kIlvsPlus)
+  GmrViewT<T, kIlvsPlusInputDim, kIlvsPlusOutputDim> plus_gmr;  // ILVS+'s trust in the slow filter given (ε, Δ)
   const IlvsPlusTablesT<T>* plus = nullptr;               // with plus_gmr
   std::uint32_t crc32 = 0;  // stored at generation time
   bool hasIlvsPlus() const { return !plus_gmr.empty() && plus != nullptr; }
 };
 using ModelView = ModelViewT<Scalar>;
-using IlvsPlusGmrView = GmrViewT<Scalar, kIlvsPlusInputDim, kTwistDim>;
+using IlvsPlusGmrView = GmrViewT<Scalar, kIlvsPlusInputDim, kIlvsPlusOutputDim>;
 using IlvsPlusTables = IlvsPlusTablesT<Scalar>;
 
 enum class ModelCheck : std::uint8_t {
@@ -120,6 +122,7 @@ template <typename T, typename Visitor> void forEachTableValue(const ModelViewT<
   for (T v : p.fast_process_noise) visit(v);
   for (T v : p.slow_process_noise) visit(v);
   for (T v : p.measurement_variance) visit(v);
+  visit(p.error_gain);
   visit(p.fade_full_log_density);
   visit(p.fade_zero_log_density);
 }
@@ -183,7 +186,7 @@ template <typename T> ModelCheck validateModel(const ModelViewT<T>& model) {
         return ModelCheck::kBadIlvsPlus;
       }
     }
-    if (!(p.fade_full_log_density > p.fade_zero_log_density)) return ModelCheck::kBadIlvsPlus;
+    if (!(p.fade_full_log_density > p.fade_zero_log_density) || !(p.error_gain >= T(0))) return ModelCheck::kBadIlvsPlus;
   }
   if (modelCrc(model) != model.crc32) return ModelCheck::kCrcMismatch;
   return ModelCheck::kOk;

@@ -77,7 +77,7 @@ bool precomputeGmrOf(const GmmJointT<In, Out>& gmm, std::vector<GmrComponentT<do
   }
   return true;
 }
-template bool precomputeGmrOf(const GmmJointT<kIlvsPlusInputDim, kTwistDim>&, std::vector<PlusComponent>&, std::string*);
+template bool precomputeGmrOf(const GmmJointT<kIlvsPlusInputDim, kIlvsPlusOutputDim>&, std::vector<PlusComponent>&, std::string*);
 
 bool precomputeGmr(const GmmJoint& gmm, std::vector<GmrComponentT<double>>& components, std::string* error) {
   return precomputeGmrOf(gmm, components, error);
@@ -104,14 +104,15 @@ GmrTables<T, In, Out> roundToFloat(const GmrScalingT<double, In, Out>& scaling,
 }
 template GmrTables<float> roundToFloat(const GmrScalingT<double>&, const std::vector<GmrComponentT<double>>&);
 template GmrTables<double> roundToFloat(const GmrScalingT<double>&, const std::vector<GmrComponentT<double>>&);
-template GmrTables<float, kIlvsPlusInputDim, kTwistDim> roundToFloat(const PlusScaling&, const std::vector<PlusComponent>&);
-template GmrTables<double, kIlvsPlusInputDim, kTwistDim> roundToFloat(const PlusScaling&, const std::vector<PlusComponent>&);
+template GmrTables<float, kIlvsPlusInputDim, kIlvsPlusOutputDim> roundToFloat(const PlusScaling&, const std::vector<PlusComponent>&);
+template GmrTables<double, kIlvsPlusInputDim, kIlvsPlusOutputDim> roundToFloat(const PlusScaling&, const std::vector<PlusComponent>&);
 
 IlvsPlusTablesT<float> roundToFloat(const IlvsPlusTablesT<double>& tables) {
   IlvsPlusTablesT<float> out{};
   toFloat(tables.fast_process_noise, out.fast_process_noise);
   toFloat(tables.slow_process_noise, out.slow_process_noise);
   toFloat(tables.measurement_variance, out.measurement_variance);
+  out.error_gain = static_cast<float>(tables.error_gain);
   out.fade_full_log_density = static_cast<float>(tables.fade_full_log_density);
   out.fade_zero_log_density = static_cast<float>(tables.fade_zero_log_density);
   return out;
@@ -209,10 +210,10 @@ std::string generateModelHeader(const ModelData& data, const std::string& name) 
         << "static_assert(ilvs::kIlvsPlusInputDim == " << kIlvsPlusInputDim << " && " << plus_k
         << " <= ilvs::kGmrMaxComponents, \"ILVS+ layout changed: regenerate\");\n"
         << "inline constexpr int kPlusComponents = " << plus_k << ";\n"
-        << "inline constexpr GmrScalingT<Scalar, kIlvsPlusInputDim, kTwistDim> kPlusScaling = {\n"
+        << "inline constexpr GmrScalingT<Scalar, kIlvsPlusInputDim, kIlvsPlusOutputDim> kPlusScaling = {\n"
         << "    " << row(s.input_shift) << ",  // input shift\n    " << row(s.input_inv_scale) << ",  // input 1/scale\n    "
         << row(s.output_shift) << ",  // output shift\n    " << row(s.output_scale) << ",  // output scale\n};\n\n"
-        << "inline constexpr GmrComponentT<Scalar, kIlvsPlusInputDim, kTwistDim> kPlusComponents_[kPlusComponents] = {\n";
+        << "inline constexpr GmrComponentT<Scalar, kIlvsPlusInputDim, kIlvsPlusOutputDim> kPlusComponents_[kPlusComponents] = {\n";
     for (const auto& c : data.plus_components) {
       out << "    {" << row(c.input_mean) << ",\n     " << matrix(c.input_inv_chol, ind + " ") << ",\n     "
           << literal(c.log_weight) << ",\n     " << matrix(c.gain, ind + " ") << ",\n     " << row(c.output_mean)
@@ -223,6 +224,7 @@ std::string generateModelHeader(const ModelData& data, const std::string& name) 
         << "    " << row(p.fast_process_noise) << ",  // fast filter q\n"
         << "    " << row(p.slow_process_noise) << ",  // slow filter q\n"
         << "    " << row(p.measurement_variance) << ",  // r\n"
+        << "    " << literal(p.error_gain) << ",  // kappa [1/s]\n"
         << "    " << literal(p.fade_full_log_density) << ",  // full weight from this log-density\n"
         << "    " << literal(p.fade_zero_log_density) << ",  // zero weight below this one\n"
         << "};\n\n";

@@ -14,8 +14,8 @@
 
 namespace ilvs::codegen {
 
-using PlusScaling = GmrScalingT<double, kIlvsPlusInputDim, kTwistDim>;
-using PlusComponent = GmrComponentT<double, kIlvsPlusInputDim, kTwistDim>;
+using PlusScaling = GmrScalingT<double, kIlvsPlusInputDim, kIlvsPlusOutputDim>;
+using PlusComponent = GmrComponentT<double, kIlvsPlusInputDim, kIlvsPlusOutputDim>;
 
 struct ModelData {
   std::uint32_t model_version = 1;
@@ -63,7 +63,7 @@ struct FirmwareTables {
   std::uint32_t model_version = 0;
   GeometryTablesT<float> geometry{};
   GmrTables<float> gmr;
-  GmrTables<float, kIlvsPlusInputDim, kTwistDim> plus_gmr;
+  GmrTables<float, kIlvsPlusInputDim, kIlvsPlusOutputDim> plus_gmr;
   IlvsPlusTablesT<float> plus{};
   std::uint32_t crc32 = 0;  // tablesCrc()
   ModelViewT<float> view() const;
