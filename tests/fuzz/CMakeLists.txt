@@ -95,7 +95,7 @@ ilvs_fuzzer(demonstrations LIBRARIES ilvs_fuzz_model_export)
 # The scenario loader alone (scenario.cpp needs only toml++ and the conveyor's header), with toml++
 # compiled in header-only so the fuzzer sees its parser's coverage too.
 ilvs_fuzzer(scenario SOURCES ${_src}/hostsim/sim/scenario.cpp)
-target_include_directories(fuzz_scenario PRIVATE ${_src}/hostsim/sim ${_src}/hostsim/scene ${ILVS_TOMLPLUSPLUS_INCLUDE})
+target_include_directories(fuzz_scenario PRIVATE ${_src}/hostsim/sim ${_src}/hostsim/scene ${_src}/firmware/include ${ILVS_TOMLPLUSPLUS_INCLUDE})
 target_link_libraries(fuzz_scenario PRIVATE Eigen3::Eigen)
 # Two known defects of toml++ 3.3.0 (Debian 12) are left to upstream, so that fuzzing gets past
 # them (docs/fuzzing.md): its internal asserts are off as in the shipped library
