@@ -36,8 +36,9 @@ target_compile_definitions(ilvs-sim PRIVATE
 
 # The experiments (docs/results.md) and ILVS+'s training runs: above the scene (sim/) and the
 # link (link/), which they both use.
-add_library(ilvs_experiments STATIC experiments/experiments.cpp experiments/envelope.cpp experiments/parallel.cpp
-                                    experiments/ilvs_plus_training.cpp)
+add_library(ilvs_experiments STATIC
+  experiments/experiments.cpp experiments/report_kit.cpp experiments/paper_experiments.cpp experiments/monte_carlo.cpp
+  experiments/envelope.cpp experiments/envelope_experiment.cpp experiments/parallel.cpp experiments/ilvs_plus_training.cpp)
 target_include_directories(ilvs_experiments PUBLIC experiments)
 target_link_libraries(ilvs_experiments PUBLIC ilvs_sim_scene)
 

@@ -4,6 +4,8 @@
 //   ilvs-experiments [--out docs/results.md] [--figures docs/results] [--logs DIR] [--demos DEMOS.csv]
 //   ilvs-experiments --quick     experiment 1 with ideal features; exit status 1 if the headline
 //                                ordering (ILVS < 2 px, ILVS < λ5 < λ2 < λ1) does not hold
+//   ilvs-experiments --quick --quick-envelope   and experiment 7 on 4 fixed cases; exit status 1 if
+//                                ILVS+ misses one of its targets there
 //   ilvs-experiments --record-plus SAMPLES.csv [--plan-count N] [--plan-seed S] [--learner MODEL.json]
 //                                ILVS+'s demonstrations over a plan of envelope cases: the oracle
 //                                drives, or (DAgger) ILVS+ with MODEL drives and the oracle labels
@@ -42,11 +44,22 @@ int main(int argc, char** argv) {
   app.add_option("--monte-carlo-yaw", options.monte_carlo_yaw_deg, "yaw range of the random starts [deg]")->capture_default_str();
   app.add_option("--seed", options.seed, "seed of the Monte Carlo starts")->capture_default_str();
   app.add_flag("--quick", options.quick, "experiment 1 only, ideal features (CI)");
+  app.add_flag("--quick-envelope", options.quick_envelope,
+               "with --quick: experiment 7 on a handful of fixed cases too; exit status 1 if ILVS+ misses a target");
+  app.add_flag("--envelope-only", options.envelope_only, "experiment 7 alone");
+  app.add_option("--envelope-cases", options.envelope_cases, "random cases in experiment 7")->check(CLI::Range(1, 100000))->capture_default_str();
+  app.add_option("--envelope-rows", options.envelope_rows,
+                 "the first N controllers of experiment 7 only (oracle, ILVS+, Kalman, ILVS, PI, then the ablation; 0: all)")
+      ->check(CLI::Range(0, 100))->capture_default_str();
+  app.add_option("--envelope-seed", options.envelope_seed, "seed of experiment 7's cases")->capture_default_str();
+  app.add_option("--plus-first-round", options.plus_first_round_model,
+                 "experiment 7's ablation: ILVS+ trained on the oracle's round only (a model file)")->check(CLI::ExistingFile);
   app.add_flag("--ideal", options.ideal_features, "experiments 1-5 on the ideal projection instead of rendered images");
   app.add_option("--can", options.link.can_interface,
                  "run the firmware as ilvs-firmware processes on this SocketCAN interface (default: in-process, loopback bus)");
   app.add_option("--firmware", options.link.firmware_binary, "ilvs-firmware to start with --can")->check(CLI::ExistingFile);
-  std::string record_plus_path, learner_path;
+  std::string record_plus_path, learner_path, model_path;
+  app.add_option("--model", model_path, "run with this model file instead of the compiled-in tables")->check(CLI::ExistingFile);
   ilvs::sim::EnvelopeOptions plan;
   plan.seed = 101;
   plan.count = 120;
@@ -66,7 +79,9 @@ int main(int argc, char** argv) {
     return app.exit(e) == 0 ? 0 : 2;
   }
   try {
-    const ilvs::ModelView model = ilvs::defaultModel();
+    std::unique_ptr<ilvs::sim::LoadedModel> loaded;
+    if (!model_path.empty()) loaded = ilvs::sim::LoadedModel::fromFile(model_path);
+    const ilvs::ModelView model = loaded ? loaded->view() : ilvs::defaultModel();
     if (!record_plus_path.empty()) {
       std::unique_ptr<ilvs::sim::LoadedModel> learner;
       if (!learner_path.empty()) learner = ilvs::sim::LoadedModel::fromFile(learner_path);
@@ -98,7 +113,7 @@ int main(int argc, char** argv) {
     if (options.model_note.empty()) {
       char crc[16];
       std::snprintf(crc, sizeof crc, "0x%08X", model.crc32);
-      options.model_note = "the compiled-in tables (K = " + std::to_string(model.gmr.count) + ", CRC-32 " + crc + ").";
+      options.model_note = std::string(loaded ? model_path + ", loaded at run time" : "the compiled-in tables") + " (K = " + std::to_string(model.gmr.count) + ", CRC-32 " + crc + ").";
     }
     for (const std::string& dir : {options.figures_dir, options.logs_dir}) {
       if (!dir.empty()) std::filesystem::create_directories(dir);
@@ -114,6 +129,11 @@ int main(int argc, char** argv) {
     }
     if (report.ordering_violations != 0) {
       std::fprintf(stderr, "ilvs-experiments: the headline ordering does not hold\n");
+      return 1;
+    }
+    if (options.quick_envelope && report.envelope_target_failures != 0) {
+      std::fprintf(stderr, "ilvs-experiments: ILVS+ misses %d of its targets on the reduced envelope\n",
+                   report.envelope_target_failures);
       return 1;
     }
     std::printf("headline ordering holds\n");

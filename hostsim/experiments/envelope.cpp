@@ -57,6 +57,48 @@ std::string EnvelopeCase::label() const {
   return text;
 }
 
+namespace {
+// Fills the case's scenario from its parameters; false if the arm cannot reach its start.
+bool completeCase(EnvelopeCase& c, const Scenario& base, double depth_m, ArmSim& arm, const EnvelopeOptions& options) {
+  c.scenario = base;
+  c.scenario.seed = options.seed * 1000 + static_cast<std::uint64_t>(c.id);  // the case's own noise
+  c.scenario.name = "envelope_" + std::to_string(c.id);
+  ConveyorProfile& belt = c.scenario.conveyor;
+  belt.speed_changes.clear();
+  belt.displacements.clear();
+  belt.ramp_s = 1.0;
+  belt.speed_mps = c.speed_mps;
+  switch (c.profile) {
+    case SpeedProfile::kConstant: c.change_time_s = -1; break;
+    case SpeedProfile::kStep:
+      c.change_time_s = kStepChangeAt_s;
+      belt.speed_changes.push_back({kStepChangeAt_s, c.changed_speed_mps, kChangeRamp_s});
+      break;
+    case SpeedProfile::kStopAndRestart:
+      c.change_time_s = kRestartAt_s;
+      belt.speed_changes.push_back({kStopAt_s, 0.0, kStopRamp_s});
+      belt.speed_changes.push_back({kRestartAt_s, c.speed_mps, kRestartRamp_s});
+      break;
+    case SpeedProfile::kSlowRamp:
+      c.change_time_s = -1;
+      belt.ramp_s = kSlowRamp_s;
+      break;
+  }
+  c.scenario.duration_s = durationFor(belt, options);
+  c.scenario.camera.pixel_noise_px = c.scenario.camera.source == FeatureSource::kRendered ? 0.0 : options.pixel_noise_px;
+  // The start: the camera above the tag's centre at t = 0, offset and turned.
+  const Eigen::Vector3d p = belt.start_m + Eigen::Vector3d(c.lateral_x_m, c.lateral_y_m, depth_m + c.above_m);
+  const Eigen::Isometry3d target = cameraLookingDown(p, (90.0 + c.yaw_deg) * kDeg, c.tilt_x_deg * kDeg, c.tilt_y_deg * kDeg);
+  const Eigen::VectorXd q = solveCameraPose(arm, target, base.q0);
+  arm.setJointPositions(q);
+  const Eigen::Isometry3d reached = arm.cameraPose();
+  const double angle = Eigen::AngleAxisd(reached.linear().transpose() * target.linear()).angle();
+  if (!((reached.translation() - p).norm() < 1e-6 && angle < 1e-6)) return false;
+  c.scenario.q0 = q;
+  return true;
+}
+}  // namespace
+
 std::vector<EnvelopeCase> drawEnvelope(const Scenario& base, double depth_m, const std::string& urdf_path,
                                        const EnvelopeOptions& options) {
   ArmSim arm(urdf_path);
@@ -66,13 +108,6 @@ std::vector<EnvelopeCase> drawEnvelope(const Scenario& base, double depth_m, con
   for (int id = 0; id < options.count; ++id) {
     EnvelopeCase c;
     c.id = id;
-    c.scenario = base;
-    c.scenario.seed = options.seed * 1000 + static_cast<std::uint64_t>(id);  // the case's own noise
-    c.scenario.name = "envelope_" + std::to_string(id);
-    ConveyorProfile& belt = c.scenario.conveyor;
-    belt.speed_changes.clear();
-    belt.displacements.clear();
-    belt.ramp_s = 1.0;
     const double which = uniform(0, 1);
     if (which < 0.4) {
       c.profile = SpeedProfile::kConstant;
@@ -81,25 +116,14 @@ std::vector<EnvelopeCase> drawEnvelope(const Scenario& base, double depth_m, con
       c.profile = SpeedProfile::kStep;
       c.speed_mps = uniform(0.07, 0.12);
       c.changed_speed_mps = c.speed_mps + (uniform(0, 1) < 0.5 ? -0.05 : 0.05);
-      c.change_time_s = kStepChangeAt_s;
-      belt.speed_changes.push_back({kStepChangeAt_s, c.changed_speed_mps, kChangeRamp_s});
     } else if (which < 0.8) {
       c.profile = SpeedProfile::kStopAndRestart;
       c.speed_mps = uniform(0.05, 0.15);
-      c.change_time_s = kRestartAt_s;
-      belt.speed_changes.push_back({kStopAt_s, 0.0, kStopRamp_s});
-      belt.speed_changes.push_back({kRestartAt_s, c.speed_mps, kRestartRamp_s});
     } else {
       c.profile = SpeedProfile::kSlowRamp;
       c.speed_mps = uniform(0.05, 0.2);
-      belt.ramp_s = kSlowRamp_s;
     }
-    belt.speed_mps = c.speed_mps;
-    c.scenario.duration_s = durationFor(belt, options);
     const bool rendered = !options.ideal_only && uniform(0, 1) < options.rendered_fraction;
-    c.scenario.camera.source = rendered ? FeatureSource::kRendered : FeatureSource::kIdeal;
-    c.scenario.camera.pixel_noise_px = rendered ? 0.0 : options.pixel_noise_px;
-    // The start: the camera above the tag's centre at t = 0, offset and turned.
     bool solved = false;
     for (int attempt = 0; attempt < 50 && !solved; ++attempt) {
       c.lateral_x_m = uniform(-0.03, 0.03);
@@ -108,22 +132,23 @@ std::vector<EnvelopeCase> drawEnvelope(const Scenario& base, double depth_m, con
       c.yaw_deg = uniform(-30, 30);
       c.tilt_x_deg = uniform(-8, 8);
       c.tilt_y_deg = uniform(-8, 8);
-      const Eigen::Vector3d p = belt.start_m + Eigen::Vector3d(c.lateral_x_m, c.lateral_y_m, depth_m + c.above_m);
-      const Eigen::Isometry3d target =
-          cameraLookingDown(p, (90.0 + c.yaw_deg) * kDeg, c.tilt_x_deg * kDeg, c.tilt_y_deg * kDeg);
-      const Eigen::VectorXd q = solveCameraPose(arm, target, base.q0);
-      arm.setJointPositions(q);
-      const Eigen::Isometry3d reached = arm.cameraPose();
-      const double angle = Eigen::AngleAxisd(reached.linear().transpose() * target.linear()).angle();
-      if ((reached.translation() - p).norm() < 1e-6 && angle < 1e-6) {
-        c.scenario.q0 = q;
-        solved = true;
-      }
+      Scenario with_source = base;
+      with_source.camera.source = rendered ? FeatureSource::kRendered : FeatureSource::kIdeal;
+      solved = completeCase(c, with_source, depth_m, arm, options);
     }
     if (!solved) throw ScenarioError("envelope case " + std::to_string(id) + ": no joint configuration reaches its start");
     cases.push_back(c);
   }
   return cases;
+}
+
+EnvelopeCase envelopeCase(const Scenario& base, double depth_m, const std::string& urdf_path, EnvelopeCase c,
+                          const EnvelopeOptions& options) {
+  ArmSim arm(urdf_path);
+  if (!completeCase(c, base, depth_m, arm, options)) {
+    throw ScenarioError("envelope case " + std::to_string(c.id) + ": no joint configuration reaches its start");
+  }
+  return c;
 }
 
 double recoveredAfterChangeS(const EnvelopeCase& c, const RunResult& result, double px) {

@@ -50,6 +50,11 @@ struct EnvelopeOptions {
 std::vector<EnvelopeCase> drawEnvelope(const Scenario& base, double depth_m, const std::string& urdf_path,
                                        const EnvelopeOptions& options);
 
+// One case from its parameters (id, profile, speeds, start offsets and angles; the features'
+// source from `base`), completed as drawEnvelope() completes its own: the reduced CI check's cases.
+EnvelopeCase envelopeCase(const Scenario& base, double depth_m, const std::string& urdf_path, EnvelopeCase parameters,
+                          const EnvelopeOptions& options);
+
 // When a case's speed change has been tracked again: the first time after the change from which
 // the error stays below `px` to the end; −1 if it never does, NaN for a case without a change.
 double recoveredAfterChangeS(const EnvelopeCase& c, const struct RunResult& result, double px);

@@ -39,12 +39,20 @@ struct ExperimentOptions {
   int monte_carlo_runs = 100;
   double monte_carlo_yaw_deg = 10;  // starts yawed uniformly within ± this about the demonstrated orientation
   std::uint64_t seed = 7;
+  // Experiment 7 (the model has an ILVS+ part): the envelope's cases, and the ablation's extra model.
+  int envelope_cases = 200;
+  std::uint64_t envelope_seed = 11;
+  std::string plus_first_round_model;  // ILVS+ trained on the oracle's round only (empty: row left out)
+  int envelope_rows = 0;               // the first this many controllers of experiment 7 (0: all)
+  bool quick_envelope = false;         // CI: experiment 7 on a handful of fixed cases
+  bool envelope_only = false;          // experiment 7 alone
   LinkOptions link;             // the firmware core behind the loopback bus, or ilvs-firmware over SocketCAN
 };
 
 struct ExperimentReport {
   std::string markdown;
   int ordering_violations = 0;  // headline: ILVS < 2 px and ILVS < λ5 < λ2 < λ1
+  int envelope_target_failures = 0;  // experiment 7: ILVS+'s targets not met
 };
 
 ExperimentReport runExperiments(const ModelView& model, const ExperimentOptions& options, std::ostream& progress);

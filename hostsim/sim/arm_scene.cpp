@@ -117,6 +117,7 @@ RunResult ArmScene::run(const JointVector& q0) {
     Features8d truth;
     const bool visible = projectTagCorners(s.camera, cam_T_tag, s.tag_size_m, truth);
     if (!visible && result.first_lost_s < 0) result.first_lost_s = now_s;
+    if (sc.stop_when_lost && result.first_lost_s >= 0) break;
 
     if (now_s + 1e-9 >= next_frame_s) {  // a camera frame
       next_frame_s += 1.0 / sc.camera.rate_hz;

@@ -51,6 +51,9 @@ struct Scenario {
   std::string name;
   std::string description;
   double duration_s = 10;
+  // Not in files: end the run when the tag first leaves the view (a run that only decides success
+  // or failure knows its outcome then; the experiments' many-run tables use it).
+  bool stop_when_lost = false;
   std::uint64_t seed = 1;
   JointVector q0 = JointVector::Zero();
   std::vector<JointVector> demonstration_starts;  // record-demos: one demonstration per start

@@ -1,0 +1,285 @@
+// Experiment 7: every controller on the same seeded cases over the envelope (envelope.hpp), judged
+// against the oracle case by case, and the ablation of ILVS+ (which part earns what). A case the
+// oracle fails is infeasible: reported, counted against no one.
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <memory>
+
+#include "envelope.hpp"
+#include "ilvs_plus_replay.hpp"
+#include "loaded_model.hpp"
+#include "parallel.hpp"
+#include "report_kit.hpp"
+
+namespace ilvs::sim {
+
+namespace {
+
+constexpr double kStepRecoveryPx = 1.0, kStepRecoveryLimit_s = 1.5;  // the targets
+constexpr double kErrorRatio = 1.5, kErrorSlackPx = 0.1;
+
+// A controller of the table: a kind and the model it runs (ILVS+ variants differ in their tables).
+struct Row {
+  std::string name;
+  std::string what;  // one line for the ablation's table
+  ControllerKind kind;
+  const ModelView* model;
+};
+
+// ILVS+'s tables with the fade pinned: weight 0 everywhere (the learned term off: the fast
+// filter's feedforward alone, with κ ε, the fallback) or 1 everywhere (never faded). The CRC is the
+// variant's own, as a model file of these tables would carry.
+struct PinnedFade {
+  IlvsPlusTables tables{};
+  ModelView view;
+  PinnedFade(const ModelView& base, bool learned_on) : tables(*base.plus), view(base) {
+    const Scalar far = learned_on ? Scalar(-1e30) : Scalar(1e30);
+    tables.fade_zero_log_density = far;
+    tables.fade_full_log_density = far + std::abs(far) * Scalar(0.5);  // above the zero one, as validate() asks
+    view.plus = &tables;
+    view.crc32 = modelCrc(view);
+  }
+};
+
+struct CaseRun {
+  bool success = false;
+  TrackingOutcome outcome;
+  double recovered_s = std::numeric_limits<double>::quiet_NaN();  // after a speed step: below 1 px for good
+  long steps = 0, faded_steps = 0;                                // ILVS+: steps with w < 1
+};
+
+CaseRun runCase(const EnvelopeCase& c, const Row& row, const ExperimentOptions& options) {
+  Scenario sc = c.scenario;
+  sc.controller.kind = row.kind;
+  sc.stop_when_lost = true;
+  ArmScene scene(sc, *row.model, options.urdf_path);
+  const RunResult result = runOverLink(scene, sc, *row.model, options.link, sc.q0);
+  CaseRun out;
+  out.outcome = outcomeOf(result, sc.duration_s);
+  out.success = !out.outcome.lost && out.outcome.steady_state_px < kConvergedPx;
+  if (c.profile == SpeedProfile::kStep) out.recovered_s = recoveredAfterChangeS(c, result, kStepRecoveryPx);
+  if (row.kind == ControllerKind::kIlvsPlus) {
+    for (const ReplayedStep& step : replayIlvsPlus(result, *row.model, sc.controller.rate_hz, sc.controller.lambda)) {
+      if (!step.law_evaluated) continue;
+      ++out.steps;
+      out.faded_steps += step.law.fade < Scalar(1);
+    }
+  }
+  return out;
+}
+
+std::string pxOrDash(double v) { return std::isfinite(v) ? fmt("%.3f px", v) : std::isinf(v) ? "failed" : "—"; }
+std::string sOrDash(double v) { return std::isfinite(v) ? fmt("%.2f s", v) : std::isinf(v) ? "never" : "—"; }
+
+// What a row measured over the feasible cases.
+struct Summary {
+  int feasible = 0, success = 0, within_ratio = 0, ideal_feasible = 0;
+  int steps = 0, steps_recovered = 0;
+  double median_px = NAN, p90_px = NAN, median_5px_s = NAN, worst_recovery_s = NAN, faded_percent = NAN;
+};
+
+Summary summarize(const std::vector<CaseRun>& runs, const std::vector<CaseRun>& oracle, const std::vector<EnvelopeCase>& cases) {
+  Summary s;
+  std::vector<double> errors, times;
+  long steps = 0, faded = 0;
+  double worst = 0;
+  for (std::size_t i = 0; i < runs.size(); ++i) {
+    steps += runs[i].steps;
+    faded += runs[i].faded_steps;
+    if (!oracle[i].success) continue;
+    ++s.feasible;
+    s.success += runs[i].success;
+    if (runs[i].outcome.first_below_5px_s >= 0 && !runs[i].outcome.lost) times.push_back(runs[i].outcome.first_below_5px_s);
+    if (cases[i].profile == SpeedProfile::kStep) {
+      ++s.steps;
+      const double r = runs[i].recovered_s;
+      const bool ok = runs[i].success && r >= 0 && r <= kStepRecoveryLimit_s;
+      s.steps_recovered += ok;
+      worst = std::max(worst, r >= 0 ? r : std::numeric_limits<double>::infinity());
+    }
+    if (cases[i].scenario.camera.source != FeatureSource::kIdeal) continue;  // the error targets: 0.3 px noise
+    ++s.ideal_feasible;
+    const double e = runs[i].success ? runs[i].outcome.steady_state_px : std::numeric_limits<double>::infinity();
+    errors.push_back(e);
+    s.within_ratio += e <= kErrorRatio * oracle[i].outcome.steady_state_px + kErrorSlackPx;
+  }
+  s.median_px = percentile(errors, 0.5);
+  s.p90_px = percentile(errors, 0.9);
+  s.median_5px_s = percentile(times, 0.5);
+  s.worst_recovery_s = s.steps > 0 ? worst : NAN;
+  if (steps > 0) s.faded_percent = 100.0 * faded / steps;
+  return s;
+}
+
+}  // namespace
+
+void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& report) {
+  const ExperimentOptions& options = runner.options();
+  const ModelView& model = runner.model();
+  const Scenario base = readScenario(options.scenario_dir + "/similar_start.toml");
+  EnvelopeOptions envelope;
+  envelope.count = options.envelope_cases;
+  envelope.seed = options.envelope_seed;
+  std::vector<EnvelopeCase> cases;
+  if (options.quick_envelope) {
+    // The reduced CI check: two belt speeds off the trained one, a yawed start, a speed step.
+    Scenario ideal = base;
+    ideal.camera.source = FeatureSource::kIdeal;
+    auto add = [&](SpeedProfile profile, double speed, double changed, double yaw) {
+      EnvelopeCase c;
+      c.id = static_cast<int>(cases.size());
+      c.profile = profile;
+      c.speed_mps = speed;
+      c.changed_speed_mps = changed;
+      c.lateral_x_m = 0.01;
+      c.lateral_y_m = -0.01;
+      c.above_m = 0.02;
+      c.yaw_deg = yaw;
+      cases.push_back(envelopeCase(ideal, model.geometry->depth_m, options.urdf_path, c, envelope));
+    };
+    add(SpeedProfile::kConstant, 0.05, 0, 5);
+    add(SpeedProfile::kConstant, 0.15, 0, -5);
+    add(SpeedProfile::kConstant, 0.1, 0, 25);
+    add(SpeedProfile::kStep, 0.1, 0.15, 0);
+  } else {
+    cases = drawEnvelope(base, model.geometry->depth_m, options.urdf_path, envelope);
+  }
+
+  // The ablation's models: ILVS+ after its first (oracle) round only, and ILVS+ with its fade pinned.
+  std::unique_ptr<LoadedModel> first_round;
+  if (!options.plus_first_round_model.empty()) first_round = LoadedModel::fromFile(options.plus_first_round_model);
+  const PinnedFade fallback_only(model, false), never_faded(model, true);
+  std::vector<Row> rows = {
+      {"oracle (eq. 3)", "knows the belt's velocity: the reference", ControllerKind::kOracle, &model},
+      {"ILVS+", "everything below together", ControllerKind::kIlvsPlus, &model},
+      {"Kalman feedforward", "one filter's estimate fed forward (experiment 5's)", ControllerKind::kKalman, &model},
+      {"ILVS (paper)", "ρ̂(ε), 3 demonstrations", ControllerKind::kIlvs, &model},
+      {"PI (k_i = 1)", "integral action", ControllerKind::kIntegral, &model}};
+  if (!options.quick_envelope) {
+    rows.push_back({"ILVS+, fast filter only", "the fade pinned to 0: −d̂_f − κ ε, the learned trust never used (the fallback)",
+                    ControllerKind::kIlvsPlus, &fallback_only.view});
+    rows.push_back({"ILVS+, never faded", "the fade pinned to 1: the learned trust everywhere", ControllerKind::kIlvsPlus,
+                    &never_faded.view});
+    if (first_round && first_round->view().hasIlvsPlus()) {
+      rows.push_back({"ILVS+, oracle round only", "trained on the oracle's runs alone (no DAgger round)",
+                      ControllerKind::kIlvsPlus, &first_round->view()});
+    }
+  }
+  if (options.envelope_rows > 0 && static_cast<std::size_t>(options.envelope_rows) < rows.size()) {
+    rows.resize(static_cast<std::size_t>(options.envelope_rows));
+  }
+  runner.say("Experiment 7: the envelope, " + std::to_string(cases.size()) + " cases × " + std::to_string(rows.size()) +
+             " controllers\n");
+  std::vector<std::vector<CaseRun>> runs(rows.size(), std::vector<CaseRun>(cases.size()));
+  runParallel(
+      rows.size() * cases.size(),
+      [&](std::size_t t) {
+        const std::size_t r = t / cases.size(), i = t % cases.size();
+        runs[r][i] = runCase(cases[i], rows[r], options);
+      },
+      &runner.progress(), "experiment 7 runs", options.link.can_interface.empty() ? 0u : 1u, 20.0);
+
+  std::vector<Summary> summaries;
+  for (const auto& row_runs : runs) summaries.push_back(summarize(row_runs, runs[0], cases));
+  const Summary& oracle = summaries[0];
+  const Summary& plus = summaries[1];
+  const Summary& kalman = summaries[2];
+  int rendered = 0, profile_count[4] = {0, 0, 0, 0};
+  for (const EnvelopeCase& c : cases) {
+    rendered += c.scenario.camera.source == FeatureSource::kRendered;
+    ++profile_count[static_cast<int>(c.profile)];
+  }
+
+  md << "## 7. The envelope: " << cases.size() << " cases, every controller\n\n";
+  if (options.quick_envelope) {
+    md << "Reduced check (CI): 0.05 and 0.15 m/s, a start yawed 25° at 0.1 m/s, a step 0.1 → 0.15 m/s; ideal features.\n\n";
+  } else {
+    md << "Cases drawn with seed " << envelope.seed << " (`hostsim/experiments/envelope.hpp`): belt speed constant in "
+       << "0.02–0.2 m/s (" << profile_count[0] << "), a step of ±0.05 m/s at 3.5 s (" << profile_count[1]
+       << "), a stop and restart (" << profile_count[2] << "), a slow 4 s ramp (" << profile_count[3]
+       << "); camera start ±3 cm lateral, 0–5 cm above Z*, yaw ±30°, tilt ±8°; " << rendered
+       << " cases with rendered images and AprilTag detection, the rest the ideal projection with 0.3 px noise. "
+       << "Each run ends after 1 m of travel or 10 s. ILVS+'s demonstrations came from another seed's plan.\n\n";
+  }
+  md << "A case the oracle fails is infeasible: " << cases.size() - oracle.feasible << " of " << cases.size()
+     << ". Over the " << oracle.feasible << " feasible cases (the error columns: the " << oracle.ideal_feasible
+     << " with ideal features; a failed run counts as an infinite error):\n\n"
+     << "| controller | what it adds | success | steady-state error, median (p90) | within 1.5 × oracle + 0.1 px | "
+        "after a speed step, < 1 px within 1.5 s | time to < 5 px, median | learned term faded |\n"
+     << "|---|---|---|---|---|---|---|---|\n";
+  for (std::size_t r = 0; r < rows.size(); ++r) {
+    const Summary& s = summaries[r];
+    md << "| " << rows[r].name << " | " << rows[r].what << " | " << s.success << " / " << s.feasible << " | "
+       << pxOrDash(s.median_px) << " (" << pxOrDash(s.p90_px) << ") | " << s.within_ratio << " / " << s.ideal_feasible
+       << " | " << s.steps_recovered << " / " << s.steps << " (worst " << sOrDash(s.worst_recovery_s) << ") | "
+       << sOrDash(s.median_5px_s) << " | "
+       << (std::isfinite(s.faded_percent) ? fmt("%.1f %% of steps", s.faded_percent) : "—") << " |\n";
+  }
+
+  // What each part earned: ILVS+ against the row without it (same cases).
+  auto find = [&](const std::string& name) -> const Summary* {
+    for (std::size_t r = 0; r < rows.size(); ++r) {
+      if (rows[r].name == name) return &summaries[r];
+    }
+    return nullptr;
+  };
+  auto line = [&](const char* part, const Summary* without) {
+    if (without == nullptr) return;
+    md << "- " << part << ": success " << plus.success << " against " << without->success << ", median (p90) "
+       << pxOrDash(plus.median_px) << " (" << pxOrDash(plus.p90_px) << ") against " << pxOrDash(without->median_px) << " ("
+       << pxOrDash(without->p90_px) << "), within 1.5 × the oracle " << plus.within_ratio << " against "
+       << without->within_ratio << ", speed steps recovered " << plus.steps_recovered << " against "
+       << without->steps_recovered << ".\n";
+  };
+  if (rows.size() > 5) {
+    md << "\nWhat each part earned (ILVS+ against the row without that part):\n\n";
+    line("the learned trust (against the fast filter only)", find("ILVS+, fast filter only"));
+    line("the fade (against never faded)", find("ILVS+, never faded"));
+    line("the DAgger rounds (against the oracle round only)", find("ILVS+, oracle round only"));
+    line("all of it against the Kalman feedforward", &kalman);
+  }
+
+  // The feasible cases ILVS+ failed, for whoever improves it.
+  std::vector<std::string> failed;
+  for (std::size_t i = 0; i < cases.size(); ++i) {
+    if (runs[0][i].success && !runs[1][i].success) {
+      failed.push_back("case " + std::to_string(cases[i].id) + " (" + cases[i].label() + "): " + describe(runs[1][i].outcome));
+    }
+  }
+  if (!failed.empty()) {
+    md << "\nFeasible cases ILVS+ failed (" << failed.size() << "):\n\n";
+    for (const std::string& line : failed) md << "- " << line << "\n";
+  }
+
+  // The targets, for ILVS+.
+  struct Target {
+    std::string what, measured;
+    bool met;
+  };
+  const std::vector<Target> targets = {
+      {"success on every feasible case", std::to_string(plus.success) + " / " + std::to_string(plus.feasible),
+       plus.success == plus.feasible},
+      {"per case ≤ 1.5 × the oracle's + 0.1 px", std::to_string(plus.within_ratio) + " / " + std::to_string(plus.ideal_feasible),
+       plus.within_ratio == plus.ideal_feasible},
+      {"median ≤ 1.5 × the oracle's", pxOrDash(plus.median_px) + " vs " + pxOrDash(kErrorRatio * oracle.median_px),
+       plus.median_px <= kErrorRatio * oracle.median_px},
+      {"p90 ≤ 1.5 × the oracle's", pxOrDash(plus.p90_px) + " vs " + pxOrDash(kErrorRatio * oracle.p90_px),
+       plus.p90_px <= kErrorRatio * oracle.p90_px},
+      {"after a speed step, < 1 px within 1.5 s",
+       std::to_string(plus.steps_recovered) + " / " + std::to_string(plus.steps) + " (worst " + sOrDash(plus.worst_recovery_s) + ")",
+       plus.steps_recovered == plus.steps},
+      {"time to < 5 px, median, no slower than Kalman's", sOrDash(plus.median_5px_s) + " vs " + sOrDash(kalman.median_5px_s),
+       plus.median_5px_s <= kalman.median_5px_s}};
+  md << "\nILVS+'s targets:\n\n| target | measured | met |\n|---|---|---|\n";
+  int failures = 0;
+  for (const Target& t : targets) {
+    md << "| " << t.what << " | " << t.measured << " | " << (t.met ? "yes" : "**no**") << " |\n";
+    failures += !t.met;
+    runner.say("  target " + t.what + ": " + t.measured + (t.met ? " (met)\n" : " (NOT met)\n"));
+  }
+  report.envelope_target_failures = failures;
+  md << "\n";
+}
+
+}  // namespace ilvs::sim

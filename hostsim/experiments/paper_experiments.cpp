@@ -1,0 +1,207 @@
+// Experiments 1–5: the paper's (Figs. 3, 5–11, Sec. 4.4) and the classic compensations it cites,
+// each experiment's runs in parallel (the report is written in order once they are all done).
+#include <algorithm>
+#include <cmath>
+#include <functional>
+
+#include "parallel.hpp"
+#include "report_kit.hpp"
+
+namespace ilvs::sim {
+
+namespace {
+
+// Where the camera should be: Z* above the tag's centre (looking down at it).
+Eigen::Vector3d desiredCameraPosition(const RunSample& s, double depth_m) { return s.tag_m + Eigen::Vector3d(0, 0, depth_m); }
+
+// One firmware process per run on a shared SocketCAN bus: those runs go one at a time.
+unsigned threadsFor(const ExperimentOptions& options) { return options.link.can_interface.empty() ? 0u : 1u; }
+
+struct Job {
+  Scenario scenario;
+  std::string tag;
+  bool figure = false;
+  RunResult result;
+};
+
+void runJobs(Runner& runner, std::vector<Job>& jobs) {
+  runParallel(
+      jobs.size(), [&](std::size_t i) { jobs[i].result = runner.run(jobs[i].scenario, jobs[i].tag, jobs[i].figure); },
+      nullptr, "", threadsFor(runner.options()));
+}
+
+std::string fiveAt(const TrackingOutcome& o) {
+  return o.first_below_5px_s >= 0 ? fmt("%.2f s", o.first_below_5px_s) : "never";
+}
+
+void experiment1(Runner& runner, std::ostream& md, ExperimentReport& report) {
+  runner.say("Experiment 1: plain VS with lambda = 1, 2, 5 against ILVS\n");
+  const bool figures = !runner.options().quick;
+  const Scenario base = runner.scenario("similar_start.toml");
+  struct Entry {
+    const char* name;
+    ControllerKind kind;
+    double lambda;
+  };
+  const std::vector<Entry> entries = {{"plain VS, λ = 1", ControllerKind::kIbvs, 1},
+                                      {"plain VS, λ = 2", ControllerKind::kIbvs, 2},
+                                      {"plain VS, λ = 5", ControllerKind::kIbvs, 5},
+                                      {"ILVS, λ = 2", ControllerKind::kIlvs, 2}};
+  std::vector<Job> jobs;
+  for (const Entry& e : entries) {
+    jobs.push_back({withController(base, e.kind, e.lambda),
+                    std::string("exp1_") + (e.kind == ControllerKind::kIlvs ? "ilvs" : "vs") + "_lambda" +
+                        std::to_string(static_cast<int>(e.lambda)),
+                    figures, {}});
+  }
+  runJobs(runner, jobs);
+  md << "## 1. Plain VS against ILVS (paper Fig. 3)\n\nFrom the similar start (`similar_start.toml`).\n\n"
+     << "| controller | steady-state error | time to < 5 px | paper |\n|---|---|---|---|\n";
+  std::vector<TrackingOutcome> outcome;
+  for (std::size_t i = 0; i < entries.size(); ++i) {
+    outcome.push_back(outcomeOf(jobs[i].result, jobs[i].scenario.duration_s));
+    md << "| " << entries[i].name << " | " << describe(outcome[i]) << " | " << fiveAt(outcome[i]) << " | "
+       << (entries[i].kind == ControllerKind::kIlvs ? "≈ 0 (converges)" : "constant non-zero error") << " |\n";
+  }
+  const TrackingOutcome &vs1 = outcome[0], &vs2 = outcome[1], &vs5 = outcome[2], &ilvs = outcome[3];
+  const bool ilvs_ok = !ilvs.lost && ilvs.steady_state_px < 2.0;
+  const bool order_ok = tracksBetter(ilvs, vs5) && tracksBetter(vs5, vs2) && tracksBetter(vs2, vs1);
+  report.ordering_violations = (ilvs_ok ? 0 : 1) + (order_ok ? 0 : 1);
+  md << "\nHeadline ordering (ILVS below 2 px, and ILVS better than λ = 5, better than λ = 2, better than λ = 1): **"
+     << (ilvs_ok && order_ok ? "holds" : "violated") << "**. Plain VS lags the box by about V/λ: 10, 5 and 2 cm for "
+     << "λ = 1, 2, 5; at Z* the view is only 12.4 cm × 6.9 cm, so λ = 1 and 2 lose the tag (as reported above) "
+     << "while λ = 5 keeps it at a constant offset. The paper's Fig. 3 shows all three keeping the tag in "
+     << "view; with this camera at Z*, the lag of λ ≤ 2 does not fit in the image.\n\n";
+  if (figures) md << runner.figureLinks("exp1_vs_lambda5") << runner.figureLinks("exp1_ilvs_lambda2");
+}
+
+void experiment2(Runner& runner, std::ostream& md) {
+  runner.say("Experiment 2: the same start as the first demonstration\n");
+  const Scenario same = runner.scenario("same_as_demo.toml");
+  Scenario demonstration = withController(same, ControllerKind::kOracle, 2);  // as recorded: ideal features
+  demonstration.camera.source = FeatureSource::kIdeal;
+  std::vector<Job> jobs = {{same, "exp2_same_as_demo", true, {}}, {demonstration, "exp2_demonstration", false, {}}};
+  runJobs(runner, jobs);
+  const RunResult& same_run = jobs[0].result;
+  const RunResult& demo_run = jobs[1].result;
+  std::vector<double> feature_err, position_err, velocity_err;
+  for (std::size_t i = 0; i < same_run.samples.size() && i < demo_run.samples.size(); ++i) {
+    const RunSample& a = same_run.samples[i];
+    const RunSample& b = demo_run.samples[i];
+    for (int c = 0; c < 4; ++c) feature_err.push_back((a.s_px.segment<2>(2 * c) - b.s_px.segment<2>(2 * c)).norm());
+    position_err.push_back(1e3 * (a.world_T_cam.translation() - b.world_T_cam.translation()).norm());
+    velocity_err.push_back(1e3 * (a.twist.head<3>() - b.twist.head<3>()).norm());
+  }
+  auto rmse = [](const std::vector<double>& x) {
+    double s = 0;
+    for (double v : x) s += v * v;
+    return x.empty() ? 0.0 : std::sqrt(s / x.size());
+  };
+  md << "## 2. Same start as a demonstration (paper Fig. 5)\n\n"
+     << "ILVS from the first demonstration's start, against that demonstration (the oracle's run), step by step. "
+     << "RMSE over the run ± the standard deviation of the error.\n\n"
+     << "| quantity | ours | paper |\n|---|---|---|\n"
+     << "| features | " << fmt("%.1f", rmse(feature_err)) << " ± " << fmt("%.1f", meanStd(feature_err).std) << " px | 22 ± 11 px |\n"
+     << "| camera position | " << fmt("%.2f", rmse(position_err)) << " ± " << fmt("%.2f", meanStd(position_err).std)
+     << " mm | 33 ± 24 mm |\n"
+     << "| linear camera velocity | " << fmt("%.1f", rmse(velocity_err)) << " ± " << fmt("%.1f", meanStd(velocity_err).std)
+     << " mm/s | 69 ± 71 mm/s |\n\n"
+     << runner.figureLinks("exp2_same_as_demo");
+}
+
+void experiment3(Runner& runner, std::ostream& md) {
+  runner.say("Experiment 3: unseen starts\n");
+  const double depth_m = runner.model().geometry->depth_m;
+  std::vector<Job> jobs;
+  for (const char* file : {"similar_start.toml", "unseen_position.toml", "unseen_position_orientation.toml"}) {
+    const Scenario sc = runner.scenario(file);
+    jobs.push_back({sc, std::string("exp3_") + sc.name, true, {}});
+  }
+  runJobs(runner, jobs);
+  md << "## 3. Unseen starts (paper Figs. 6–11)\n\nOnce the image error first falls below 5 px: the image error "
+     << "(mean over the corners of their distance to s*) and the camera's distance to its desired position "
+     << "(Z* above the tag), mean ± standard deviation over that phase.\n\n"
+     << "| start | reaches 5 px at | image error | camera position error |\n|---|---|---|---|\n";
+  std::vector<double> all_image, all_position;
+  for (const Job& job : jobs) {
+    const TrackingOutcome o = outcomeOf(job.result, job.scenario.duration_s);
+    std::vector<double> image, position;
+    for (const RunSample& s : job.result.samples) {
+      if (o.first_below_5px_s < 0 || s.t_s < o.first_below_5px_s || !s.visible) continue;
+      image.push_back(cornerErrorPx(s.s_px, runner.desired()));
+      position.push_back(1e3 * (s.world_T_cam.translation() - desiredCameraPosition(s, depth_m)).norm());
+    }
+    all_image.insert(all_image.end(), image.begin(), image.end());
+    all_position.insert(all_position.end(), position.begin(), position.end());
+    md << "| " << job.scenario.name << " | " << fiveAt(o) << " | " << pm(meanStd(image)) << " px | "
+       << pm(meanStd(position)) << " mm |\n";
+  }
+  md << "| **all three** | | **" << pm(meanStd(all_image)) << " px** | **" << pm(meanStd(all_position))
+     << " mm** |\n| paper | | 1.795 ± 0.984 px | 0.475 ± 0.257 mm |\n\n"
+     << runner.figureLinks("exp3_unseen_position") << runner.figureLinks("exp3_unseen_position_orientation");
+}
+
+void experiment4(Runner& runner, std::ostream& md) {
+  runner.say("Experiment 4: sudden displacement\n");
+  std::vector<Job> jobs;
+  for (const char* file : {"sudden_displacement.toml", "sudden_displacement_lambda10.toml"}) {
+    const Scenario sc = runner.scenario(file);
+    jobs.push_back({sc, std::string("exp4_") + sc.name, true, {}});
+  }
+  runJobs(runner, jobs);
+  md << "## 4. Sudden displacement of the box (paper Sec. 4.4)\n\nThe box jumps 1.8 cm at t = 5 s. The paper reports "
+     << "only that both gains coped (video).\n\n"
+     << "| λ | peak error after the jump | back below 5 px after | steady-state error |\n|---|---|---|---|\n";
+  for (const Job& job : jobs) {
+    const Scenario& sc = job.scenario;
+    const double jump_s = sc.conveyor.displacements.empty() ? 0 : sc.conveyor.displacements.front().time_s;
+    double peak = 0, recovered = -1;
+    for (const RunSample& s : job.result.samples) {
+      if (s.t_s < jump_s) continue;
+      peak = std::max(peak, s.error_rms_px);
+      if (recovered < 0 && s.t_s > jump_s + 0.05 && s.error_rms_px < kConvergedPx) recovered = s.t_s - jump_s;
+    }
+    md << "| " << sc.controller.lambda << " | " << fmt("%.0f px", peak) << " | "
+       << (recovered >= 0 ? fmt("%.2f s", recovered) : "never") << " | " << describe(outcomeOf(job.result, sc.duration_s))
+       << " |\n";
+  }
+  md << "\n" << runner.figureLinks("exp4_sudden_displacement");
+}
+
+void experiment5(Runner& runner, std::ostream& md) {
+  runner.say("Experiment 5: PI and Kalman-filter feedforward on the same scenarios\n");
+  const std::vector<std::pair<ControllerKind, double>> controllers = {
+      {ControllerKind::kIlvs, 2.0}, {ControllerKind::kIntegral, 2.0}, {ControllerKind::kKalman, 2.0}, {ControllerKind::kIbvs, 5.0}};
+  std::vector<Job> jobs;
+  for (const char* file : {"similar_start.toml", "unseen_position.toml", "unseen_position_orientation.toml",
+                           "sudden_displacement.toml"}) {
+    const Scenario sc = runner.scenario(file);
+    for (const auto& [kind, lambda] : controllers) {
+      jobs.push_back({withController(sc, kind, lambda), std::string("exp5_") + sc.name + "_" + toString(kind), false, {}});
+    }
+  }
+  runJobs(runner, jobs);
+  md << "## 5. Classic compensations on the same scenarios\n\nThe paper cites integral action and a Kalman-filter "
+     << "feedforward (constant-velocity target model) without running them; here they are, in the same firmware "
+     << "and on the same starts.\n\n| scenario | ILVS | PI (k_i = 1) | Kalman feedforward | plain VS λ = 5 |\n|---|---|---|---|---|\n";
+  for (std::size_t i = 0; i < jobs.size(); ++i) {
+    if (i % controllers.size() == 0) md << "| " << jobs[i].scenario.name;
+    const TrackingOutcome o = outcomeOf(jobs[i].result, jobs[i].scenario.duration_s);
+    md << " | " << describe(o) << (o.first_below_5px_s >= 0 && !o.lost ? fmt(" (5 px at %.1f s)", o.first_below_5px_s) : "");
+    if (i % controllers.size() == controllers.size() - 1) md << " |\n";
+  }
+  md << "\n";
+}
+
+}  // namespace
+
+void paperExperiments(Runner& runner, std::ostream& md, ExperimentReport& report) {
+  experiment1(runner, md, report);
+  if (runner.options().quick) return;
+  experiment2(runner, md);
+  experiment3(runner, md);
+  experiment4(runner, md);
+  experiment5(runner, md);
+}
+
+}  // namespace ilvs::sim
