@@ -73,7 +73,7 @@ IlvsPlusTables defaultIlvsPlusFilters() {
   const KalmanConfig kalman{};
   IlvsPlusTables t{};
   for (int i = 0; i < kTwistDim; ++i) {
-    t.fast_process_noise[i] = kalman.process_noise(i) * Scalar(3);
+    t.fast_process_noise[i] = kalman.process_noise(i);
     t.slow_process_noise[i] = kalman.process_noise(i) * Scalar(1e-5);
     t.measurement_variance[i] = kalman.measurement_variance(i);
   }
@@ -135,9 +135,11 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
       out.trust = ok ? std::min(std::max(trust(0), Scalar(0)), Scalar(1)) : Scalar(0);
       out.fade = ok ? ilvsPlusFade(*model.plus, log_density) : Scalar(0);
       // t = w [τ ≥ ½]: the slow filter is trusted, or not (a blend would pass a share of the fast
-      // filter's noise on at every speed); ρ̂ = −((1 − t) d̂_f + t d̂_s) − κ ε, |ρ̂ᵢ| ≤ limit.
+      // filter's noise on at every speed); ρ̂ = −((1 − t) d̂_f + t d̂_s) − κ sat(ε), |ρ̂ᵢ| ≤ limit, with
+      // sat(ε) ε bounded to plus_error_bound.
       const Scalar t = out.fade * (out.trust >= Scalar(0.5) ? Scalar(1) : Scalar(0));
-      out.compensation = (t * delta - out.fast_motion - model.plus->error_gain * out.epsilon)
+      const Twist near_epsilon = out.epsilon.cwiseMax(-config.plus_error_bound).cwiseMin(config.plus_error_bound);
+      out.compensation = (t * delta - out.fast_motion - model.plus->error_gain * near_epsilon)
                              .cwiseMax(-config.plus_fast.limit)
                              .cwiseMin(config.plus_fast.limit);
       // Interaction (as in an interacting-multiple-model filter): while the slow filter is not

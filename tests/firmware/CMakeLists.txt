@@ -19,6 +19,7 @@ ilvs_firmware_test(test_supervisor)
 ilvs_firmware_test(test_model)
 ilvs_firmware_test(test_controller)
 ilvs_firmware_test(test_kalman)
+ilvs_firmware_test(test_ilvs_plus)
 
 # The allocation check builds its own core with Eigen's runtime malloc check armed (asserts on).
 ilvs_add_core(ilvs_core_nomalloc DEFINITIONS EIGEN_RUNTIME_NO_MALLOC OPTIONS -UNDEBUG)
@@ -41,7 +42,7 @@ target_link_libraries(test_can_node PRIVATE ilvs::port)
 # test_no_alloc's own counting operator new/delete alone and check the malloc/free beneath them.
 find_program(ILVS_VALGRIND valgrind)
 if(ILVS_VALGRIND AND NOT CMAKE_CROSSCOMPILING AND NOT CMAKE_CXX_FLAGS MATCHES "-fsanitize")
-  foreach(test_program test_interaction test_gmr test_limits test_supervisor test_model test_controller test_kalman
+  foreach(test_program test_interaction test_gmr test_limits test_supervisor test_model test_controller test_kalman test_ilvs_plus
                        test_no_alloc test_can_node test_can_protocol)
     add_test(NAME firmware.valgrind.${test_program}
              COMMAND ${ILVS_VALGRIND} --quiet --error-exitcode=99 --leak-check=full --errors-for-leak-kinds=definite

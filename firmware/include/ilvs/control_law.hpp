@@ -9,7 +9,7 @@
 //   kIntegral  ρ̂ = −k_i ∫ ε dt                              (classic PI baseline)
 //   kKalman    ρ̂ = −d̂, d̂ the Kalman estimate of L̂⁺ ∂e/∂t   (paper eq. 4 with an estimated ∂e/∂t;
 //                                                            Chaumette & Santos 1993)
-//   kIlvsPlus  ρ̂ = −((1 − t) d̂_f + t d̂_s) − κ ε, t = w(x)·[τ(x) ≥ ½], x = (ε, Δ)  (ILVS+, below)
+//   kIlvsPlus  ρ̂ = −((1 − t) d̂_f + t d̂_s) − κ sat(ε), t = w(x)·[τ(x) ≥ ½], x = (ε, Δ)  (ILVS+, below)
 // L̂⁺ is the constant table of the model (its value at s*, Z*), never recomputed here.
 //
 // ILVS+: the paper's ρ̂(ε) cannot know the belt's speed (at steady state ε → 0 at every speed), and
@@ -86,6 +86,11 @@ struct LawConfig {
   KalmanConfig kalman{};         // kKalman
   KalmanConfig plus_fast{};      // kIlvsPlus: its two filters, from the model (setIlvsPlusFilters())
   KalmanConfig plus_slow{};
+  // kIlvsPlus: the ε its κ ε term acts on is bounded to this per axis [m, rad]: κ sharpens the
+  // tracking near s*, where ε is a few tenths of a millimetre; far from s* (a start's transient) the
+  // paper's λ ε alone drives, as in every other mode.
+  Twist plus_error_bound = (Twist() << Scalar(0.003), Scalar(0.003), Scalar(0.003), Scalar(0.03), Scalar(0.03),
+                            Scalar(0.03)).finished();
 };
 
 // Sets the two ILVS+ filters of `config` from a model's tables: the kKalman defaults with the
@@ -96,9 +101,9 @@ void setIlvsPlusFilters(const IlvsPlusTables& tables, LawConfig& config);
 Scalar ilvsPlusFade(const IlvsPlusTables& tables, Scalar log_density);
 
 // The filters and gain ILVS+ samples are recorded behind unless told otherwise (model_export copies
-// them into the model): fast = 3 × the kKalman filter's q, its r; slow = the kKalman q / 10⁵, precise
-// to ~0.1 px at a constant belt speed under 0.3 px of corner noise; κ = 1/s. The fade is left unset
-// (no regression yet). The ablation in docs/results.md measured these choices.
+// them into the model): fast = the kKalman filter (its q and r: 3 × its q lost the tag in start
+// transients); slow = the kKalman q / 10⁵, precise to ~0.1 px at a constant belt speed under 0.3 px
+// of corner noise; κ = 1/s. The fade is left unset (no regression yet). Measured: docs/ilvs_plus.md.
 IlvsPlusTables defaultIlvsPlusFilters();
 
 // The 6 filters of kKalman. P = [[p_ee, p_ed], [p_ed, p_dd]] per axis: stored as its 3 distinct

@@ -1,0 +1,194 @@
+// ILVS+ (CompensationMode::kIlvsPlus, control_law.hpp) on its own: the law fed synthetic ε with
+// hand-made tables, a one-component GMR of the trust whose output is a constant, and the fade
+// pinned to 0 or 1 by its thresholds. The closed loops over the simulation are in hostsim's tests.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+
+#include <Eigen/LU>
+
+#include "ilvs/control_law.hpp"
+#include "model/default_model.hpp"
+
+namespace ilvs {
+namespace {
+
+constexpr Scalar kDt = Scalar(0.002);
+
+// The default model's geometry and paper GMR, with an ILVS+ part whose trust is `trust` everywhere
+// (one component, zero gain) and whose fade weight is pinned to `fade` (0 or 1).
+struct PlusModel {
+  GmrScalingT<Scalar, kIlvsPlusInputDim, kIlvsPlusOutputDim> scaling{};
+  GmrComponentT<Scalar, kIlvsPlusInputDim, kIlvsPlusOutputDim> component{};
+  IlvsPlusTables tables = defaultIlvsPlusFilters();
+  ModelView view = defaultModel();
+
+  PlusModel(Scalar trust, Scalar fade) {
+    for (int i = 0; i < kIlvsPlusInputDim; ++i) {
+      scaling.input_inv_scale[i] = 1;
+      component.input_inv_chol[i][i] = 1;
+    }
+    scaling.output_scale[0] = 1;
+    component.output_mean[0] = trust;
+    // log p ≥ full everywhere (fade 1) or ≤ zero everywhere (fade 0); full > zero as validated.
+    tables.fade_zero_log_density = fade > 0 ? Scalar(-1e30) : Scalar(1e30);
+    tables.fade_full_log_density = tables.fade_zero_log_density + Scalar(1e29);
+    view.plus_gmr = {&scaling, &component, 1};
+    view.plus = &tables;
+    view.crc32 = modelCrc(view);
+  }
+};
+
+// The ε the κ term acts on: bounded per axis (LawConfig::plus_error_bound).
+Twist saturated(const Twist& epsilon, const LawConfig& law) {
+  return epsilon.cwiseMax(-law.plus_error_bound).cwiseMin(law.plus_error_bound);
+}
+
+LawConfig plusLaw(const PlusModel& m) {
+  LawConfig law;
+  law.mode = CompensationMode::kIlvsPlus;
+  setIlvsPlusFilters(m.tables, law);
+  return law;
+}
+
+FeatureVector offset(double du, double dv) {
+  FeatureVector s = Eigen::Map<const FeatureVector>(defaultModel().geometry->desired_px);
+  for (int c = 0; c < 4; ++c) {
+    s(2 * c) += Scalar(du);
+    s(2 * c + 1) += Scalar(dv);
+  }
+  return s;
+}
+
+TEST(IlvsPlus, TheTestModelIsValid) {
+  const PlusModel m(1, 1);
+  EXPECT_EQ(validateModel(m.view), ModelCheck::kOk) << toString(validateModel(m.view));
+  EXPECT_TRUE(m.view.hasIlvsPlus());
+}
+
+// Faded out, ILVS+ is the fast filter's feedforward with κ ε beside λ, and the slow filter follows
+// the fast one (it restarts from it at every fresh set).
+TEST(IlvsPlus, FadedOutItIsTheFastFilterWithKappa) {
+  const PlusModel m(1, 0);
+  const LawConfig law = plusLaw(m);
+  LawState state;
+  const Twist command = Twist::Constant(Scalar(0.01));
+  for (int k = 0; k < 200; ++k) {
+    const bool fresh = k % 17 == 0;
+    const LawOutput out = computeLaw(offset(3 + 0.05 * k, -2), m.view, law, state, kDt, false, fresh, command);
+    ASSERT_EQ(out.gmr_status, GmrStatus::kOk);
+    ASSERT_EQ(out.fade, Scalar(0));
+    const Twist expected = -state.kalman.disturbance - m.tables.error_gain * saturated(out.epsilon, law);
+    ASSERT_TRUE(out.compensation.isApprox(expected, Scalar(1e-5))) << "step " << k;
+    if (fresh) {
+      ASSERT_EQ(state.slow.disturbance, state.kalman.disturbance) << "step " << k;
+    }
+  }
+}
+
+// Trusted (τ ≥ ½, weight 1), the slow filter's estimate is fed forward and it is left to average.
+TEST(IlvsPlus, TrustedItFeedsTheSlowFilterForward) {
+  const PlusModel m(Scalar(0.8), 1);
+  const LawConfig law = plusLaw(m);
+  LawState state;
+  for (int k = 0; k < 400; ++k) {
+    const LawOutput out = computeLaw(offset(4 - 0.01 * k, 1), m.view, law, state, kDt, false, k % 17 == 0,
+                                     Twist::Constant(Scalar(0.02)));
+    ASSERT_EQ(out.fade, Scalar(1));
+    ASSERT_FLOAT_EQ(out.trust, Scalar(0.8));
+    const Twist expected = -state.slow.disturbance - m.tables.error_gain * saturated(out.epsilon, law);
+    ASSERT_TRUE(out.compensation.isApprox(expected, Scalar(1e-5))) << "step " << k;
+  }
+  EXPECT_GT((state.slow.disturbance - state.kalman.disturbance).norm(), 0) << "the slow filter was not left alone";
+}
+
+// Far from s* (a start's transient) κ adds at most κ × the bound: the paper's λ ε drives there.
+TEST(IlvsPlus, TheKappaTermIsBoundedFarFromTheTarget) {
+  const PlusModel m(1, 0);
+  const LawConfig law = plusLaw(m);
+  LawState state;
+  const LawOutput out = computeLaw(offset(300, -250), m.view, law, state, kDt, false, true, Twist::Zero());
+  ASSERT_GT(out.epsilon.head<2>().cwiseAbs().minCoeff(), law.plus_error_bound(0)) << "the offset is beyond the bound";
+  const Twist kappa_term = -(out.compensation + state.kalman.disturbance);
+  for (int i = 0; i < kTwistDim; ++i) {
+    EXPECT_LE(std::abs(kappa_term(i)), m.tables.error_gain * law.plus_error_bound(i) * Scalar(1.0001)) << "axis " << i;
+  }
+  EXPECT_NEAR(std::abs(kappa_term(0)), m.tables.error_gain * law.plus_error_bound(0), 1e-6) << "saturated, not zero";
+}
+
+// τ below ½ is not trust: no share of the slow filter is blended in.
+TEST(IlvsPlus, TrustBelowOneHalfIsNoTrust) {
+  const PlusModel trusted(Scalar(0.49), 1), faded(Scalar(0.49), 0);
+  const LawConfig law = plusLaw(trusted);
+  LawState a, b;
+  for (int k = 0; k < 100; ++k) {
+    const FeatureVector s = offset(2, 2 + 0.03 * k);
+    const LawOutput x = computeLaw(s, trusted.view, law, a, kDt, false, k % 17 == 0, Twist::Zero());
+    const LawOutput y = computeLaw(s, faded.view, law, b, kDt, false, k % 17 == 0, Twist::Zero());
+    ASSERT_EQ(x.compensation, y.compensation) << "step " << k;
+  }
+}
+
+// The closed loop on ε̇ = v + d (a constant target motion d, the camera obeying its command): with
+// the slow filter trusted, ε goes to 0 and d̂_s to d on every axis.
+TEST(IlvsPlus, TracksAConstantTargetMotionToZeroError) {
+  const PlusModel m(1, 1);
+  const LawConfig law = plusLaw(m);
+  const GeometryTables& g = *defaultModel().geometry;
+  Twist d;
+  d << Scalar(-0.05), Scalar(0.02), Scalar(0.004), Scalar(0.01), Scalar(-0.01), Scalar(0.03);
+  Twist epsilon = Twist::Zero(), command = Twist::Zero();
+  LawState state;
+  // The law sees s = s* + L̂⁺ᵀ (L̂⁺ L̂⁺ᵀ)⁻¹ ε: features whose L̂⁺ e is ε.
+  const Eigen::Matrix<double, kTwistDim, kFeatureDim> lplus =
+      Eigen::Map<const Eigen::Matrix<Scalar, kTwistDim, kFeatureDim, Eigen::RowMajor>>(&g.lplus[0][0]).cast<double>();
+  const Eigen::Matrix<Scalar, kFeatureDim, kTwistDim> l =
+      (lplus.transpose() * (lplus * lplus.transpose()).inverse()).cast<Scalar>();
+  for (int k = 0; k < 10 * 500; ++k) {
+    const FeatureVector s = Eigen::Map<const FeatureVector>(g.desired_px) + l * epsilon;
+    const LawOutput out = computeLaw(s, m.view, law, state, kDt, false, k % 17 == 0, command);
+    ASSERT_TRUE(out.velocity.allFinite());
+    command = out.velocity;
+    epsilon += (command + d) * kDt;
+  }
+  EXPECT_LT(epsilon.cwiseAbs().maxCoeff(), Scalar(1e-4)) << epsilon.transpose();
+  EXPECT_TRUE(state.slow.disturbance.isApprox(d, Scalar(0.05))) << state.slow.disturbance.transpose();
+}
+
+// A non-finite ε never reaches the filters, and the compensation stays finite.
+TEST(IlvsPlus, NonFiniteFeaturesNeverReachTheState) {
+  const PlusModel m(1, 1);
+  const LawConfig law = plusLaw(m);
+  LawState state;
+  computeLaw(offset(2, 1), m.view, law, state, kDt, false, true, Twist::Zero());
+  const LawState before = state;
+  FeatureVector s = offset(2, 1);
+  s(3) = std::numeric_limits<Scalar>::quiet_NaN();
+  const LawOutput out = computeLaw(s, m.view, law, state, kDt, false, true, Twist::Zero());
+  EXPECT_NE(out.gmr_status, GmrStatus::kOk);
+  EXPECT_EQ(out.fade, Scalar(0));
+  EXPECT_TRUE(state.kalman.disturbance.allFinite());
+  EXPECT_TRUE(state.slow.disturbance.allFinite());
+  EXPECT_TRUE(state.slow.epsilon.allFinite());
+  EXPECT_EQ(state.slow.disturbance, before.slow.disturbance + Twist::Zero()) << "a NaN set moved the slow filter's estimate";
+}
+
+// A model's ILVS+ tables are validated and covered by its CRC, κ included.
+TEST(IlvsPlus, TablesAreValidatedAndInTheCrc) {
+  PlusModel m(1, 1);
+  const std::uint32_t crc = m.view.crc32;
+  m.tables.error_gain = Scalar(1.5);
+  EXPECT_NE(modelCrc(m.view), crc);
+  m.tables.error_gain = Scalar(-1);
+  EXPECT_EQ(validateModel(m.view), ModelCheck::kBadIlvsPlus);
+  m.tables.error_gain = 1;
+  m.tables.slow_process_noise[2] = 0;
+  EXPECT_EQ(validateModel(m.view), ModelCheck::kBadIlvsPlus);
+  m.tables.slow_process_noise[2] = Scalar(1e-9);
+  std::swap(m.tables.fade_full_log_density, m.tables.fade_zero_log_density);
+  EXPECT_EQ(validateModel(m.view), ModelCheck::kBadIlvsPlus);
+}
+
+}  // namespace
+}  // namespace ilvs
