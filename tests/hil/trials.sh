@@ -4,7 +4,8 @@
 # stress), keeps each run's serial log and verdicts in OUT_DIR/<load>-<n>/, and prints the table of
 # docs/can_link.md ("The gate under load"): time, slow-motion attempts, stalls, overruns, latency
 # and the verdict of each stage. stress: stress-ng with a CPU worker per core beside the VM for the
-# whole run (installed from Debian if missing). Exit status 1 if any run failed.
+# whole run (installed from Debian if missing). Exit status 1 if any run failed. RUNS 0: only the
+# table of the runs already in OUT_DIR.
 set -euo pipefail
 
 [ $# -ge 3 ] || { echo "usage: $0 BUILD_DIR OUT_DIR RUNS [idle|stress]..." >&2; exit 2; }
@@ -28,6 +29,7 @@ fi
 failed=0
 for load in "${loads[@]}"; do
   for n in $(seq 1 "$runs"); do
+    [ "$runs" -gt 0 ] || break
     dir=$out/$load-$n
     mkdir -p "$dir"
     stress=""
