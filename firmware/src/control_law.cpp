@@ -138,6 +138,7 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
       // filter's noise on at every speed); ρ̂ = −((1 − t) d̂_f + t d̂_s) − κ sat(ε), |ρ̂ᵢ| ≤ limit, with
       // sat(ε) ε bounded to plus_error_bound.
       const Scalar t = out.fade * (out.trust >= Scalar(0.5) ? Scalar(1) : Scalar(0));
+      out.slow_weight = t;
       const Twist near_epsilon = out.epsilon.cwiseMax(-config.plus_error_bound).cwiseMin(config.plus_error_bound);
       out.compensation = (t * delta - out.fast_motion - model.plus->error_gain * near_epsilon)
                              .cwiseMax(-config.plus_fast.limit)

@@ -136,6 +136,7 @@ struct LawOutput {
   Twist slow_motion = Twist::Zero();
   Scalar trust = 0;
   Scalar fade = 0;
+  Scalar slow_weight = 0;  // kIlvsPlus: t, the weight of the slow filter's estimate fed forward
 };
 
 // One control period of the kKalman filters. Not started: starts at ε̂ = ε, d̂ = 0, P = P₀ (if ε is
