@@ -294,7 +294,8 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "%s: the firmware would reject these tables: %s\n", model_path.c_str(), ilvs::toString(verdict));
         return 1;
       }
-      std::printf("%s: ok (K = %d, CRC-32 0x%08X)\n", model_path.c_str(), model.gmm.components(), view.crc32);
+      const std::string plus = model.plus ? ", ILVS+ K = " + std::to_string(model.plus->gmm.components()) : "";
+      std::printf("%s: ok (K = %d%s, CRC-32 0x%08X)\n", model_path.c_str(), model.gmm.components(), plus.c_str(), view.crc32);
       if (!check_demos_path.empty()) {
         const mx::TrainingSet set = mx::buildTrainingSet(mx::readDemonstrations(check_demos_path));
         std::printf("%s: mean log-likelihood %.10g (standardized with the model's scaling), RMSE of rho %.6g\n",

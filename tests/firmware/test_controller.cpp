@@ -287,6 +287,23 @@ TEST_F(ControllerSteps, ModeChangesOnlyAtRestAndGmrNeedsTables) {
   EXPECT_EQ(last_.status.mode, CompensationMode::kGmr) << "unknown modes are ignored";
 }
 
+TEST_F(ControllerSteps, IlvsPlusNeedsItsTables) {
+  ModelView paper_only = defaultModel();
+  paper_only.plus_gmr = {};
+  paper_only.plus = nullptr;
+  paper_only.crc32 = modelCrc(paper_only);
+  ASSERT_EQ(controller_.init(paper_only, config_), ModelCheck::kOk);
+  step(nullptr, {cmd(HostRequest::kSetMode, CompensationMode::kIlvsPlus), cmd(HostRequest::kEnable)});
+  EXPECT_EQ(last_.status.mode, CompensationMode::kIlvsPlus);
+  EXPECT_EQ(stepUntil(ControllerState::kServoing, 300), -1);
+  EXPECT_EQ(last_.status.reason, StopReason::kModelUnavailable);
+  ASSERT_TRUE(defaultModel().hasIlvsPlus()) << "the compiled-in model has no ILVS+ part";
+  ASSERT_EQ(controller_.init(defaultModel(), config_), ModelCheck::kOk);
+  step(nullptr, {cmd(HostRequest::kSetMode, CompensationMode::kIlvsPlus), cmd(HostRequest::kEnable)});
+  EXPECT_GE(stepUntil(ControllerState::kServoing, 300), 0);
+  EXPECT_EQ(last_.status.mode, CompensationMode::kIlvsPlus);
+}
+
 TEST_F(ControllerSteps, KalmanModeIsSelectableAtRestAndRestartsWithServoing) {
   step(nullptr, {cmd(HostRequest::kSetMode, CompensationMode::kKalman), cmd(HostRequest::kEnable)});
   EXPECT_EQ(last_.status.mode, CompensationMode::kKalman);

@@ -1,7 +1,7 @@
-// No heap inside the real-time path: CanNode::step (decode, law in every mode incl. GMR K = 11 and
-// the Kalman filter, limits, encode) and Controller::step run with a counting global operator new,
-// counting malloc/calloc/realloc, and Eigen's EIGEN_RUNTIME_NO_MALLOC check armed (this target
-// compiles the core with it, asserts on).
+// No heap inside the real-time path: CanNode::step (decode, law in every mode incl. GMR K = 11,
+// the Kalman filter and ILVS+ with the default model's tables, limits, encode) and Controller::step
+// run with a counting global operator new, counting malloc/calloc/realloc, and Eigen's
+// EIGEN_RUNTIME_NO_MALLOC check armed (this target compiles the core with it, asserts on).
 #include <gtest/gtest.h>
 
 #include <atomic>
@@ -127,9 +127,9 @@ std::array<can::CanFrame, kCorners> featureFrames(can::E2eSender& sender, std::u
 
 TEST(NoAlloc, CanNodeStepInEveryModeAndStateFreeRunningAndBusSynchronous) {
   Fixture f;
-  for (int run = 0; run < 8; ++run) {
-    const auto mode = static_cast<CompensationMode>(run % 4);
-    const bool bus_synchronous = run >= 4;
+  for (int run = 0; run < 2 * kCompensationModeCount; ++run) {
+    const auto mode = static_cast<CompensationMode>(run % kCompensationModeCount);
+    const bool bus_synchronous = run >= kCompensationModeCount;
     CanNodeConfig config;
     config.bus_synchronous = bus_synchronous;
     config.controller.mode = mode;

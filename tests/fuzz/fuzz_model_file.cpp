@@ -42,6 +42,16 @@ void checkParsed(const mx::ModelFile& model) {
   FUZZ_CHECK(std::isfinite(m.camera.cx_px) && std::isfinite(m.camera.cy_px));
   FUZZ_CHECK(m.camera.width_px >= 1 && m.camera.height_px >= 1);
   FUZZ_CHECK(m.desired_px.allFinite() && std::isfinite(m.tag_size_m));
+  if (model.plus) {  // the "ilvs_plus" section (docs/ilvs_plus.md)
+    const mx::IlvsPlusModel& p = *model.plus;
+    FUZZ_CHECK(p.gmm.components() >= 1 && p.gmm.components() <= kGmrMaxComponents);
+    for (const auto& mean : p.gmm.means) FUZZ_CHECK(mean.size() == mx::kPlusJointDim && mean.allFinite());
+    for (int i = 0; i < kTwistDim; ++i) {
+      FUZZ_CHECK(p.tables.fast_process_noise[i] > 0 && p.tables.slow_process_noise[i] > 0);
+      FUZZ_CHECK(p.tables.measurement_variance[i] > 0);
+    }
+    FUZZ_CHECK(p.tables.error_gain >= 0 && p.tables.fade_full_log_density > p.tables.fade_zero_log_density);
+  }
 }
 
 void checkTwist(const Twist& v, const OutputLimits& limits) {
@@ -63,11 +73,12 @@ void evaluateBothKernels(const GmrView& gmr) {
   }
 }
 
-// The tables behind the node, servoing in GMR mode from features near and far from s*: the command
-// stays finite and within the limits whatever the tables hold; refused tables never move it.
-void runController(const ModelView& view, ModelCheck verdict) {
+// The tables behind the node, servoing in GMR (or ILVS+) mode from features near and far from s*:
+// the command stays finite and within the limits whatever the tables hold; refused tables never
+// move it.
+void runController(const ModelView& view, ModelCheck verdict, CompensationMode mode) {
   CanNodeConfig config;
-  config.controller.mode = CompensationMode::kGmr;
+  config.controller.mode = mode;
   config.controller.start_enabled = true;
   CanNode node;
   FUZZ_CHECK(node.init(view, config) == verdict);
@@ -127,7 +138,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   FUZZ_CHECK(verdict != ModelCheck::kCrcMismatch && verdict != ModelCheck::kMissingGeometry &&
              verdict != ModelCheck::kWrongFormat && verdict != ModelCheck::kBadComponentCount);
   if (verdict == ModelCheck::kOk) evaluateBothKernels(view.gmr);
-  runController(view, verdict);
+  runController(view, verdict, CompensationMode::kGmr);
+  if (view.hasIlvsPlus()) runController(view, verdict, CompensationMode::kIlvsPlus);
 
   // `ilvs-export compile`: a header is written only for tables the firmware accepts.
   bool compiled = false;

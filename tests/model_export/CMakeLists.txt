@@ -22,3 +22,10 @@ add_test(NAME model_export.sklearn_export_roundtrip
 add_test(NAME model_export.cli_errors
          COMMAND ${ILVS_DEBIAN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/cli_errors.py $<TARGET_FILE:ilvs-export>
                  ${ILVS_DEFAULT_MODEL_JSON} ${CMAKE_CURRENT_BINARY_DIR}/cli_errors)
+
+add_executable(test_ilvs_plus_export test_ilvs_plus_export.cpp)
+target_link_libraries(test_ilvs_plus_export PRIVATE ilvs_export GTest::gmock GTest::gtest_main)
+gtest_discover_tests(test_ilvs_plus_export TEST_PREFIX "model_export.")
+target_compile_definitions(test_ilvs_plus_export PRIVATE
+  ILVS_CHECKED_IN_DEFAULT_MODEL_JSON="${PROJECT_SOURCE_DIR}/firmware/model/default_model.json"
+  ILVS_PAPER_MODEL_JSON="${PROJECT_SOURCE_DIR}/firmware/model/paper_model.json")
