@@ -166,6 +166,38 @@ TEST(Model, CodegenCrcAgreesWithTheFirmwareCrc) {
     d.log_weight = c.log_weight;
     data.gmr_components.push_back(d);
   }
+  if (model.hasIlvsPlus()) {  // and ILVS+'s part (12 → 1)
+    const auto& ps = *model.plus_gmr.scaling;
+    for (int i = 0; i < kIlvsPlusInputDim; ++i) {
+      data.plus_scaling.input_shift[i] = ps.input_shift[i];
+      data.plus_scaling.input_inv_scale[i] = ps.input_inv_scale[i];
+    }
+    for (int i = 0; i < kIlvsPlusOutputDim; ++i) {
+      data.plus_scaling.output_shift[i] = ps.output_shift[i];
+      data.plus_scaling.output_scale[i] = ps.output_scale[i];
+    }
+    for (int k = 0; k < model.plus_gmr.count; ++k) {
+      const auto& c = model.plus_gmr.components[k];
+      codegen::PlusComponent d{};
+      for (int i = 0; i < kIlvsPlusInputDim; ++i) {
+        d.input_mean[i] = c.input_mean[i];
+        for (int j = 0; j < kIlvsPlusInputDim; ++j) d.input_inv_chol[i][j] = c.input_inv_chol[i][j];
+        for (int j = 0; j < kIlvsPlusOutputDim; ++j) d.gain[i][j] = c.gain[i][j];
+      }
+      for (int j = 0; j < kIlvsPlusOutputDim; ++j) d.output_mean[j] = c.output_mean[j];
+      d.log_weight = c.log_weight;
+      data.plus_components.push_back(d);
+    }
+    const IlvsPlusTables& p = *model.plus;
+    for (int i = 0; i < kTwistDim; ++i) {
+      data.plus.fast_process_noise[i] = p.fast_process_noise[i];
+      data.plus.slow_process_noise[i] = p.slow_process_noise[i];
+      data.plus.measurement_variance[i] = p.measurement_variance[i];
+    }
+    data.plus.error_gain = p.error_gain;
+    data.plus.fade_full_log_density = p.fade_full_log_density;
+    data.plus.fade_zero_log_density = p.fade_zero_log_density;
+  }
   data.model_version = model.model_version;
   EXPECT_EQ(codegen::tablesCrc(data), model.crc32);
 }
