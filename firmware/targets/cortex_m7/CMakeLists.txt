@@ -30,7 +30,8 @@ function(ilvs_m7_image name source)
 endfunction()
 
 ilvs_m7_image(ilvs-m7-tests tests_main.cpp STACK 16384 HEAP 16384 LINK_OPTIONS -u _printf_float)
-ilvs_m7_image(ilvs-m7-control control_main.cpp STACK 4096 HEAP 0)
+# 6 KiB: ILVS+ (its two filters and the 12-D GMR) reaches ~4.1 KiB; 4 KiB held the paper's GMR.
+ilvs_m7_image(ilvs-m7-control control_main.cpp STACK 6144 HEAP 0)
 
 # The images run under the toolchain's CMAKE_CROSSCOMPILING_EMULATOR (QEMU); the exit status is theirs.
 add_test(NAME cortex_m7.tests COMMAND ilvs-m7-tests)

@@ -46,6 +46,13 @@ __attribute__((section(".test_data.gmr11c"))) const std::array<GmrComponent, kTi
 __attribute__((section(".test_data.gmr11a"))) const std::array<GmrComponent, kTimingComponents> kAllActiveGmr =
     repeatedComponent(std::make_index_sequence<kTimingComponents>{});
 
+// ILVS+ for timing only: the default model's trust GMR, and its component 0 repeated to the K
+// train-plus allows by default (none ever negligible: its worst case). Filled at start-up, in the
+// instrumentation RAM.
+constexpr int kPlusTimingComponents = 4;
+using PlusComponent = GmrComponentT<Scalar, kIlvsPlusInputDim, kIlvsPlusOutputDim>;
+__attribute__((section(".measure"))) PlusComponent g_plus_all_active[kPlusTimingComponents];
+
 // Timing buffer (instrumentation, reported apart from the application's RAM).
 __attribute__((section(".measure"))) std::uint32_t g_step_ticks[kMaxSteps];
 
@@ -85,14 +92,21 @@ double instructions(std::uint32_t ticks, const Calibration& c) {
 }
 
 // The port's main loop: drain the driver, step on each Sync (lockstep), send what the step made.
-std::uint32_t runReplay(port::FlashReplayBus& bus, const ModelView& model, ModelCheck& check) {
-  check = g_node.init(model, port::lockstepConfig(CompensationMode::kGmr, 2.0f, 500.0f));
+std::uint32_t runReplay(port::FlashReplayBus& bus, const ModelView& model, ModelCheck& check,
+                        CompensationMode mode = CompensationMode::kGmr) {
+  CanNodeConfig config = port::lockstepConfig(mode, 2.0f, 500.0f);
+  if (mode != CompensationMode::kGmr) config.controller.start_enabled = true;  // the host's Enable is not taken (below)
+  check = g_node.init(model, config);
   constexpr std::size_t kBatch = 16;
   can::CanFrame rx[kBatch];
   std::size_t batched = 0;
   std::uint32_t timed = 0;
   can::CanFrame frame;
   while (bus.receive(frame)) {
+    // The recording's host selects kGmr before servoing starts (and SetMode is ignored while
+    // servoing): another mode keeps its own by not taking the host's commands until it servos.
+    const bool servoing = g_node.outputs().status.state == ControllerState::kServoing;
+    if (mode != CompensationMode::kGmr && frame.id == can::kIdHostCommand && !servoing) continue;
     rx[batched++] = frame;
     const bool sync = frame.id == can::kIdSync;
     if (!sync && batched < kBatch) continue;
@@ -144,6 +158,31 @@ void reportSteps(int components, const char* variant, std::uint32_t count, const
   sh_write0(")\n");
 }
 
+// ILVS+ (two Kalman filters, the trust GMR 12 -> 1, the fade) on the same frames, timing only.
+// Not inlined: main's own frame stays as small as it was for the replay it checks.
+__attribute__((noinline)) void timeIlvsPlus(port::FlashReplayBus& bus, const ModelView& model, const Calibration& calibration) {
+  if (!model.hasIlvsPlus()) {
+    sh_write0("ilvs-m7-control: the default model has no ILVS+ part: ILVS+ not timed\n");
+    return;
+  }
+  for (int variant = 0; variant < 2; ++variant) {
+    ModelView plus_model = model;
+    if (variant == 1) {
+      for (PlusComponent& c : g_plus_all_active) c = model.plus_gmr.components[0];
+      plus_model.plus_gmr.components = g_plus_all_active;
+      plus_model.plus_gmr.count = kPlusTimingComponents;
+      plus_model.crc32 = modelCrc(plus_model);
+    }
+    bus.rewind();
+    ModelCheck check;
+    const std::uint32_t timed = runReplay(bus, plus_model, check, CompensationMode::kIlvsPlus);
+    reportSteps(plus_model.plus_gmr.count, variant == 0 ? "ilvs-plus" : "ilvs-plus-all-active", timed, calibration);
+    if (check != ModelCheck::kOk || g_node.outputs().status.state != ControllerState::kServoing) {
+      sh_write0("ilvs-m7-control: the ILVS+ timing model did not servo: timing not representative\n");
+    }
+  }
+}
+
 }  // namespace
 
 int main() {
@@ -193,6 +232,8 @@ int main() {
       sh_write0("ilvs-m7-control: the K=11 timing model did not servo: timing not representative\n");
     }
   }
+
+  timeIlvsPlus(bus, model, calibration);
 
   sh_write0("ilvs-m7-control: stack_peak_bytes=");
   sh_write_u32(m7_stack_peak_bytes());

@@ -7,7 +7,8 @@
 #     resolves 40 instructions) and shift=6 (64 ns per instruction: 1.6 ticks per instruction)
 # Exit status: non-zero if the allocator check fails, the control image exceeds 64 KiB flash or
 # 16 KiB RAM, or an image fails its own checks.
-# The budgets (flash ≤ 64 KiB, RAM ≤ 16 KiB, ≤ 5000 instructions per step at K = 11) are reported.
+# The budgets (flash ≤ 64 KiB, RAM ≤ 16 KiB, ≤ 5000 instructions per step at K = 11, and in ILVS+ at
+# its K = 4) are reported.
 set -euo pipefail
 
 dir=${1:?usage: report.sh BUILD_DIR}
@@ -132,7 +133,9 @@ echo "instruction; SysTick counts that time at 25 MHz, so shift=0 counts in step
 echo "shift=6 in steps of 0.625. The budget is judged on the larger of the two maxima."
 echo "default: the compiled-in model replaying the recorded run (its twists are checked); K=11 cycled: the"
 echo "default components cycled to 11; K=11 all-active: one component 11 times, none ever negligible (the"
-echo "GMR's worst case at K = 11). The K=11 runs are timing only."
+echo "GMR's worst case at K = 11); ilvs-plus: CompensationMode::kIlvsPlus with the default model's ILVS+"
+echo "part (its two filters, the trust GMR 12 -> 1 of K components, the fade); ilvs-plus-all-active: its"
+echo "component 0 four times (train-plus's largest K by default), none negligible. All but default are timing only."
 echo
 
 exit $failed
