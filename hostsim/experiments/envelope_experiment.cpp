@@ -251,6 +251,28 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
     md << "\nFeasible cases ILVS+ failed (" << failed.size() << "):\n\n";
     for (const std::string& line : failed) md << "- " << line << "\n";
   }
+  std::vector<std::string> beyond;  // tracked, but outside 1.5 × the oracle + 0.1 px
+  for (std::size_t i = 0; i < cases.size(); ++i) {
+    const CaseRun& o = runs[0][i];
+    const CaseRun& p = runs[1][i];
+    if (!o.success || !p.success || cases[i].scenario.camera.source != FeatureSource::kIdeal) continue;
+    if (p.outcome.steady_state_px <= kErrorRatio * o.outcome.steady_state_px + kErrorSlackPx) continue;
+    beyond.push_back("case " + std::to_string(cases[i].id) + " (" + cases[i].label() + "): " +
+                     fmt("%.3f px against the oracle's %.3f px", p.outcome.steady_state_px, o.outcome.steady_state_px));
+  }
+  for (std::size_t i = 0; i < cases.size(); ++i) {
+    const CaseRun& p = runs[1][i];
+    if (!runs[0][i].success || cases[i].profile != SpeedProfile::kStep || !p.success) continue;
+    if (p.recovered_s >= 0 && p.recovered_s <= kStepRecoveryLimit_s) continue;
+    beyond.push_back("case " + std::to_string(cases[i].id) + " (" + cases[i].label() + "): below 1 px " +
+                     (p.recovered_s >= 0 ? fmt("%.2f s after the step", p.recovered_s) : std::string("never after the step")) +
+                     fmt(" (the oracle: %.2f s)", runs[0][i].recovered_s));
+  }
+  if (!beyond.empty()) {
+    md << "\nCases ILVS+ tracked outside a target (1.5 × the oracle's error + 0.1 px; below 1 px within 1.5 s of a "
+          "speed step), " << beyond.size() << ":\n\n";
+    for (const std::string& line : beyond) md << "- " << line << "\n";
+  }
 
   // The targets, for ILVS+.
   struct Target {

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# The main job: the paper's experiment end to end, on this machine.
-#   oracle demonstrations → K by leave-one-demonstration-out → GMM → tables compiled into the
-#   firmware → every experiment → docs/results.md and docs/results/*.png
+# The main job: the paper's experiment end to end, on this machine, and ILVS+ beside it.
+#   oracle demonstrations → K by leave-one-demonstration-out → GMM (the paper's ILVS)
+#   → ILVS+: the oracle over a plan of envelope cases, then DAgger rounds (ILVS+ drives, the oracle
+#     labels) → its GMM added to the model → tables compiled into the firmware → every experiment
+#   → docs/results.md and docs/results/*.png
 # Deterministic; progress on stdout. Run from anywhere; needs the packages of toolchain/install-deps.sh.
 #
 #   main_job.sh                 the firmware core in-process, behind the loopback CAN bus
@@ -21,26 +23,54 @@ mkdir -p "$out"
 start=$(date +%s)
 step() { echo; echo "== [$(( $(date +%s) - start )) s] $*"; }
 
-step "1/5 build the simulation and the exporter"
-cmake --preset host > "$out/configure.log"
-cmake --build --preset host --target ilvs-sim ilvs-export
+plan_cases=60    # ILVS+'s demonstration plan: envelope cases per round (seeds 101, 102, ...)
+dagger_rounds=2
 
-step "2/5 record the oracle's 3 demonstrations (paper eq. 3) in the Simbody work cell"
+step "1/6 build the simulation, the experiments and the exporter"
+cmake --preset host > "$out/configure.log"
+cmake --build --preset host --target ilvs-sim ilvs-export ilvs-experiments
+
+step "2/6 record the oracle's 3 demonstrations (paper eq. 3) in the Simbody work cell"
 build/host/bin/ilvs-sim record-demos hostsim/scenarios/demonstrations.toml -o "$out/demos.csv"
 
-step "3/5 choose K by leave-one-demonstration-out error and train the GMM"
+step "3/6 choose K by leave-one-demonstration-out error and train the GMM"
 build/host/bin/ilvs-export train "$out/demos.csv" -o "$out/model.json" --components auto -q | tee "$out/train.log"
 
-step "4/5 compile the model's tables into the firmware (a build of its own)"
-cmake -S . -B "$out/build" -G Ninja -DCMAKE_BUILD_TYPE=Release -DILVS_MODEL_JSON="$PWD/$out/model.json" > "$out/configure-model.log"
-cmake --build "$out/build" --target ilvs-experiments ilvs-firmware
-build/host/bin/ilvs-export check "$out/model.json" --header "$out/build/generated/model/default_model_tables.hpp"
+step "4/6 ILVS+: the oracle on $plan_cases envelope cases, then $dagger_rounds DAgger rounds"
+samples=()
+for round in $(seq 0 "$dagger_rounds"); do
+  learner=()
+  [ "$round" -gt 0 ] && learner=(--learner "$out/plus_round$((round - 1)).json")
+  echo "round $round: $([ "$round" -eq 0 ] && echo "the oracle drives" || echo "ILVS+ of round $((round - 1)) drives, the oracle labels")"
+  build/host/bin/ilvs-experiments --model "$out/model.json" --record-plus "$out/plus_samples$round.csv" \
+    --plan-count "$plan_cases" --plan-seed $((101 + round)) "${learner[@]}"
+  samples+=("$out/plus_samples$round.csv")
+  build/host/bin/ilvs-export train-plus "${samples[@]}" --base "$out/model.json" -o "$out/plus_round$round.json" -q \
+    | tee "$out/train_plus$round.log"
+done
+cp "$out/plus_round$dagger_rounds.json" "$out/default_model.json"
 
-step "5/5 run the experiments"
+step "5/6 compile the model's tables (the paper's GMM and ILVS+'s) into the firmware"
+# The build is deterministic: tables equal to build/host's compiled-in ones (the checked-in model,
+# when this run reproduced it) need no build of their own.
+bin=$out/build/bin
+if build/host/bin/ilvs-export check "$out/default_model.json" --header build/host/generated/model/default_model_tables.hpp \
+    > "$out/check-model.log" 2>&1; then
+  cmake --build --preset host --target ilvs-firmware
+  bin=build/host/bin
+  echo "the tables this run trained are build/host's compiled-in ones ($(grep -o 'CRC-32 0x[0-9A-F]*' "$out/check-model.log" | head -1)): using build/host"
+else
+  cmake -S . -B "$out/build" -G Ninja -DCMAKE_BUILD_TYPE=Release -DILVS_MODEL_JSON="$PWD/$out/default_model.json" > "$out/configure-model.log"
+  cmake --build "$out/build" --target ilvs-experiments ilvs-firmware
+  build/host/bin/ilvs-export check "$out/default_model.json" --header "$out/build/generated/model/default_model_tables.hpp"
+fi
+
+step "6/6 run the experiments"
 chosen=$(grep -o "chosen K = [0-9]*" "$out/train.log" | head -1)
+chosen_plus=$(grep -o "chosen K = [0-9]*" "$out/train_plus$dagger_rounds.log" | head -1)
 link=()
-[ -n "$vcan" ] && link=(--can "$vcan" --firmware "$out/build/bin/ilvs-firmware")
-"$out/build/bin/ilvs-experiments" "${link[@]}" --out docs/results.md --figures docs/results --logs "$out/logs" \
-  --demos "$out/demos.csv" \
-  --model-note "trained by this run on its own 3 oracle demonstrations (${chosen#chosen }, \`ilvs-export train --components auto\`, defaults), compiled into the firmware build in $out/build."
+[ -n "$vcan" ] && link=(--can "$vcan" --firmware "$bin/ilvs-firmware")
+"$bin/ilvs-experiments" "${link[@]}" --out docs/results.md --figures docs/results --logs "$out/logs" \
+  --demos "$out/demos.csv" --plus-first-round "$out/plus_round0.json" \
+  --model-note "trained by this run: the paper's GMM on its own 3 oracle demonstrations (${chosen#chosen }, \`ilvs-export train --components auto\`, defaults); ILVS+'s on the oracle's $plan_cases envelope cases and $dagger_rounds DAgger rounds of $plan_cases (${chosen_plus#chosen }, \`ilvs-export train-plus\`, defaults); both compiled into the firmware build in ${bin%/bin}."
 step "done: docs/results.md"

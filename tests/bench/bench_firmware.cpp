@@ -59,13 +59,13 @@ FeatureSet featureSet(std::uint8_t sequence) {
   return set;
 }
 
-void CanNodeFullStep(benchmark::State& state) {
-  const GmrModel m(11);
+// CanNode::step with 4 corner frames in, the law in `mode`, twist frames out.
+void stepCanNode(benchmark::State& state, const ModelView& model, CompensationMode mode) {
   CanNodeConfig config;
-  config.controller.mode = CompensationMode::kGmr;
+  config.controller.mode = mode;
   config.controller.start_enabled = true;
   CanNode node;
-  node.init(m.model, config);
+  node.init(model, config);
   // Pre-encode a cycle of feature sets (the host's work, not the firmware's).
   can::E2eSender host;
   std::vector<std::array<can::CanFrame, kCorners>> frames;
@@ -83,7 +83,22 @@ void CanNodeFullStep(benchmark::State& state) {
     state.SkipWithError("controller is not servoing");
   }
 }
+
+void CanNodeFullStep(benchmark::State& state) {
+  const GmrModel m(11);
+  stepCanNode(state, m.model, CompensationMode::kGmr);
+}
 BENCHMARK(CanNodeFullStep);
+
+// ILVS+ with the compiled-in model's tables (two filters, the trust GMR 12 -> 1).
+void CanNodeFullStepIlvsPlus(benchmark::State& state) {
+  if (!defaultModel().hasIlvsPlus()) {
+    state.SkipWithError("the compiled-in model has no ILVS+ part");
+    return;
+  }
+  stepCanNode(state, defaultModel(), CompensationMode::kIlvsPlus);
+}
+BENCHMARK(CanNodeFullStepIlvsPlus);
 
 void ControllerStep(benchmark::State& state) {
   const GmrModel m(11);

@@ -16,6 +16,9 @@ add_test(NAME hostsim.cli_run_log_and_plots
 # The main job's reduced version: experiment 1 with ideal features and the compiled-in model;
 # fails unless ILVS < 2 px and ILVS < plain VS λ = 5 < λ = 2 < λ = 1 (in tracking quality).
 add_test(NAME main_job.reduced_headline_ordering COMMAND ilvs-experiments --quick)
+# And experiment 7 on 4 fixed cases (0.05 and 0.15 m/s, a start yawed 25°, a step 0.1 → 0.15 m/s),
+# ideal features: fails unless ILVS+ (the compiled-in model) meets its targets there.
+add_test(NAME main_job.reduced_envelope COMMAND ilvs-experiments --quick --quick-envelope)
 
 add_executable(test_can_link test_can_link.cpp)
 target_link_libraries(test_can_link PRIVATE ilvs_sim_scene ilvs::default_model GTest::gtest_main)
