@@ -251,42 +251,23 @@ Selection selectPlusComponents(const PlusSamples& samples, int k_min, int k_max,
   std::map<int, int> fold_of_demo;
   for (std::size_t i = 0; i < demos.size(); ++i) fold_of_demo[demos[i]] = static_cast<int>(i) % folds;
   Selection selection;
-  double best = std::numeric_limits<double>::infinity();
   for (int k = k_min; k <= k_max; ++k) {
     SelectionRow row;
     row.components = k;
-    const auto start = std::chrono::steady_clock::now();
-    try {
-      double error_sum = 0;
-      for (int f = 0; f < folds; ++f) {
-        const IlvsPlusModel fold = trainIlvsPlus(foldOf(samples, fold_of_demo, f, false), k, options);
-        error_sum += plusPredictionRmse(fold, foldOf(samples, fold_of_demo, f, true));
-      }
-      row.lodo_rmse = error_sum / folds;
-      const IlvsPlusModel full = trainIlvsPlus(samples, k, options);
-      row.mean_log_likelihood = full.training["mean_log_likelihood"].get<double>();
-      row.bic = bic(full.gmm, standardize(plusJoint(samples), full.scaling));
-      row.feasible = std::isfinite(row.lodo_rmse);
-      if (!row.feasible) row.note = "prediction not finite";
-    } catch (const TrainingError& e) {
-      row.note = e.what();
-    }
-    if (row.feasible && row.lodo_rmse < best) {
-      best = row.lodo_rmse;
-      selection.chosen = k;
-    }
-    if (log) {
-      const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-      char line[200];
-      if (row.feasible) {
-        std::snprintf(line, sizeof line, "ILVS+ K = %2d: %d-fold RMSE of the trust %.6g, BIC %.1f (%.1f s)\n", k, folds, row.lodo_rmse,
-                      row.bic, seconds);
-      } else {
-        std::snprintf(line, sizeof line, "ILVS+ K = %2d: failed: %s\n", k, row.note.c_str());
-      }
-      *log << line << std::flush;
-    }
-    selection.rows.push_back(row);
+    detail::addGridRow(
+        row, "ILVS+ ", std::to_string(folds) + "-fold RMSE of the trust",
+        [&](SelectionRow& r) {
+          double error_sum = 0;
+          for (int f = 0; f < folds; ++f) {
+            const IlvsPlusModel fold = trainIlvsPlus(foldOf(samples, fold_of_demo, f, false), k, options);
+            error_sum += plusPredictionRmse(fold, foldOf(samples, fold_of_demo, f, true));
+          }
+          r.lodo_rmse = error_sum / folds;
+          const IlvsPlusModel full = trainIlvsPlus(samples, k, options);
+          r.mean_log_likelihood = full.training["mean_log_likelihood"].get<double>();
+          r.bic = bic(full.gmm, standardize(plusJoint(samples), full.scaling));
+        },
+        selection, log);
   }
   if (selection.chosen == 0) throw TrainingError("no K in the grid could be fitted to the ILVS+ samples");
   return selection;

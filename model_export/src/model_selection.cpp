@@ -1,6 +1,7 @@
 #include "model_selection.hpp"
 
 #include <chrono>
+#include <functional>
 #include <cmath>
 #include <cstdio>
 #include <limits>
@@ -68,16 +69,47 @@ double predictionRmse(const ModelFile& model, const TrainingSet& set) {
   return std::sqrt(sum / double(set.joint.rows()));
 }
 
+namespace detail {
+
+void addGridRow(SelectionRow row, const std::string& prefix, const std::string& error_name,
+                const std::function<void(SelectionRow&)>& fit, Selection& selection, std::ostream* log) {
+  const auto start = std::chrono::steady_clock::now();
+  try {
+    fit(row);
+    row.feasible = std::isfinite(row.lodo_rmse);
+    if (!row.feasible) row.note = "prediction not finite";
+  } catch (const TrainingError& e) {
+    row.note = e.what();
+  }
+  const SelectionRow* best = nullptr;
+  for (const SelectionRow& r : selection.rows) {
+    if (r.components == selection.chosen) best = &r;
+  }
+  if (row.feasible && (best == nullptr || row.lodo_rmse < best->lodo_rmse)) selection.chosen = row.components;
+  if (log) {
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    char line[200];
+    if (row.feasible) {
+      std::snprintf(line, sizeof line, "%sK = %2d: %s %.6g, BIC %.1f (%.1f s)\n", prefix.c_str(), row.components,
+                    error_name.c_str(), row.lodo_rmse, row.bic, seconds);
+    } else {
+      std::snprintf(line, sizeof line, "%sK = %2d: failed: %s\n", prefix.c_str(), row.components, row.note.c_str());
+    }
+    *log << line << std::flush;
+  }
+  selection.rows.push_back(row);
+}
+
+}  // namespace detail
+
 Selection selectComponents(const TrainingSet& set, int k_min, int k_max, const TrainOptions& options, std::ostream* log) {
   const std::set<int> demos(set.demo_of_row.begin(), set.demo_of_row.end());
   if (demos.size() < 2) throw TrainingError("selecting K by leave-one-demonstration-out needs at least 2 demonstrations");
   if (k_min < 1 || k_max < k_min) throw TrainingError("the K grid must satisfy 1 <= min <= max");
   Selection selection;
-  double best = std::numeric_limits<double>::infinity();
   for (int k = k_min; k <= k_max; ++k) {
     SelectionRow row;
     row.components = k;
-    const auto start = std::chrono::steady_clock::now();
     const long parameters = freeParameters(k, kJointDim);
     long smallest_fold = set.joint.rows();
     for (int d : demos) smallest_fold = std::min<long>(smallest_fold, selectDemos(set, d, false).joint.rows());
@@ -87,36 +119,20 @@ Selection selectComponents(const TrainingSet& set, int k_min, int k_max, const T
       if (log) *log << "K = " << k << ": skipped (" << row.note << ")\n";
       continue;
     }
-    try {
-      double error_sum = 0;
-      for (int d : demos) {
-        const TrainedModel fold = trainModel(selectDemos(set, d, false), k, options);
-        error_sum += predictionRmse(fold.model, selectDemos(set, d, true));
-      }
-      row.lodo_rmse = error_sum / double(demos.size());
-      const TrainedModel full = trainModel(set, k, options);
-      row.bic = bic(full.model.gmm, standardize(set.joint, full.model.scaling));
-      row.mean_log_likelihood = full.fit.mean_log_likelihood;
-      row.feasible = std::isfinite(row.lodo_rmse);
-      if (!row.feasible) row.note = "prediction not finite";
-    } catch (const TrainingError& e) {
-      row.note = e.what();
-    }
-    if (row.feasible && row.lodo_rmse < best) {
-      best = row.lodo_rmse;
-      selection.chosen = k;
-    }
-    if (log) {
-      const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-      char line[160];
-      if (row.feasible) {
-        std::snprintf(line, sizeof line, "K = %2d: LODO RMSE %.6g, BIC %.1f (%.1f s)\n", k, row.lodo_rmse, row.bic, seconds);
-      } else {
-        std::snprintf(line, sizeof line, "K = %2d: failed: %s\n", k, row.note.c_str());
-      }
-      *log << line << std::flush;
-    }
-    selection.rows.push_back(row);
+    detail::addGridRow(
+        row, "", "LODO RMSE",
+        [&](SelectionRow& r) {
+          double error_sum = 0;
+          for (int d : demos) {
+            const TrainedModel fold = trainModel(selectDemos(set, d, false), k, options);
+            error_sum += predictionRmse(fold.model, selectDemos(set, d, true));
+          }
+          r.lodo_rmse = error_sum / double(demos.size());
+          const TrainedModel full = trainModel(set, k, options);
+          r.bic = bic(full.model.gmm, standardize(set.joint, full.model.scaling));
+          r.mean_log_likelihood = full.fit.mean_log_likelihood;
+        },
+        selection, log);
   }
   if (selection.chosen == 0) throw TrainingError("no K in the grid could be fitted (see the table)");
   return selection;

@@ -6,6 +6,7 @@
 // falling up to the top of the grid.
 #pragma once
 
+#include <functional>
 #include <iosfwd>
 #include <string>
 #include <vector>
@@ -76,6 +77,15 @@ struct Selection {
 
 // Needs ≥ 2 demonstrations. Writes progress lines to `log` if given.
 Selection selectComponents(const TrainingSet& set, int k_min, int k_max, const TrainOptions& options, std::ostream* log);
+
+namespace detail {
+// One K of a grid search, shared by the paper's selection and ILVS+'s: `fit` fills the row's
+// held-out error (lodo_rmse), BIC and mean log-likelihood, or throws TrainingError; the row is then
+// feasible if that error is finite, K is chosen if its error is the lowest so far, a line
+// "<prefix>K = k: <error_name> …" is logged, and the row is appended.
+void addGridRow(SelectionRow row, const std::string& prefix, const std::string& error_name,
+                const std::function<void(SelectionRow&)>& fit, Selection& selection, std::ostream* log);
+}  // namespace detail
 std::string formatSelectionTable(const Selection& selection);
 nlohmann::json toJson(const Selection& selection);
 
