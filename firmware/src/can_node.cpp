@@ -81,7 +81,7 @@ std::size_t CanNode::step(std::uint64_t now_us, const can::CanFrame* rx, std::si
   inputs.overruns = overruns;
   inputs.rejected_frames = rx_.rejects().total();
   last_step_had_features_ = inputs.features != nullptr;
-  outputs_ = controller_.step(now_us, inputs);
+  controller_.stepInto(now_us, inputs, outputs_);
   last_step_us_ = now_us;
   // Features stale: a new stream (a restarted host counts from sequence 0) is taken at once
   // instead of after up to 128 sets of its own.

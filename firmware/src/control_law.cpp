@@ -7,10 +7,14 @@ namespace ilvs {
 
 namespace {
 using PinvMap = Eigen::Map<const Eigen::Matrix<Scalar, kTwistDim, kFeatureDim, Eigen::RowMajor>>;
+using Axes = Eigen::Array<Scalar, kTwistDim, 1>;  // per-axis arithmetic of the Kalman filters
 
-bool allFinite(const KalmanState& s) {
-  return s.epsilon.allFinite() && s.disturbance.allFinite() && s.p_ee.allFinite() && s.p_ed.allFinite() &&
-         s.p_dd.allFinite();
+// Whether a filter stage's four results are all finite, from their sum: NaN and ±inf propagate
+// through a sum (+inf and −inf together give NaN), so no non-finite value is missed, and finite
+// values would have to reach ~1e37 to overflow it (far beyond any state of these filters; the
+// stage would then be skipped, the safe side). One sum and one test instead of 24 tests.
+bool allFinite(const Axes& a, const Axes& b, const Axes& c, const Axes& d) {
+  return std::isfinite((a + b + c + d).sum());
 }
 }  // namespace
 
@@ -31,19 +35,23 @@ void stepKalman(const KalmanConfig& config, KalmanState& state, const Twist& eps
     state.started = true;
     return;
   }
-  using Axes = Eigen::Array<Scalar, kTwistDim, 1>;  // per-axis arithmetic
   const Axes q = config.process_noise.array();
   const Axes r = config.measurement_variance.array();
   // Predict, ε̇ = v + d, ḋ = w: x ← F x + (v dt, 0), P ← F P Fᵀ + Q,
   // F = [[1, dt], [0, 1]], Q = q [[dt³/3, dt²/2], [dt²/2, dt]].
-  KalmanState next = state;
-  next.epsilon = state.epsilon + (command + state.disturbance) * dt;
-  next.p_ee = (state.p_ee.array() + 2 * dt * state.p_ed.array() + dt * dt * state.p_dd.array() +
-               q * (dt * dt * dt / 3)).matrix();
-  next.p_ed = (state.p_ed.array() + dt * state.p_dd.array() + q * (dt * dt / 2)).matrix();
-  next.p_dd = (state.p_dd.array() + q * dt).matrix();
-  if (!allFinite(next)) return;  // non-finite v: skip the period rather than poison the state
-  state = next;
+  // (Each stage computes into locals and commits only finite results: no copy of the state.)
+  {
+    const Axes epsilon_predicted = state.epsilon.array() + (command + state.disturbance).array() * dt;
+    const Axes p_ee = state.p_ee.array() + 2 * dt * state.p_ed.array() + dt * dt * state.p_dd.array() +
+                      q * (dt * dt * dt / 3);
+    const Axes p_ed = state.p_ed.array() + dt * state.p_dd.array() + q * (dt * dt / 2);
+    const Axes p_dd = state.p_dd.array() + q * dt;
+    if (!allFinite(epsilon_predicted, p_ee, p_ed, p_dd)) return;  // non-finite v: skip the period rather than poison the state
+    state.epsilon = epsilon_predicted.matrix();
+    state.p_ee = p_ee.matrix();
+    state.p_ed = p_ed.matrix();
+    state.p_dd = p_dd.matrix();
+  }
   if (!fresh) return;
   // Update with the measured ε, H = [1, 0]: S = p_ee + r, K = (p_ee, p_ed) / S, x ← x + K (ε − ε̂),
   // P ← (I − K H) P, i.e. p_ee ← p_ee r/S, p_ed ← p_ed r/S, p_dd ← p_dd − p_ed²/S
@@ -52,12 +60,16 @@ void stepKalman(const KalmanConfig& config, KalmanState& state, const Twist& eps
   const Axes gain_e = state.p_ee.array() / s;
   const Axes gain_d = state.p_ed.array() / s;
   const Axes innovation = (epsilon - state.epsilon).array();
-  next.epsilon = (state.epsilon.array() + gain_e * innovation).matrix();
-  next.disturbance = (state.disturbance.array() + gain_d * innovation).matrix();
-  next.p_ee = (state.p_ee.array() * r / s).matrix();
-  next.p_ed = (state.p_ed.array() * r / s).matrix();
-  next.p_dd = (state.p_dd.array() - gain_d * state.p_ed.array()).matrix();
-  if (allFinite(next)) state = next;  // a non-finite ε is not a measurement
+  const Axes epsilon_updated = state.epsilon.array() + gain_e * innovation;
+  const Axes disturbance_updated = state.disturbance.array() + gain_d * innovation;
+  const Axes p_dd = state.p_dd.array() - gain_d * state.p_ed.array();
+  // p_ee and p_ed follow from finite p_ee, p_ed, r and S > 0: finite whenever the gains are.
+  if (!allFinite(epsilon_updated, disturbance_updated, p_dd, gain_e)) return;  // a non-finite ε is not a measurement
+  state.epsilon = epsilon_updated.matrix();
+  state.disturbance = disturbance_updated.matrix();
+  state.p_ee = (state.p_ee.array() * r / s).matrix();
+  state.p_ed = (state.p_ed.array() * r / s).matrix();
+  state.p_dd = p_dd.matrix();
 }
 
 void setIlvsPlusFilters(const IlvsPlusTables& tables, LawConfig& config) {
@@ -128,12 +140,21 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
       const Twist delta = out.fast_motion - out.slow_motion;
       Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1> x;
       x << out.epsilon, delta;  // x = (ε, Δ)
-      Eigen::Matrix<Scalar, kIlvsPlusOutputDim, 1> trust;
-      Scalar log_density = 0;
-      out.gmr_status = evaluateGmr(model.plus_gmr, x, trust, &log_density);  // τ(x)
+      IlvsPlusTrustCache& cache = state.trust;
+      if (!cache.valid || !(x.array() == cache.input.array()).all()) {  // a NaN never equals: evaluated
+        Eigen::Matrix<Scalar, kIlvsPlusOutputDim, 1> trust;
+        Scalar log_density = 0;
+        cache.status = evaluateGmr(model.plus_gmr, x, trust, &log_density);  // τ(x)
+        const bool ok = cache.status == GmrStatus::kOk;
+        cache.trust = ok ? std::min(std::max(trust(0), Scalar(0)), Scalar(1)) : Scalar(0);
+        cache.fade = ok ? ilvsPlusFade(*model.plus, log_density) : Scalar(0);
+        cache.input = x;
+        cache.valid = ok;
+      }
+      out.gmr_status = cache.status;
       const bool ok = out.gmr_status == GmrStatus::kOk;
-      out.trust = ok ? std::min(std::max(trust(0), Scalar(0)), Scalar(1)) : Scalar(0);
-      out.fade = ok ? ilvsPlusFade(*model.plus, log_density) : Scalar(0);
+      out.trust = cache.trust;
+      out.fade = cache.fade;
       // t = w [τ ≥ ½]: the slow filter is trusted, or not (a blend would pass a share of the fast
       // filter's noise on at every speed); ρ̂ = −((1 − t) d̂_f + t d̂_s) − κ sat(ε), |ρ̂ᵢ| ≤ limit, with
       // sat(ε) ε bounded to plus_error_bound.

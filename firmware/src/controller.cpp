@@ -81,14 +81,18 @@ void Controller::applyCommand(const HostCommand& command) {
   }
 }
 
-ControllerOutputs Controller::step(std::uint64_t now_us, const ControllerInputs& inputs) {
+void Controller::stepInto(std::uint64_t now_us, const ControllerInputs& inputs, ControllerOutputs& out) {
   assert(initialized_ && "Controller::step() before init()");
-  ControllerOutputs out;
   if (!initialized_) {  // misuse in a release build: report a latched fault, command nothing
+    out = ControllerOutputs{};
     out.status.state = ControllerState::kSafeStop;
     out.status.reason = StopReason::kBadConfig;
-    return out;
+    return;
   }
+  // The law's fields are written below when it is evaluated; a step that does not evaluate it
+  // clears them once (not every step).
+  const bool law_was_evaluated = out.law_evaluated;
+  out.law_evaluated = false;
   const int commands = inputs.command_count < kMaxCommandsPerStep ? inputs.command_count : kMaxCommandsPerStep;
   for (int i = 0; i < commands; ++i) applyCommand(inputs.commands[i]);
 
@@ -116,7 +120,7 @@ ControllerOutputs Controller::step(std::uint64_t now_us, const ControllerInputs&
   Twist desired = Twist::Zero();
   if (next.state == ControllerState::kServoing) {
     // Servoing (re)starts: fresh integral, the Kalman filter restarts from this set.
-    if (supervisor_.state != ControllerState::kServoing) law_state_ = LawState{};
+    if (supervisor_.state != ControllerState::kServoing) law_state_.restart();
     // output_ is still the previous step's command: what moved the camera since the last step.
     computeLawInto(last_features_px_, model_, law_config_, law_state_, dt_s_, output_limited_, seen.fresh_valid_features,
                    output_.velocity, out.law);
@@ -129,6 +133,7 @@ ControllerOutputs Controller::step(std::uint64_t now_us, const ControllerInputs&
     }
   }
   supervisor_ = next;
+  if (!out.law_evaluated && law_was_evaluated) out.law = LawOutput{};
 
   LimitReport limit_report;
   output_ = limitOutput(desired, output_, config_.limits, dt_s_, &limit_report);
@@ -152,7 +157,6 @@ ControllerOutputs Controller::step(std::uint64_t now_us, const ControllerInputs&
   out.status.fault_bits = faults;
   out.status.rejected_frames = inputs.rejected_frames;
   out.status.overruns = inputs.overruns;
-  return out;
 }
 
 }  // namespace ilvs

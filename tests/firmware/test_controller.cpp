@@ -240,6 +240,47 @@ TEST_F(ControllerSteps, WatchdogStopsWithinTimeoutAndRampsToRestWithinTheBound) 
   EXPECT_GE(stepUntil(ControllerState::kServoing, 40), 0);
 }
 
+// stepInto() into the same outputs step after step (as a CanNode does) gives what step() gives
+// into fresh ones, through servoing, a lost stream, the stop and a restart; a step that does not
+// evaluate the law leaves no stale law values behind.
+TEST(ControllerOutputsReuse, StepIntoTheSameOutputsEqualsFreshOutputs) {
+  for (CompensationMode mode : {CompensationMode::kGmr, CompensationMode::kKalman, CompensationMode::kIlvsPlus}) {
+    Controller fresh, reused;
+    ASSERT_EQ(fresh.init(defaultModel(), configFor(mode)), ModelCheck::kOk);
+    ASSERT_EQ(reused.init(defaultModel(), configFor(mode)), ModelCheck::kOk);
+    ControllerOutputs kept;
+    std::uint64_t now_us = 1000000;
+    std::uint8_t sequence = 1;
+    bool was_evaluated = false, cleared_seen = false;
+    for (int i = 0; i < 600; ++i, now_us += 2000) {
+      const bool streaming = i < 250 || i >= 420;  // the stream stops for 340 ms (a stop), then returns
+      FeatureSet set = centredSet(sequence, Scalar(6) + Scalar(0.02) * Scalar(i % 200));
+      ControllerInputs in;
+      if (streaming && i % 16 == 0) {
+        in.features = &set;
+        ++sequence;
+      }
+      const ControllerOutputs a = fresh.step(now_us, in);
+      reused.stepInto(now_us, in, kept);
+      ASSERT_EQ(a.velocity, kept.velocity) << "mode " << static_cast<int>(mode) << " step " << i;
+      ASSERT_EQ(a.status.state, kept.status.state) << "mode " << static_cast<int>(mode) << " step " << i;
+      ASSERT_EQ(a.law_evaluated, kept.law_evaluated) << "mode " << static_cast<int>(mode) << " step " << i;
+      ASSERT_EQ(a.feature_age_us, kept.feature_age_us) << "mode " << static_cast<int>(mode) << " step " << i;
+      ASSERT_EQ(a.law.compensation, kept.law.compensation) << "mode " << static_cast<int>(mode) << " step " << i;
+      ASSERT_EQ(a.law.epsilon, kept.law.epsilon) << "mode " << static_cast<int>(mode) << " step " << i;
+      ASSERT_EQ(a.law.slow_weight, kept.law.slow_weight) << "mode " << static_cast<int>(mode) << " step " << i;
+      if (!kept.law_evaluated) {
+        ASSERT_TRUE(kept.law.velocity.isZero(0) && kept.law.epsilon.isZero(0) && kept.law.error_px.isZero(0))
+            << "mode " << static_cast<int>(mode) << " step " << i << ": a step without the law kept its last values";
+        cleared_seen |= was_evaluated;
+      }
+      was_evaluated = kept.law_evaluated;
+    }
+    EXPECT_TRUE(cleared_seen) << "mode " << static_cast<int>(mode) << ": the run never went from servoing to not servoing";
+    EXPECT_EQ(kept.status.state, ControllerState::kServoing) << "mode " << static_cast<int>(mode) << ": servoing did not resume";
+  }
+}
+
 TEST_F(ControllerSteps, InvalidFeaturesStopAndAreNeverUsed) {
   step(nullptr, {cmd(HostRequest::kEnable)});
   ASSERT_GE(stepUntil(ControllerState::kServoing, 40), 0);

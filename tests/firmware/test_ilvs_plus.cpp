@@ -156,6 +156,43 @@ TEST(IlvsPlus, TracksAConstantTargetMotionToZeroError) {
   EXPECT_TRUE(state.slow.disturbance.isApprox(d, Scalar(0.05))) << state.slow.disturbance.transpose();
 }
 
+// The trust GMR is evaluated only when its input x = (ε, Δ) changes, i.e. at a fresh feature set:
+// between sets x is bitwise the same (the held ε, d̂ changed only by an update), and the law's
+// outputs equal those of a state that evaluates at every step. With the default model's own trust
+// GMR (4 components, 12 → 1), so the trust and the fade vary.
+TEST(IlvsPlus, TheTrustIsEvaluatedOnlyWhenItsInputChangesAndTheOutputsAreTheSame) {
+  const ModelView model = defaultModel();
+  ASSERT_TRUE(model.hasIlvsPlus());
+  LawConfig law;
+  law.mode = CompensationMode::kIlvsPlus;
+  setIlvsPlusFilters(*model.plus, law);
+  LawState cached, uncached;
+  Twist command = Twist::Zero();
+  int reused = 0, trusted = 0;
+  FeatureVector s = offset(0, 0);
+  for (int k = 0; k < 3000; ++k) {
+    const bool fresh = k % 17 == 0;
+    if (fresh) s = offset(2 * std::sin(0.004 * k), 1.5 * std::cos(0.003 * k));  // held between sets, as the controller does
+    const Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1> before = cached.trust.input;
+    const bool was_valid = cached.trust.valid;
+    uncached.trust.valid = false;  // forces an evaluation
+    const LawOutput a = computeLaw(s, model, law, cached, kDt, false, fresh, command);
+    const LawOutput b = computeLaw(s, model, law, uncached, kDt, false, fresh, command);
+    ASSERT_EQ(a.gmr_status, GmrStatus::kOk);
+    ASSERT_EQ(a.compensation, b.compensation) << "step " << k;
+    ASSERT_EQ(a.trust, b.trust) << "step " << k;
+    ASSERT_EQ(a.fade, b.fade) << "step " << k;
+    if (!fresh && was_valid) {
+      ASSERT_EQ(cached.trust.input, before) << "step " << k << ": x changed between feature sets";
+      ++reused;
+    }
+    trusted += a.slow_weight > 0;
+    command = a.velocity * Scalar(0.5);
+  }
+  EXPECT_GT(reused, 2500) << "steps between sets reuse the evaluation";
+  EXPECT_GT(trusted, 0) << "the trust never passed ½: the test did not exercise it";
+}
+
 // A non-finite ε never reaches the filters, and the compensation stays finite.
 TEST(IlvsPlus, NonFiniteFeaturesNeverReachTheState) {
   const PlusModel m(1, 1);

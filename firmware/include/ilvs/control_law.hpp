@@ -117,10 +117,32 @@ struct KalmanState {
   Twist p_dd = Twist::Zero();            // var d̂ [m²/s², rad²/s²]
 };
 
+// ILVS+'s last trust evaluation, kept because its input x = (ε, Δ) changes only with a fresh
+// feature set (ε from the held set, d̂ only in a filter's update): between sets the same x gives
+// the same τ and w, and the control loop does not evaluate the GMR again for it.
+struct IlvsPlusTrustCache {
+  bool valid = false;
+  Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1> input = Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1>::Zero();
+  GmrStatus status = GmrStatus::kOk;
+  Scalar trust = 0;  // τ(x), clamped to [0, 1]
+  Scalar fade = 0;   // w(x)
+};
+
 struct LawState {
   Twist integral = Twist::Zero();  // ∫ ε dt [m·s, rad·s]
   KalmanState kalman{};            // kKalman's filter, and ILVS+'s fast one
   KalmanState slow{};              // ILVS+'s slow filter
+  IlvsPlusTrustCache trust{};      // ILVS+
+
+  // Servoing starts over: a zero integral, the filters restart from the next measured ε (their
+  // other fields are set then), no trust cached. Equivalent to LawState{}, without zeroing ~100
+  // values in the step that starts servoing.
+  void restart() {
+    integral.setZero();
+    kalman.started = false;
+    slow.started = false;
+    trust.valid = false;
+  }
 };
 
 struct LawOutput {

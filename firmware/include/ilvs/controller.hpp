@@ -60,7 +60,16 @@ class Controller {
   // check leaves the controller latched in kSafeStop(kModelIntegrity) but still steppable.
   ModelCheck init(const ModelView& model, const ControllerConfig& config);
 
-  ControllerOutputs step(std::uint64_t now_us, const ControllerInputs& inputs);
+  // One control period. stepInto() writes into `out`, which must be a default ControllerOutputs or
+  // this controller's previous outputs (a CanNode keeps its own): no fresh ControllerOutputs is
+  // zeroed and copied in the control loop. `out.law` is this step's evaluation if law_evaluated,
+  // else all zero.
+  void stepInto(std::uint64_t now_us, const ControllerInputs& inputs, ControllerOutputs& out);
+  ControllerOutputs step(std::uint64_t now_us, const ControllerInputs& inputs) {
+    ControllerOutputs out;
+    stepInto(now_us, inputs, out);
+    return out;
+  }
 
   const ControllerConfig& config() const { return config_; }
   const ModelView& model() const { return model_; }

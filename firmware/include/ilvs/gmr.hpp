@@ -154,12 +154,16 @@ GmrStatus evaluateGmrWith(const GmrViewT<T, In, Out>& model, const Eigen::Matrix
     centred[k] = x - VecMap(c.input_mean);
     T squared_norm;
     if constexpr (kScalar) {
-      T w[In] = {};
-      for (int col = 0; col < In; ++col) {
-        for (int row = col; row < In; ++row) w[row] += c.input_inv_chol[col][row] * centred[k](col);
-      }
+      // Row by row, (C⁻¹ d)_row = Σ_{col ≤ row} C⁻¹[row][col] d_col, fully unrolled: d stays in
+      // registers and each term is one load and one fused multiply-add (no stored partial sums).
       squared_norm = T(0);
-      for (int row = 0; row < In; ++row) squared_norm += w[row] * w[row];
+#pragma GCC unroll 16
+      for (int row = 0; row < In; ++row) {
+        T w = T(0);
+#pragma GCC unroll 16
+        for (int col = 0; col <= row; ++col) w += c.input_inv_chol[col][row] * centred[k](col);
+        squared_norm += w * w;
+      }
     } else {
       squared_norm = (MatMap(&c.input_inv_chol[0][0]) * centred[k]).squaredNorm();
     }

@@ -19,7 +19,7 @@ import subprocess
 import sys
 import tempfile
 
-RUNS = {"default": 1, "cycled": 2, "all-active": 3}  # order of the replays in control_main.cpp
+RUNS = {"default": 1, "cycled": 2, "all-active": 3, "ilvs-plus": 4, "ilvs-plus-all-active": 5}  # order of the replays in control_main.cpp
 
 
 def symbols(elf):
@@ -44,7 +44,12 @@ def find(table, prefix):
 def trace_steps(elf, trace_path, run_index):
     """Per step of the chosen replay: a Counter of PCs."""
     table = symbols(elf)
-    replay = find(table, "(anonymous namespace)::runReplay")
+    # runReplay may be there twice (a clone of it specialized for the GMR runs): count both.
+    replays = [(start, start + size) for start, size, name in table
+               if name.startswith("(anonymous namespace)::runReplay")]
+    if not replays:
+        sys.exit("profile_step: no runReplay in the image")
+    entries = {start for start, _ in replays}
     step_entry = find(table, "ilvs::CanNode::step")[0]
     pc_field = re.compile(r"\[[0-9a-f]+/([0-9a-f]+)/")
     run = 0
@@ -56,14 +61,14 @@ def trace_steps(elf, trace_path, run_index):
             if not match:
                 continue
             pc = int(match.group(1), 16)
-            if pc == replay[0]:
+            if pc in entries:
                 run += 1
             if run != run_index:
                 continue
             if pc == step_entry:
                 current = collections.Counter()
             if current is not None:
-                if replay[0] <= pc < replay[1]:
+                if any(start <= pc < end for start, end in replays):
                     steps.append(current)
                     current = None
                 else:
