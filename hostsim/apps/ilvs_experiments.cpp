@@ -9,6 +9,7 @@
 //   ilvs-experiments --record-plus SAMPLES.csv [--plan-count N] [--plan-seed S] [--learner MODEL.json]
 //                                ILVS+'s demonstrations over a plan of envelope cases: the oracle
 //                                drives, or (DAgger) ILVS+ with MODEL drives and the oracle labels
+#include <cstdlib>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -49,8 +50,15 @@ int main(int argc, char** argv) {
   app.add_flag("--envelope-only", options.envelope_only, "experiment 7 alone");
   app.add_option("--envelope-cases", options.envelope_cases, "random cases in experiment 7")->check(CLI::Range(1, 100000))->capture_default_str();
   app.add_option("--envelope-rows", options.envelope_rows,
-                 "the first N controllers of experiment 7 only (oracle, ILVS+, Kalman, ILVS, PI, then the ablation; 0: all)")
-      ->check(CLI::Range(0, 100))->capture_default_str();
+                 "the first N controllers of experiment 7 only (oracle, ILVS+, Kalman, ILVS, PI, then the ablation; 0: all; "
+                 "at least 3: ILVS+ is judged against the oracle and Kalman)")
+      ->check(CLI::Validator(
+          [](std::string& value) -> std::string {
+            const int rows = std::atoi(value.c_str());
+            return rows == 0 || (rows >= 3 && rows <= 100) ? "" : "must be 0 (all) or 3..100 (oracle, ILVS+ and Kalman at least)";
+          },
+          "0 or 3-100"))
+      ->capture_default_str();
   app.add_option("--envelope-seed", options.envelope_seed, "seed of experiment 7's cases")->capture_default_str();
   app.add_option("--plus-first-round", options.plus_first_round_model,
                  "experiment 7's ablation: ILVS+ trained on the oracle's round only (a model file)")->check(CLI::ExistingFile);

@@ -5,6 +5,8 @@
 #include <cmath>
 #include <limits>
 #include <memory>
+#include <utility>
+#include <vector>
 
 #include "envelope.hpp"
 #include "ilvs_plus_replay.hpp"
@@ -166,19 +168,50 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
                       ControllerKind::kIlvsPlus, &first_round->view()});
     }
   }
+  // The report judges ILVS+ (row 1) against the oracle (row 0) and Kalman (row 2): never fewer rows.
+  constexpr std::size_t kJudgedRows = 3;
   if (options.envelope_rows > 0 && static_cast<std::size_t>(options.envelope_rows) < rows.size()) {
-    rows.resize(static_cast<std::size_t>(options.envelope_rows));
+    rows.resize(std::max(kJudgedRows, static_cast<std::size_t>(options.envelope_rows)));
   }
   runner.say("Experiment 7: the envelope, " + std::to_string(cases.size()) + " cases × " + std::to_string(rows.size()) +
              " controllers\n");
   std::vector<std::vector<CaseRun>> runs(rows.size(), std::vector<CaseRun>(cases.size()));
-  runParallel(
-      rows.size() * cases.size(),
-      [&](std::size_t t) {
-        const std::size_t r = t / cases.size(), i = t % cases.size();
-        runs[r][i] = runCase(cases[i], rows[r], options);
-      },
-      &runner.progress(), "experiment 7 runs", options.link.can_interface.empty() ? 0u : 1u, 20.0);
+  // "Never faded" differs from ILVS+ only where ILVS+'s fade left 1: a run whose fade stayed 1 at
+  // every step is, step for step, that run (the simulation is deterministic for a case and a law).
+  // It is run only where ILVS+'s faded (a second pass), and copied elsewhere.
+  std::size_t never_faded_row = rows.size();
+  for (std::size_t r = 0; r < rows.size(); ++r) {
+    if (rows[r].model == &never_faded.view) never_faded_row = r;
+  }
+  std::vector<std::pair<std::size_t, std::size_t>> tasks;  // (row, case)
+  for (std::size_t r = 0; r < rows.size(); ++r) {
+    if (r == never_faded_row) continue;
+    for (std::size_t i = 0; i < cases.size(); ++i) tasks.emplace_back(r, i);
+  }
+  const unsigned threads = options.link.can_interface.empty() ? 0u : 1u;
+  auto runTasks = [&](const char* what) {
+    runParallel(
+        tasks.size(),
+        [&](std::size_t t) {
+          const auto [r, i] = tasks[t];
+          runs[r][i] = runCase(cases[i], rows[r], options);
+        },
+        &runner.progress(), what, threads, 20.0);
+  };
+  runTasks("experiment 7 runs");
+  std::size_t never_faded_run = 0;
+  if (never_faded_row < rows.size()) {
+    tasks.clear();
+    for (std::size_t i = 0; i < cases.size(); ++i) {
+      if (runs[1][i].faded_steps > 0) {
+        tasks.emplace_back(never_faded_row, i);
+      } else {
+        runs[never_faded_row][i] = runs[1][i];
+      }
+    }
+    never_faded_run = tasks.size();
+    if (!tasks.empty()) runTasks("experiment 7, never faded, where ILVS+ faded");
+  }
 
   std::vector<Summary> summaries;
   for (const auto& row_runs : runs) summaries.push_back(summarize(row_runs, runs[0], cases));
@@ -200,7 +233,8 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
        << "), a stop and restart (" << profile_count[2] << "), a slow 4 s ramp (" << profile_count[3]
        << "); camera start ±3 cm lateral, 0–5 cm above Z*, yaw ±30°, tilt ±8°; " << rendered
        << " cases with rendered images and AprilTag detection, the rest the ideal projection with 0.3 px noise. "
-       << "Each run ends after 1 m of travel or 10 s. ILVS+'s demonstrations came from another seed's plan.\n\n";
+       << "Each run ends after " << fmt("%.0f", envelope.max_travel_m) << " m of travel or " << fmt("%.0f", envelope.max_duration_s)
+       << " s. ILVS+'s demonstrations came from another seed's plan.\n\n";
   }
   md << "A case the oracle fails is infeasible: " << cases.size() - oracle.feasible << " of " << cases.size()
      << ". Over the " << oracle.feasible << " feasible cases (the error columns: the " << oracle.ideal_feasible
@@ -236,6 +270,10 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
     md << "\nWhat each part earned (ILVS+ against the row without that part):\n\n";
     line("the learned trust (against the fast filter only)", find("ILVS+, fast filter only"));
     line("the fade (against never faded)", find("ILVS+, never faded"));
+    if (never_faded_row < rows.size()) {
+      md << "  (Never faded differs from ILVS+ only in runs where ILVS+'s fade engaged: " << never_faded_run << " of "
+         << cases.size() << " were run; the others are ILVS+'s own runs, identical step for step.)\n";
+    }
     line("the DAgger rounds (against the oracle round only)", find("ILVS+, oracle round only"));
     line("all of it against the Kalman feedforward", &kalman);
   }
