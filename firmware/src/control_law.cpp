@@ -156,12 +156,16 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
       out.trust = cache.trust;
       out.fade = cache.fade;
       // t = w [τ ≥ ½]: the slow filter is trusted, or not (a blend would pass a share of the fast
-      // filter's noise on at every speed); ρ̂ = −((1 − t) d̂_f + t d̂_s) − κ sat(ε), |ρ̂ᵢ| ≤ limit, with
-      // sat(ε) ε bounded to plus_error_bound.
+      // filter's noise on at every speed);
+      //   ρ̂ = −((1 − t) d̂_f + t d̂_s) − κ sat(ε) − (1 − t) κ_u sat_u(ε),  |ρ̂ᵢ| ≤ limit,
+      // sat(ε) ε bounded to plus_error_bound, sat_u(ε) to plus_untrusted_bound.
       const Scalar t = out.fade * (out.trust >= Scalar(0.5) ? Scalar(1) : Scalar(0));
       out.slow_weight = t;
       const Twist near_epsilon = out.epsilon.cwiseMax(-config.plus_error_bound).cwiseMin(config.plus_error_bound);
-      out.compensation = (t * delta - out.fast_motion - model.plus->error_gain * near_epsilon)
+      const Twist nearer_epsilon =
+          out.epsilon.cwiseMax(-config.plus_untrusted_bound).cwiseMin(config.plus_untrusted_bound);
+      out.compensation = (t * delta - out.fast_motion - model.plus->error_gain * near_epsilon -
+                          ((1 - t) * config.plus_untrusted_gain) * nearer_epsilon)
                              .cwiseMax(-config.plus_fast.limit)
                              .cwiseMin(config.plus_fast.limit);
       // Interaction (as in an interacting-multiple-model filter): while the slow filter is not

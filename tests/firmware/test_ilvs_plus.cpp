@@ -45,6 +45,12 @@ Twist saturated(const Twist& epsilon, const LawConfig& law) {
   return epsilon.cwiseMax(-law.plus_error_bound).cwiseMin(law.plus_error_bound);
 }
 
+// The feedback while the slow filter is not trusted: κ sat(ε) + κ_u sat_u(ε).
+Twist untrustedFeedback(const Twist& epsilon, const LawConfig& law, Scalar kappa) {
+  return kappa * saturated(epsilon, law) +
+         law.plus_untrusted_gain * epsilon.cwiseMax(-law.plus_untrusted_bound).cwiseMin(law.plus_untrusted_bound);
+}
+
 LawConfig plusLaw(const PlusModel& m) {
   LawConfig law;
   law.mode = CompensationMode::kIlvsPlus;
@@ -67,8 +73,8 @@ TEST(IlvsPlus, TheTestModelIsValid) {
   EXPECT_TRUE(m.view.hasIlvsPlus());
 }
 
-// Faded out, ILVS+ is the fast filter's feedforward with κ ε beside λ, and the slow filter follows
-// the fast one (it restarts from it at every fresh set).
+// Faded out, ILVS+ is the fast filter's feedforward with κ ε and κ_u ε beside λ, and the slow
+// filter follows the fast one (it restarts from it at every fresh set).
 TEST(IlvsPlus, FadedOutItIsTheFastFilterWithKappa) {
   const PlusModel m(1, 0);
   const LawConfig law = plusLaw(m);
@@ -79,7 +85,7 @@ TEST(IlvsPlus, FadedOutItIsTheFastFilterWithKappa) {
     const LawOutput out = computeLaw(offset(3 + 0.05 * k, -2), m.view, law, state, kDt, false, fresh, command);
     ASSERT_EQ(out.gmr_status, GmrStatus::kOk);
     ASSERT_EQ(out.fade, Scalar(0));
-    const Twist expected = -state.kalman.disturbance - m.tables.error_gain * saturated(out.epsilon, law);
+    const Twist expected = -state.kalman.disturbance - untrustedFeedback(out.epsilon, law, m.tables.error_gain);
     ASSERT_TRUE(out.compensation.isApprox(expected, Scalar(1e-5))) << "step " << k;
     if (fresh) {
       ASSERT_EQ(state.slow.disturbance, state.kalman.disturbance) << "step " << k;
@@ -103,7 +109,8 @@ TEST(IlvsPlus, TrustedItFeedsTheSlowFilterForward) {
   EXPECT_GT((state.slow.disturbance - state.kalman.disturbance).norm(), 0) << "the slow filter was not left alone";
 }
 
-// Far from s* (a start's transient) κ adds at most κ × the bound: the paper's λ ε drives there.
+// Far from s* (a start's transient) κ and κ_u add at most κ × the bound + κ_u × theirs: the paper's
+// λ ε drives there.
 TEST(IlvsPlus, TheKappaTermIsBoundedFarFromTheTarget) {
   const PlusModel m(1, 0);
   const LawConfig law = plusLaw(m);
@@ -112,9 +119,12 @@ TEST(IlvsPlus, TheKappaTermIsBoundedFarFromTheTarget) {
   ASSERT_GT(out.epsilon.head<2>().cwiseAbs().minCoeff(), law.plus_error_bound(0)) << "the offset is beyond the bound";
   const Twist kappa_term = -(out.compensation + state.kalman.disturbance);
   for (int i = 0; i < kTwistDim; ++i) {
-    EXPECT_LE(std::abs(kappa_term(i)), m.tables.error_gain * law.plus_error_bound(i) * Scalar(1.0001)) << "axis " << i;
+    const Scalar most = m.tables.error_gain * law.plus_error_bound(i) + law.plus_untrusted_gain * law.plus_untrusted_bound(i);
+    EXPECT_LE(std::abs(kappa_term(i)), most * Scalar(1.0001)) << "axis " << i;
   }
-  EXPECT_NEAR(std::abs(kappa_term(0)), m.tables.error_gain * law.plus_error_bound(0), 1e-6) << "saturated, not zero";
+  EXPECT_NEAR(std::abs(kappa_term(0)),
+              m.tables.error_gain * law.plus_error_bound(0) + law.plus_untrusted_gain * law.plus_untrusted_bound(0), 1e-6)
+      << "saturated, not zero";
 }
 
 // τ below ½ is not trust: no share of the slow filter is blended in.

@@ -9,7 +9,8 @@
 //   kIntegral  ρ̂ = −k_i ∫ ε dt                              (classic PI baseline)
 //   kKalman    ρ̂ = −d̂, d̂ the Kalman estimate of L̂⁺ ∂e/∂t   (paper eq. 4 with an estimated ∂e/∂t;
 //                                                            Chaumette & Santos 1993)
-//   kIlvsPlus  ρ̂ = −((1 − t) d̂_f + t d̂_s) − κ sat(ε), t = w(x)·[τ(x) ≥ ½], x = (ε, Δ)  (ILVS+, below)
+//   kIlvsPlus  ρ̂ = −((1 − t) d̂_f + t d̂_s) − κ sat(ε) − (1 − t) κ_u sat_u(ε),
+//              t = w(x)·[τ(x) ≥ ½], x = (ε, Δ)                              (ILVS+, below)
 // L̂⁺ is the constant table of the model (its value at s*, Z*), never recomputed here.
 //
 // ILVS+: the paper's ρ̂(ε) cannot know the belt's speed (at steady state ε → 0 at every speed), and
@@ -25,8 +26,11 @@
 // below the model's fade_zero_log_density), linear between; with w = 0 the law is a Kalman
 // feedforward on the fast filter, a safe fallback. While not trusted, the slow filter restarts
 // from the fast one (below). κ ε adds feedback beside the paper's λ: a speed step leaves a lag of
-// some 40 px that λ = 2 alone takes about 2 s to work off. |ρ̂ᵢ| ≤ the Kalman limit. The filters'
-// q and r and κ are the model's (the regression learned the states they produce).
+// some 40 px that λ = 2 alone takes about 2 s to work off. While the slow filter is not trusted (a
+// start, a speed change) κ_u adds more, on ε bounded tighter (sat_u): near s* the lag goes about
+// twice as fast, while far from it (a start's transient, where L̂⁺ is least exact) it adds at most
+// κ_u × the bound. |ρ̂ᵢ| ≤ the Kalman limit. The filters' q and r and κ are the model's; κ_u and the
+// bounds are LawConfig's (the regression learned the states all of them produce).
 //
 // PI anti-windup: each axis of k_i ∫ε is clamped to ±integral_limit, and integration is
 // frozen while the output stage is limiting the command and integrating would grow |∫ε|.
@@ -91,6 +95,13 @@ struct LawConfig {
   // paper's λ ε alone drives, as in every other mode.
   Twist plus_error_bound = (Twist() << Scalar(0.003), Scalar(0.003), Scalar(0.003), Scalar(0.03), Scalar(0.03),
                             Scalar(0.03)).finished();
+  // kIlvsPlus: κ_u [1/s], the feedback added while the slow filter is not trusted, on ε bounded to
+  // plus_untrusted_bound per axis [m, rad]. Measured over the envelope (docs/ilvs_plus.md): κ_u = 2
+  // on ±1 mm, ±10 mrad took the speed steps recovered within 1.5 s from 10 to 18 of 25 and lost no
+  // start more; 3 on the full ±3 mm lost 4 starts more.
+  Scalar plus_untrusted_gain = 2;
+  Twist plus_untrusted_bound = (Twist() << Scalar(0.001), Scalar(0.001), Scalar(0.001), Scalar(0.01), Scalar(0.01),
+                                Scalar(0.01)).finished();
 };
 
 // Sets the two ILVS+ filters of `config` from a model's tables: the kKalman defaults with the
