@@ -141,7 +141,9 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
       Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1> x;
       x << out.epsilon, delta;  // x = (ε, Δ)
       IlvsPlusTrustCache& cache = state.trust;
-      if (!cache.valid || !(x.array() == cache.input.array()).all()) {  // a NaN never equals: evaluated
+      // A fresh set changes x (evaluated without comparing); otherwise x is compared with the cached
+      // input (a NaN never equals: evaluated).
+      if (fresh_features || !cache.valid || !(x.array() == cache.input.array()).all()) {
         Eigen::Matrix<Scalar, kIlvsPlusOutputDim, 1> trust;
         Scalar log_density = 0;
         cache.status = evaluateGmr(model.plus_gmr, x, trust, &log_density);  // τ(x)

@@ -30,7 +30,7 @@ struct Row {
 };
 
 // ILVS+'s tables with the fade pinned: weight 0 everywhere (the learned term off: the fast
-// filter's feedforward alone, with κ ε, the fallback) or 1 everywhere (never faded). The CRC is the
+// filter's feedforward alone, with κ ε and κ_u ε, the fallback) or 1 everywhere (never faded). The CRC is the
 // variant's own, as a model file of these tables would carry.
 struct PinnedFade {
   IlvsPlusTables tables{};
@@ -159,7 +159,7 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
       {"ILVS (paper)", "ρ̂(ε), 3 demonstrations", ControllerKind::kIlvs, &model},
       {"PI (k_i = 1)", "integral action", ControllerKind::kIntegral, &model}};
   if (!options.quick_envelope) {
-    rows.push_back({"ILVS+, fast filter only", "the fade pinned to 0: −d̂_f − κ ε, the learned trust never used (the fallback)",
+    rows.push_back({"ILVS+, fast filter only", "the fade pinned to 0: −d̂_f − κ ε − κ_u ε, the learned trust never used (the fallback)",
                     ControllerKind::kIlvsPlus, &fallback_only.view});
     rows.push_back({"ILVS+, never faded", "the fade pinned to 1: the learned trust everywhere", ControllerKind::kIlvsPlus,
                     &never_faded.view});
