@@ -97,7 +97,7 @@ struct LawConfig {
                             Scalar(0.03)).finished();
   // kIlvsPlus: κ_u [1/s], the feedback added while the slow filter is not trusted, on ε bounded to
   // plus_untrusted_bound per axis [m, rad]. Measured over the envelope (docs/ilvs_plus.md): κ_u = 2
-  // on ±1 mm, ±10 mrad took the speed steps recovered within 1.5 s from 10 to 18 of 25 and lost no
+  // on ±1 mm, ±10 mrad took the speed steps recovered within 1.5 s from 10 to 20 of 25 and lost no
   // start more; 3 on the full ±3 mm lost 4 starts more.
   Scalar plus_untrusted_gain = 2;
   Twist plus_untrusted_bound = (Twist() << Scalar(0.001), Scalar(0.001), Scalar(0.001), Scalar(0.01), Scalar(0.01),
