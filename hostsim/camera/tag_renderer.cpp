@@ -32,6 +32,8 @@ TagRenderer::TagRenderer(const CameraIntrinsicsT<double>& camera, const TagRende
     throw std::invalid_argument("TagRenderer: tag_size_m must be > 0");
   if (config.supersample < 1 || config.supersample > 16)
     throw std::invalid_argument("TagRenderer: supersample must be in [1, 16]");
+  if (config.block_px < 1 || config.block_px > 256)
+    throw std::invalid_argument("TagRenderer: block_px must be in [1, 256]");
   if (!(config.blur_sigma_px >= 0) || config.blur_sigma_px > 20)
     throw std::invalid_argument("TagRenderer: blur_sigma_px must be in [0, 20]");
   if (!(config.noise_sigma_levels >= 0)) throw std::invalid_argument("TagRenderer: noise_sigma_levels must be >= 0");
@@ -57,6 +59,16 @@ TagRenderer::TagRenderer(const CameraIntrinsicsT<double>& camera, const TagRende
   image_.resize(camera.width_px, camera.height_px, config.background_level);
   codes_top_.resize(camera.width_px + 1);
   codes_bottom_.resize(camera.width_px + 1);
+  block_top_.resize(camera.width_px / config.block_px + 2);
+  block_bottom_.resize(block_top_.size());
+  // n rooks on an n² × n² grid: sample (k, l) at (k·n + l + ½, l·n + k + ½)/n² in the pixel.
+  const int n = config.supersample;
+  const double step2 = 1.0 / (n * n);
+  for (int l = 0; l < n; ++l)
+    for (int k = 0; k < n; ++k) {
+      sample_du_[l * n + k] = (k * n + l + 0.5) * step2;
+      sample_dv_[l * n + k] = (l * n + k + 0.5) * step2;
+    }
   if (config.blur_sigma_px > 0) {
     const int radius = static_cast<int>(std::ceil(3 * config.blur_sigma_px));
     blur_kernel_.resize(2 * radius + 1);
@@ -150,7 +162,7 @@ TagRenderer::Rect TagRenderer::tagRegion(const Eigen::Isometry3d& cam_T_tag) con
 }
 
 void TagRenderer::shadeRegion(const Rect& r) {
-  const Eigen::Matrix3d& g = cell_H_px_;
+  const Eigen::Matrix3d g = cell_H_px_;  // a local copy: stores to the image cannot alias it
   const double cells = cells_;
   const std::uint8_t background = config_.background_level;
   const std::uint8_t* level = cell_level_.data();
@@ -165,37 +177,39 @@ void TagRenderer::shadeRegion(const Rect& r) {
     if (side) return static_cast<std::int16_t>(kOutside | side);
     return static_cast<std::int16_t>(static_cast<int>(row) * cells_ + static_cast<int>(col));
   };
-  auto classifyCornerRow = [&](double v, std::vector<std::int16_t>& codes) {
-    for (int x = r.x0; x <= r.x1; ++x) codes[x - r.x0] = classify(x, v);
+  // A quadrilateral whose 4 corners share a class has it throughout: w is affine in (u, v), so
+  // w > 0 at the corners holds inside, and then the square maps to the convex hull of its corners'
+  // images; a cell, and the half-plane beyond one edge of the bitmap, are convex. The level it gets
+  // (a background level for kBehind or any outside class), or −1 when the corners differ.
+  auto uniformLevel = [&](int c00, int c10, int c01, int c11) -> int {
+    if (c00 == c10 && c00 == c01 && c00 == c11) return c00 < kOutside ? level[c00] : background;
+    if ((c00 & c10 & c01 & c11 & kOutside) && (c00 & c10 & c01 & c11 & 15)) return background;
+    return -1;
   };
 
-  const int n = config_.supersample;
-  const int n2 = n * n;
-  const double step2 = 1.0 / n2;
-  classifyCornerRow(r.y0, codes_top_);
-  for (int y = r.y0; y < r.y1; ++y) {
-    classifyCornerRow(y + 1, codes_bottom_);
-    std::uint8_t* out = image_.row(y);
-    for (int x = r.x0; x < r.x1; ++x) {
-      const int i = x - r.x0;
-      const int c00 = codes_top_[i], c10 = codes_top_[i + 1], c01 = codes_bottom_[i], c11 = codes_bottom_[i + 1];
-      // The pixel square maps to the convex hull of its corners' images (w > 0 throughout), so if
-      // all 4 corners fall in one cell, or beyond one edge of the bitmap, the whole pixel does.
-      if (c00 == c10 && c00 == c01 && c00 == c11) {
-        out[x] = c00 < kOutside ? level[c00] : background;
-        continue;
-      }
-      if ((c00 & c10 & c01 & c11 & kOutside) && (c00 & c10 & c01 & c11 & 15)) {
-        out[x] = background;
-        continue;
-      }
-      // Mixed pixel: average n² sub-samples, one per cell of an n × n grid, placed as n rooks on an
-      // n² × n² grid: (x + (k·n + l + 0.5)/n², y + (l·n + k + 0.5)/n²). Every sample has its own
-      // column and row, so even an axis-aligned edge is resolved to 1/n² px, not 1/n.
-      int sum = 0;
-      for (int l = 0; l < n; ++l) {
-        for (int k = 0; k < n; ++k) {
-          const double u = x + (k * n + l + 0.5) * step2, v = y + (l * n + k + 0.5) * step2;
+  const int n2 = config_.supersample * config_.supersample;
+  // Pixels [xa, xb) × [ya, yb), each from its own 4 corners (mixed ones supersampled).
+  auto shadePixels = [&](int xa, int xb, int ya, int yb) {
+    auto classifyCornerRow = [&](double v, std::vector<std::int16_t>& codes) {
+      for (int x = xa; x <= xb; ++x) codes[x - xa] = classify(x, v);
+    };
+    classifyCornerRow(ya, codes_top_);
+    for (int y = ya; y < yb; ++y) {
+      classifyCornerRow(y + 1, codes_bottom_);
+      std::uint8_t* out = image_.row(y);
+      for (int x = xa; x < xb; ++x) {
+        const int i = x - xa;
+        const int uniform = uniformLevel(codes_top_[i], codes_top_[i + 1], codes_bottom_[i], codes_bottom_[i + 1]);
+        if (uniform >= 0) {
+          out[x] = static_cast<std::uint8_t>(uniform);
+          continue;
+        }
+        // Mixed pixel: average n² sub-samples, one per cell of an n × n grid, placed as n rooks on an
+        // n² × n² grid (sample_du_, sample_dv_). Every sample has its own column and row, so even an
+        // axis-aligned edge is resolved to 1/n² px, not 1/n.
+        int sum = 0;
+        for (int s = 0; s < n2; ++s) {
+          const double u = x + sample_du_[s], v = y + sample_dv_[s];
           const double w = g(2, 0) * u + g(2, 1) * v + g(2, 2);
           int sample = background;
           if (w > 0) {
@@ -206,10 +220,43 @@ void TagRenderer::shadeRegion(const Rect& r) {
           }
           sum += sample;
         }
+        out[x] = static_cast<std::uint8_t>((sum + n2 / 2) / n2);
       }
-      out[x] = static_cast<std::uint8_t>((sum + n2 / 2) / n2);
+      codes_top_.swap(codes_bottom_);
     }
-    codes_top_.swap(codes_bottom_);
+  };
+
+  // Blocks of b × b pixels first: a block whose 4 corners share a class is filled at once (most
+  // of a tag seen from near: its cells are tens of pixels wide); runs of the other blocks go
+  // pixel by pixel. b = 1 is the pixel-by-pixel rendering itself.
+  const int b = config_.block_px;
+  if (b <= 1) {
+    shadePixels(r.x0, r.x1, r.y0, r.y1);
+    return;
+  }
+  const int blocks = (r.x1 - r.x0 + b - 1) / b;
+  auto blockX = [&](int j) { return std::min(r.x1, r.x0 + j * b); };
+  for (int ya = r.y0; ya < r.y1; ya += b) {
+    const int yb = std::min(r.y1, ya + b);
+    for (int j = 0; j <= blocks; ++j) {
+      block_top_[j] = classify(blockX(j), ya);
+      block_bottom_[j] = classify(blockX(j), yb);
+    }
+    for (int j = 0; j < blocks;) {
+      const int uniform = uniformLevel(block_top_[j], block_top_[j + 1], block_bottom_[j], block_bottom_[j + 1]);
+      if (uniform >= 0) {
+        const Rect block{blockX(j), ya, blockX(j + 1), yb};
+        fillRect(image_, block, static_cast<std::uint8_t>(uniform));
+        ++j;
+        continue;
+      }
+      int end = j + 1;  // the run of mixed blocks from j
+      while (end < blocks &&
+             uniformLevel(block_top_[end], block_top_[end + 1], block_bottom_[end], block_bottom_[end + 1]) < 0)
+        ++end;
+      shadePixels(blockX(j), blockX(end), ya, yb);
+      j = end;
+    }
   }
 }
 

@@ -13,6 +13,7 @@
 // n-rooks placement); the others take their one cell's level.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <random>
 #include <vector>
@@ -29,6 +30,9 @@ struct TagRendererConfig {
   int tag_id = 0;                       // tag36h11 id
   double tag_size_m = 0.03;             // edge of the black square
   int supersample = 4;                  // n: n × n sub-samples per edge pixel (1 = hard edges)
+  // Pixels are first shaded in blocks of block_px²: a block inside one cell is filled at once.
+  // The image is the same for every block size (1 = pixel by pixel); only the time differs.
+  int block_px = 8;
   std::uint8_t background_level = 128;  // the box top around the tag, and everything else
   std::uint8_t black_level = 0;
   std::uint8_t white_level = 255;
@@ -77,6 +81,9 @@ class TagRenderer {
   Rect dirty_;                             // pixels that may differ from the background
   Eigen::Matrix3d cell_H_px_;              // (col, row, 1)/Z = cell_H_px_ · (u, v, 1)
   std::vector<std::int16_t> codes_top_, codes_bottom_;  // corner classes, two pixel-corner rows
+  std::vector<std::int16_t> block_top_, block_bottom_;  // the same at block corners
+  static constexpr int kMaxSamples = 16 * 16;
+  std::array<double, kMaxSamples> sample_du_{}, sample_dv_{};  // sub-sample offsets in a pixel
   std::vector<float> blur_tmp_, blur_kernel_;
   std::vector<std::int16_t> noise_table_;  // round(N(0, σ²)) by inverse CDF of 16 random bits
   std::mt19937_64 noise_rng_;
