@@ -1,5 +1,6 @@
 // bench-camera: cost of the rendered camera path at 1080p (tag 0.03 m at 0.09116 m, 0.2 m for
-// rendering), with and without per-pixel noise.
+// rendering), with and without per-pixel noise; detection on the whole image and within the
+// rendered region.
 #include <benchmark/benchmark.h>
 
 #include <Eigen/Geometry>
@@ -91,6 +92,29 @@ BENCHMARK(BM_RenderDetect)
     ->ArgsProduct({{1, 2, 4}, {1, 2}, {0, 1}})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
+
+// The simulation's path (ArmScene): no noise, detection within the rendered region. The tag where
+// the controllers hold it (centred) and nearer the image's top-left corner, where the cut saves most.
+void BM_DetectWithinRegion(benchmark::State& state) {
+  TagRenderer renderer(kCamera);
+  Eigen::Isometry3d p = pose(0.09116);
+  p.translation().x() -= state.range(0) * 1e-3;
+  p.translation().y() -= state.range(0) * 0.25e-3;
+  const auto& image = renderer.render(p);
+  const TagRenderer::Rect region = renderer.lastRegion();
+  TagDetector detector;
+  Features8d corners;
+  for (auto _ : state) {
+    const bool found = state.range(1) != 0 ? detector.detectWithin(image, region.x1, region.y1, 0, corners)
+                                           : detector.detect(image, 0, corners);
+    if (!found) state.SkipWithError("tag not detected");
+    benchmark::DoNotOptimize(corners.data());
+  }
+}
+BENCHMARK(BM_DetectWithinRegion)
+    ->ArgNames({"offset_mm", "within"})
+    ->ArgsProduct({{0, 20}, {0, 1}})
+    ->Unit(benchmark::kMillisecond);
 
 }  // namespace
 

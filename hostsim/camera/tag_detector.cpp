@@ -84,14 +84,26 @@ TagDetector& TagDetector::operator=(TagDetector&& other) noexcept {
 }
 
 bool TagDetector::detect(const GrayImage& image, int tag_id, Features8d& corners_px, TagDetectionInfo* info) {
+  return detectWithin(image, image.width, image.height, tag_id, corners_px, info);
+}
+
+bool TagDetector::detectWithin(const GrayImage& image, int right_px, int bottom_px, int tag_id, Features8d& corners_px,
+                               TagDetectionInfo* info) {
   if (!detector_) throw std::logic_error("TagDetector::detect on a moved-from detector");
   if (image.width < 0 || image.height < 0 || image.stride < image.width ||
       image.data.size() < static_cast<std::size_t>(image.stride) * image.height)
     throw std::invalid_argument("TagDetector::detect: malformed image (stride or buffer too small)");
   if (image.width < kMinImageSidePx || image.height < kMinImageSidePx || image.data.empty()) return false;
 
+  // Beyond the content: 4 threshold tiles of 4 decimated pixels, and sizes in whole tiles.
+  const int tile_px = 4 * std::max(1, static_cast<int>(std::ceil(config_.quad_decimate)));
+  auto extent = [&](int content_px, int image_px) {
+    const int padded = (std::max(0, content_px) + 4 * tile_px + tile_px - 1) / tile_px * tile_px;
+    return std::max(kMinImageSidePx, std::min(image_px, padded));
+  };
   // libapriltag only reads the input image; it wants a non-const buffer pointer.
-  image_u8_t view{image.width, image.height, image.stride, const_cast<std::uint8_t*>(image.data.data())};
+  image_u8_t view{extent(right_px, image.width), extent(bottom_px, image.height), image.stride,
+                  const_cast<std::uint8_t*>(image.data.data())};
   zarray_t* detections = apriltag_detector_detect(detector_.get(), &view);
   if (!detections) return false;
 
@@ -124,4 +136,43 @@ bool TagDetector::detect(const GrayImage& image, int tag_id, Features8d& corners
   return ok;
 }
 
+namespace {
+bool sameConfig(const TagDetectorConfig& a, const TagDetectorConfig& b) {
+  return a.nthreads == b.nthreads && a.quad_decimate == b.quad_decimate && a.refine_edges == b.refine_edges &&
+         a.quad_sigma == b.quad_sigma && a.decode_sharpening == b.decode_sharpening &&
+         a.max_hamming == b.max_hamming && a.border_margin_px == b.border_margin_px;
+}
+}  // namespace
+
+TagDetectorPool::Lease TagDetectorPool::acquire(const TagDetectorConfig& config) {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    for (auto it = idle_.begin(); it != idle_.end(); ++it) {
+      if (sameConfig((*it)->config(), config)) {
+        Lease lease((*it).release(), Return{this});
+        idle_.erase(it);
+        return lease;
+      }
+    }
+  }
+  return Lease(new TagDetector(config), Return{this});  // built outside the lock: it takes a while
+}
+
+void TagDetectorPool::Return::operator()(TagDetector* detector) const {
+  std::unique_ptr<TagDetector> owned(detector);
+  std::lock_guard<std::mutex> lock(pool->mutex_);
+  pool->idle_.push_back(std::move(owned));
+}
+
+std::size_t TagDetectorPool::idle() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return idle_.size();
+}
+
+TagDetectorPool& TagDetectorPool::process() {
+  static TagDetectorPool pool;
+  return pool;
+}
+
 }  // namespace ilvs::sim
+

@@ -2,6 +2,8 @@
 #pragma once
 
 #include <memory>
+#include <mutex>
+#include <vector>
 
 #include <Eigen/Core>
 
@@ -48,6 +50,16 @@ class TagDetector {
   // the expected winding). An empty image gives false. Throws std::invalid_argument on a malformed image.
   bool detect(const GrayImage& image, int tag_id, Features8d& corners_px, TagDetectionInfo* info = nullptr);
 
+  // The same, for an image known to be one uniform level wherever x >= right_px or y >= bottom_px
+  // (a rendered image with neither noise nor anything else in view: TagRenderer::lastRegion()).
+  // libapriltag is then given only [0, right_px + margin) × [0, bottom_px + margin) of it, with the
+  // same origin: every step it takes is local (decimation, 4-pixel threshold tiles and their
+  // neighbours, components, edge fits in image coordinates), so the corners are the same to the
+  // bit, in about the time the smaller image takes. The margin keeps whole background tiles
+  // beyond the content.
+  bool detectWithin(const GrayImage& image, int right_px, int bottom_px, int tag_id, Features8d& corners_px,
+                    TagDetectionInfo* info = nullptr);
+
   const TagDetectorConfig& config() const { return config_; }
 
  private:
@@ -58,6 +70,28 @@ class TagDetector {
   TagDetectorConfig config_;
   std::unique_ptr<apriltag_family, Deleter> family_;
   std::unique_ptr<apriltag_detector, Deleter> detector_;  // declared last: destroyed before the family
+};
+
+// Detectors to reuse: building one fills libapriltag's 2-bit correction table (~30 MB, ~70 ms),
+// which costs as much as 10 simulated seconds of detection. A detector keeps no state from one
+// detect() to the next, so a reused one gives the same corners as a new one. A lease owns its
+// detector exclusively (thread-safe) and gives it back when destroyed.
+class TagDetectorPool {
+ public:
+  struct Return {
+    TagDetectorPool* pool;
+    void operator()(TagDetector* detector) const;
+  };
+  using Lease = std::unique_ptr<TagDetector, Return>;
+
+  // A free detector of this configuration, or a new one. Throws as TagDetector's constructor.
+  Lease acquire(const TagDetectorConfig& config);
+  std::size_t idle() const;  // detectors waiting to be reused
+  static TagDetectorPool& process();  // one per process
+
+ private:
+  mutable std::mutex mutex_;
+  std::vector<std::unique_ptr<TagDetector>> idle_;
 };
 
 }  // namespace ilvs::sim

@@ -30,7 +30,7 @@ struct ArmScene::Impl {
   double tag_size_m;
   Features8d desired_px;
   std::unique_ptr<TagRenderer> renderer;
-  std::unique_ptr<TagDetector> detector;
+  TagDetectorPool::Lease detector{nullptr, {&TagDetectorPool::process()}};
 
   Impl(const Scenario& s, const ModelView& m, const std::string& urdf_path)
       : scenario(s), model(m), arm(urdf_path), camera(intrinsicsOf(*m.geometry)), tag_size_m(m.geometry->tag_size_m) {
@@ -43,7 +43,7 @@ struct ArmScene::Impl {
       TagDetectorConfig detect;
       detect.quad_decimate = static_cast<float>(s.camera.decimate);
       detect.nthreads = s.camera.threads;
-      detector = std::make_unique<TagDetector>(detect);
+      detector = TagDetectorPool::process().acquire(detect);
     }
   }
 
@@ -126,7 +126,10 @@ RunResult ArmScene::run(const JointVector& q0) {
       if (sc.camera.source == FeatureSource::kIdeal) {
         if (found) noise.apply(measured);
       } else {
-        found = s.detector->detect(s.renderer->render(cam_T_tag), s.renderer->config().tag_id, measured);
+        // Beyond the rendered region the image is the background: detected within it, the same corners.
+        const GrayImage& image = s.renderer->render(cam_T_tag);
+        const TagRenderer::Rect region = s.renderer->lastRegion();
+        found = s.detector->detectWithin(image, region.x1, region.y1, s.renderer->config().tag_id, measured);
       }
       if (found) {
         FeatureSet set{};

@@ -3,6 +3,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -156,6 +157,31 @@ TEST(CameraRenderer, IsDeterministicAndRepaintsOnlyWhatChanged) {
   EXPECT_EQ(fresh.render(p2).data, b.render(p2).data);
 }
 
+TEST(CameraRenderer, BlocksGiveThePixelByPixelImage) {
+  // Random poses from near (cells ~60 px) to far, tilted, partly out of view or half behind the
+  // camera: every block size renders the same bytes as pixel by pixel (block_px = 1).
+  TagRendererConfig by_pixel;
+  by_pixel.block_px = 1;
+  TagRenderer reference(kCamera, by_pixel);
+  std::vector<TagRenderer> blocked;
+  for (int b : {2, 7, 8, 32}) {
+    TagRendererConfig c;
+    c.block_px = b;
+    blocked.emplace_back(kCamera, c);
+  }
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> lateral(-0.04, 0.04), depth(0.06, 0.4), angle(-70, 70), yaw(-180, 180);
+  int with_tag = 0;
+  for (int i = 0; i < 60; ++i) {
+    const Eigen::Isometry3d pose =
+        tagPose({lateral(rng), lateral(rng), i == 0 ? 0.0 : depth(rng)}, deg(yaw(rng)), deg(angle(rng)), deg(angle(rng)));
+    const GrayImage& expected = reference.render(pose);
+    with_tag += !reference.lastRegion().empty();
+    for (TagRenderer& r : blocked) ASSERT_EQ(r.render(pose).data, expected.data) << "pose " << i << ", block " << r.config().block_px;
+  }
+  EXPECT_GT(with_tag, 40);  // most poses show the tag, so the comparison covers it
+}
+
 TEST(CameraRenderer, TagBehindOrSeenFromTheBackIsPlainBackground) {
   TagRenderer renderer(kCamera);
   const GrayImage background(1920, 1080, 128);
@@ -176,6 +202,9 @@ TEST(CameraRenderer, RejectsBadConfiguration) {
   EXPECT_THROW(TagRenderer(kCamera, c), std::invalid_argument);
   c = {};
   c.supersample = 0;
+  EXPECT_THROW(TagRenderer(kCamera, c), std::invalid_argument);
+  c = {};
+  c.block_px = 0;
   EXPECT_THROW(TagRenderer(kCamera, c), std::invalid_argument);
   c = {};
   c.tag_size_m = -1;
@@ -312,6 +341,66 @@ TEST(CameraDetector, TwoThreadsGiveTheSameCorners) {
 }
 
 // Corner order follows the tag, not the image: rotated by 180° in-plane, p0 (tag (−a, −a)) is top-right.
+TEST(CameraDetector, APooledDetectorIsReusedAndGivesTheCornersOfANewOne) {
+  TagDetectorPool pool;
+  TagRenderer renderer(kCamera);
+  TagDetectorConfig decimate4;
+  decimate4.quad_decimate = 4;
+  {
+    TagDetectorPool::Lease a = pool.acquire({}), b = pool.acquire({}), c = pool.acquire(decimate4);
+    EXPECT_NE(a.get(), b.get());  // leased exclusively
+    // Used on other poses first: nothing of them may stay behind.
+    for (const NamedPose& pose : accuracyPoses()) {
+      Features8d ignored;
+      a->detect(renderer.render(pose.cam_T_tag), 0, ignored);
+    }
+  }
+  EXPECT_EQ(pool.idle(), 3u);
+  TagDetectorPool::Lease again = pool.acquire({});
+  EXPECT_EQ(pool.idle(), 2u);  // one of the idle ones, not a new one
+  EXPECT_EQ(again->config().quad_decimate, 2.0f);  // the configuration asked for, not decimate 4
+  TagDetector fresh;
+  for (const NamedPose& pose : accuracyPoses()) {
+    const GrayImage& image = renderer.render(pose.cam_T_tag);
+    Features8d reused, reference;
+    ASSERT_TRUE(again->detect(image, 0, reused)) << pose.name;
+    ASSERT_TRUE(fresh.detect(image, 0, reference)) << pose.name;
+    EXPECT_EQ(reused, reference) << pose.name;
+  }
+}
+
+TEST(CameraDetector, WithinTheRenderedRegionGivesTheFullImagesCornersToTheBit) {
+  // Random poses near and far, tilted, yawed, near the image edges: the detection on the image cut
+  // to the rendered region (the origin kept) equals the one on the whole image, bit for bit.
+  TagRenderer renderer(kCamera);
+  std::mt19937_64 rng(9);
+  std::uniform_real_distribution<double> lateral(-0.03, 0.03), depth(0.07, 0.25), tilt(-25, 25), yaw(-180, 180);
+  for (float decimate : {1.0f, 2.0f, 4.0f}) {
+    TagDetectorConfig config;
+    config.quad_decimate = decimate;
+    TagDetector whole(config), within(config);
+    int found = 0, smaller = 0;
+    for (int i = 0; i < (decimate == 1.0f ? 15 : 60); ++i) {
+      const GrayImage& image = renderer.render(
+          tagPose({lateral(rng), lateral(rng), depth(rng)}, deg(yaw(rng)), deg(tilt(rng)), deg(tilt(rng))));
+      const TagRenderer::Rect region = renderer.lastRegion();
+      Features8d a = Features8d::Constant(-1), b = Features8d::Constant(-2);
+      TagDetectionInfo info_a, info_b;
+      const bool found_a = whole.detect(image, 0, a, &info_a);
+      const bool found_b = within.detectWithin(image, region.x1, region.y1, 0, b, &info_b);
+      ASSERT_EQ(found_a, found_b) << "decimate " << decimate << ", pose " << i;
+      if (!found_a) continue;
+      ++found;
+      smaller += region.x1 < kCamera.width_px - 100 || region.y1 < kCamera.height_px - 100;
+      for (int k = 0; k < kFeatureDim; ++k) ASSERT_EQ(a(k), b(k)) << "decimate " << decimate << ", pose " << i;
+      EXPECT_EQ(info_a.hamming, info_b.hamming);
+      EXPECT_EQ(info_a.decision_margin, info_b.decision_margin);
+    }
+    EXPECT_GT(found, decimate == 1.0f ? 8 : 35) << "decimate " << decimate;  // the comparison covers detections
+    EXPECT_GT(smaller, found / 3) << "decimate " << decimate;                 // on images that were cut
+  }
+}
+
 TEST(CameraDetector, CornerOrderFollowsTheTagWhenRotated) {
   TagRenderer renderer(kCamera);
   TagDetector detector;
