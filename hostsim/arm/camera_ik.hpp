@@ -29,6 +29,7 @@ struct CameraIkOptions {
   double null_space_gain = 0.5;         // k [rad²/s]; at a limit ∂H/∂qᵢ = 2/Δᵢ, so q̇₀ᵢ = −k·2/Δᵢ
   // If any |q̇ᵢ| exceeds the joint velocity limit, scale the whole q̇ down (keeps its direction).
   bool scale_to_velocity_limits = true;
+  bool fixed_size_svd = true;  // 7 joints: Eigen's fixed-size SVD (same values, faster); false: the general one
 };
 
 // J_cam: 6×n, q̇ → (v, ω) in the camera frame (ArmSim::cameraJacobian()); twist_cam: (v [m/s],

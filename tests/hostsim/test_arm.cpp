@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <fstream>
 #include <iostream>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -472,6 +473,27 @@ TEST(CameraIk, ProducesTheRequestedTwist) {
     exact.null_space_gain = 0;
     const Eigen::VectorXd qdot_exact = cameraTwistToJointVelocities(J, twist, q, sim.jointLimits(), exact);
     EXPECT_LT((J * qdot_exact - twist).norm() / twist.norm(), 1e-9);
+  }
+}
+
+TEST(CameraIk, TheFixedSizeSvdGivesTheGeneralOnesJointVelocitiesToTheBit) {
+  // Random 6 × 7 Jacobians (near-singular ones too: a repeated and a vanishing column) and
+  // twists: the 7-joint fast path and the general SVD agree exactly, so switching changes no run.
+  ArmSim& sim = panda();
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> coefficient(-1, 1);
+  CameraIkOptions general;
+  general.fixed_size_svd = false;
+  for (int i = 0; i < 3000; ++i) {
+    CameraJacobian J = CameraJacobian::NullaryExpr(6, 7, [&] { return coefficient(rng); });
+    if (i % 3 == 1) J.col(6) = J.col(2);
+    if (i % 3 == 2) J.col(4) *= 1e-9;
+    Twist6d twist = Twist6d::NullaryExpr([&] { return coefficient(rng); });
+    const Eigen::VectorXd q = 0.5 * (sim.jointLimits().lower_rad + sim.jointLimits().upper_rad);
+    const Eigen::VectorXd fast = cameraTwistToJointVelocities(J, twist, q, sim.jointLimits());
+    const Eigen::VectorXd reference = cameraTwistToJointVelocities(J, twist, q, sim.jointLimits(), general);
+    ASSERT_EQ(fast.size(), 7);
+    for (int j = 0; j < 7; ++j) ASSERT_EQ(fast(j), reference(j)) << "case " << i << ", joint " << j;
   }
 }
 
