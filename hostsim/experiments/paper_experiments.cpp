@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 #include <functional>
+#include <map>
+#include <utility>
 
 #include "parallel.hpp"
 #include "report_kit.hpp"
@@ -22,22 +24,57 @@ struct Job {
   std::string tag;
   bool figure = false;
   RunResult result;
+  // Set by fileJob: the scenario is the file's with this controller, nothing else changed, so a
+  // job of the same key gives the same run (the simulation is deterministic): run once, logged under both tags.
+  std::string key;
 };
 
-void runJobs(Runner& runner, std::vector<Job>& jobs) {
+Job fileJob(Runner& runner, const std::string& file, ControllerKind kind, double lambda, std::string tag, bool figure) {
+  Job job{withController(runner.scenario(file), kind, lambda), std::move(tag), figure, {}, {}};
+  job.key = file + "|" + toString(kind) + "|" + fmt("%.17g", lambda);
+  return job;
+}
+Job fileJob(Runner& runner, const std::string& file, std::string tag, bool figure) {  // the file's own controller
+  const Scenario sc = runner.scenario(file);
+  return fileJob(runner, file, sc.controller.kind, sc.controller.lambda, std::move(tag), figure);
+}
+
+// The keyed runs of the experiments so far.
+struct SharedRuns {
+  std::map<std::string, std::pair<std::string, RunResult>> by_key;  // key → (tag, result)
+};
+
+void runJobs(Runner& runner, std::vector<Job>& jobs, SharedRuns& shared) {
+  std::vector<std::size_t> to_run;
+  for (std::size_t i = 0; i < jobs.size(); ++i) {
+    if (jobs[i].key.empty() || shared.by_key.count(jobs[i].key) == 0) to_run.push_back(i);
+  }
   runParallel(
-      jobs.size(), [&](std::size_t i) { jobs[i].result = runner.run(jobs[i].scenario, jobs[i].tag, jobs[i].figure); },
+      to_run.size(),
+      [&](std::size_t t) {
+        Job& job = jobs[to_run[t]];
+        job.result = runner.run(job.scenario, job.tag, job.figure);
+      },
       nullptr, "", threadsFor(runner.options()));
+  for (Job& job : jobs) {
+    if (job.key.empty()) continue;
+    const auto it = shared.by_key.find(job.key);
+    if (it == shared.by_key.end()) {
+      shared.by_key.emplace(job.key, std::make_pair(job.tag, job.result));
+    } else if (it->second.first != job.tag) {
+      job.result = it->second.second;
+      runner.reuse(job.result, job.scenario, job.tag, it->second.first, job.figure);
+    }
+  }
 }
 
 std::string fiveAt(const TrackingOutcome& o) {
   return o.first_below_5px_s >= 0 ? fmt("%.2f s", o.first_below_5px_s) : "never";
 }
 
-void experiment1(Runner& runner, std::ostream& md, ExperimentReport& report) {
+void experiment1(Runner& runner, std::ostream& md, ExperimentReport& report, SharedRuns& shared) {
   runner.say("Experiment 1: plain VS with lambda = 1, 2, 5 against ILVS\n");
   const bool figures = !runner.options().quick;
-  const Scenario base = runner.scenario("similar_start.toml");
   struct Entry {
     const char* name;
     ControllerKind kind;
@@ -49,12 +86,12 @@ void experiment1(Runner& runner, std::ostream& md, ExperimentReport& report) {
                                       {"ILVS, λ = 2", ControllerKind::kIlvs, 2}};
   std::vector<Job> jobs;
   for (const Entry& e : entries) {
-    jobs.push_back({withController(base, e.kind, e.lambda),
-                    std::string("exp1_") + (e.kind == ControllerKind::kIlvs ? "ilvs" : "vs") + "_lambda" +
-                        std::to_string(static_cast<int>(e.lambda)),
-                    figures, {}});
+    jobs.push_back(fileJob(runner, "similar_start.toml", e.kind, e.lambda,
+                           std::string("exp1_") + (e.kind == ControllerKind::kIlvs ? "ilvs" : "vs") + "_lambda" +
+                               std::to_string(static_cast<int>(e.lambda)),
+                           figures));
   }
-  runJobs(runner, jobs);
+  runJobs(runner, jobs, shared);
   md << "## 1. Plain VS against ILVS (paper Fig. 3)\n\nFrom the similar start (`similar_start.toml`).\n\n"
      << "| controller | steady-state error | time to < 5 px | paper |\n|---|---|---|---|\n";
   std::vector<TrackingOutcome> outcome;
@@ -75,13 +112,13 @@ void experiment1(Runner& runner, std::ostream& md, ExperimentReport& report) {
   if (figures) md << runner.figureLinks("exp1_vs_lambda5") << runner.figureLinks("exp1_ilvs_lambda2");
 }
 
-void experiment2(Runner& runner, std::ostream& md) {
+void experiment2(Runner& runner, std::ostream& md, SharedRuns& shared) {
   runner.say("Experiment 2: the same start as the first demonstration\n");
   const Scenario same = runner.scenario("same_as_demo.toml");
   Scenario demonstration = withController(same, ControllerKind::kOracle, 2);  // as recorded: ideal features
   demonstration.camera.source = FeatureSource::kIdeal;
-  std::vector<Job> jobs = {{same, "exp2_same_as_demo", true, {}}, {demonstration, "exp2_demonstration", false, {}}};
-  runJobs(runner, jobs);
+  std::vector<Job> jobs = {{same, "exp2_same_as_demo", true, {}, {}}, {demonstration, "exp2_demonstration", false, {}, {}}};
+  runJobs(runner, jobs, shared);
   const RunResult& same_run = jobs[0].result;
   const RunResult& demo_run = jobs[1].result;
   std::vector<double> feature_err, position_err, velocity_err;
@@ -109,15 +146,14 @@ void experiment2(Runner& runner, std::ostream& md) {
      << runner.figureLinks("exp2_same_as_demo");
 }
 
-void experiment3(Runner& runner, std::ostream& md) {
+void experiment3(Runner& runner, std::ostream& md, SharedRuns& shared) {
   runner.say("Experiment 3: unseen starts\n");
   const double depth_m = runner.model().geometry->depth_m;
   std::vector<Job> jobs;
   for (const char* file : {"similar_start.toml", "unseen_position.toml", "unseen_position_orientation.toml"}) {
-    const Scenario sc = runner.scenario(file);
-    jobs.push_back({sc, std::string("exp3_") + sc.name, true, {}});
+    jobs.push_back(fileJob(runner, file, std::string("exp3_") + runner.scenario(file).name, true));
   }
-  runJobs(runner, jobs);
+  runJobs(runner, jobs, shared);
   md << "## 3. Unseen starts (paper Figs. 6–11)\n\nOnce the image error first falls below 5 px: the image error "
      << "(mean over the corners of their distance to s*) and the camera's distance to its desired position "
      << "(Z* above the tag), mean ± standard deviation over that phase.\n\n"
@@ -141,14 +177,13 @@ void experiment3(Runner& runner, std::ostream& md) {
      << runner.figureLinks("exp3_unseen_position") << runner.figureLinks("exp3_unseen_position_orientation");
 }
 
-void experiment4(Runner& runner, std::ostream& md) {
+void experiment4(Runner& runner, std::ostream& md, SharedRuns& shared) {
   runner.say("Experiment 4: sudden displacement\n");
   std::vector<Job> jobs;
   for (const char* file : {"sudden_displacement.toml", "sudden_displacement_lambda10.toml"}) {
-    const Scenario sc = runner.scenario(file);
-    jobs.push_back({sc, std::string("exp4_") + sc.name, true, {}});
+    jobs.push_back(fileJob(runner, file, std::string("exp4_") + runner.scenario(file).name, true));
   }
-  runJobs(runner, jobs);
+  runJobs(runner, jobs, shared);
   md << "## 4. Sudden displacement of the box (paper Sec. 4.4)\n\nThe box jumps 1.8 cm at t = 5 s. The paper reports "
      << "only that both gains coped (video).\n\n"
      << "| λ | peak error after the jump | back below 5 px after | steady-state error |\n|---|---|---|---|\n";
@@ -168,19 +203,19 @@ void experiment4(Runner& runner, std::ostream& md) {
   md << "\n" << runner.figureLinks("exp4_sudden_displacement");
 }
 
-void experiment5(Runner& runner, std::ostream& md) {
+void experiment5(Runner& runner, std::ostream& md, SharedRuns& shared) {
   runner.say("Experiment 5: PI and Kalman-filter feedforward on the same scenarios\n");
   const std::vector<std::pair<ControllerKind, double>> controllers = {
       {ControllerKind::kIlvs, 2.0}, {ControllerKind::kIntegral, 2.0}, {ControllerKind::kKalman, 2.0}, {ControllerKind::kIbvs, 5.0}};
   std::vector<Job> jobs;
   for (const char* file : {"similar_start.toml", "unseen_position.toml", "unseen_position_orientation.toml",
                            "sudden_displacement.toml"}) {
-    const Scenario sc = runner.scenario(file);
+    const std::string name = runner.scenario(file).name;
     for (const auto& [kind, lambda] : controllers) {
-      jobs.push_back({withController(sc, kind, lambda), std::string("exp5_") + sc.name + "_" + toString(kind), false, {}});
+      jobs.push_back(fileJob(runner, file, kind, lambda, std::string("exp5_") + name + "_" + toString(kind), false));
     }
   }
-  runJobs(runner, jobs);
+  runJobs(runner, jobs, shared);
   md << "## 5. Classic compensations on the same scenarios\n\nThe paper cites integral action and a Kalman-filter "
      << "feedforward (constant-velocity target model) without running them; here they are, in the same firmware "
      << "and on the same starts.\n\n| scenario | ILVS | PI (k_i = 1) | Kalman feedforward | plain VS λ = 5 |\n|---|---|---|---|---|\n";
@@ -196,12 +231,13 @@ void experiment5(Runner& runner, std::ostream& md) {
 }  // namespace
 
 void paperExperiments(Runner& runner, std::ostream& md, ExperimentReport& report) {
-  experiment1(runner, md, report);
+  SharedRuns shared;  // exp 5 meets exp 1, 3 and 4's ILVS runs again, exp 3 exp 1's
+  experiment1(runner, md, report, shared);
   if (runner.options().quick) return;
-  experiment2(runner, md);
-  experiment3(runner, md);
-  experiment4(runner, md);
-  experiment5(runner, md);
+  experiment2(runner, md, shared);
+  experiment3(runner, md, shared);
+  experiment4(runner, md, shared);
+  experiment5(runner, md, shared);
 }
 
 }  // namespace ilvs::sim

@@ -75,18 +75,28 @@ RunResult Runner::run(const Scenario& sc, const std::string& tag, bool figure, c
   RunResult result = runOverLink(scene, sc, m, options_.link, sc.q0);
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   say("  " + tag + ": " + describe(outcomeOf(result, sc.duration_s)) + " (" + fmt("%.1f", wall) + " s)\n");
-  if (!options_.logs_dir.empty()) {
-    const std::string log = options_.logs_dir + "/" + tag + ".csv";
-    writeRunLog(log, result, *m.geometry, sc);
-    if (figure && !options_.figures_dir.empty()) {
-      std::string command = "/usr/bin/python3 '" + options_.plot_script + "' '" + log + "' -o '" + options_.figures_dir +
-                            "/" + tag + "' --title '" + tag + "'";
-      if (!options_.demos_path.empty()) command += " --demos '" + options_.demos_path + "'";
-      command += " > /dev/null";
-      if (std::system(command.c_str()) != 0) say("  (plotting " + tag + " failed)\n");
-    }
-  }
+  writeOutputs(result, sc, m, tag, figure);
   return result;
+}
+
+void Runner::reuse(const RunResult& result, const Scenario& sc, const std::string& tag, const std::string& same_as,
+                   bool figure) {
+  say("  " + tag + ": " + describe(outcomeOf(result, sc.duration_s)) + " (the run of " + same_as + ")\n");
+  writeOutputs(result, sc, model_, tag, figure);
+}
+
+void Runner::writeOutputs(const RunResult& result, const Scenario& sc, const ModelView& m, const std::string& tag,
+                          bool figure) {
+  if (options_.logs_dir.empty()) return;
+  const std::string log = options_.logs_dir + "/" + tag + ".csv";
+  writeRunLog(log, result, *m.geometry, sc);
+  if (figure && !options_.figures_dir.empty()) {
+    std::string command = "/usr/bin/python3 '" + options_.plot_script + "' '" + log + "' -o '" + options_.figures_dir +
+                          "/" + tag + "' --title '" + tag + "'";
+    if (!options_.demos_path.empty()) command += " --demos '" + options_.demos_path + "'";
+    command += " > /dev/null";
+    if (std::system(command.c_str()) != 0) say("  (plotting " + tag + " failed)\n");
+  }
 }
 
 std::string Runner::figureLinks(const std::string& tag) const {

@@ -39,6 +39,9 @@ class Runner {
   // Runs, logs, and (with figures on) plots a scenario; `tag` names its files. `model` null: the
   // experiments' model.
   RunResult run(const Scenario& sc, const std::string& tag, bool figure, const ModelView* model = nullptr);
+  // Logs and plots, under `tag`, a result another tag's run already gave (the same scenario run
+  // again would give it step for step: the simulation is deterministic).
+  void reuse(const RunResult& result, const Scenario& sc, const std::string& tag, const std::string& same_as, bool figure);
   std::string figureLinks(const std::string& tag) const;
   void say(const std::string& line);  // a progress line, whole, whichever thread says it
 
@@ -53,6 +56,7 @@ class Runner {
   std::ostream& progress_;
   std::mutex mutex_;
   Features8d desired_;
+  void writeOutputs(const RunResult& result, const Scenario& sc, const ModelView& m, const std::string& tag, bool figure);
 };
 
 // The experiment units, in the report's order. Each writes its section to `md`.
