@@ -15,8 +15,9 @@ add_library(ilvs_export STATIC
   src/ilvs_plus.cpp
 )
 target_include_directories(ilvs_export PUBLIC src)
+find_package(Threads REQUIRED)  # ILVS+'s choice of K fits its folds in parallel
 target_link_libraries(ilvs_export PUBLIC ilvs_export_em ilvs::core ilvs_model_codegen nlohmann_json::nlohmann_json
-                      PRIVATE OpenSSL::Crypto)
+                      PRIVATE OpenSSL::Crypto Threads::Threads)
 
 add_executable(ilvs-export apps/ilvs_export.cpp)
 target_link_libraries(ilvs-export PRIVATE ilvs_export CLI11::CLI11)

@@ -12,6 +12,7 @@
 #include <cstdio>
 #include <fstream>
 #include <iostream>
+#include <optional>
 #include <sstream>
 #include <string>
 
@@ -225,8 +226,11 @@ int main(int argc, char** argv) {
       options.base = em.options(false);
       int components = 0;
       nlohmann::json selection_json;
+      std::optional<mx::IlvsPlusModel> chosen;
       if (components_text == "auto") {
-        const mx::Selection selection = mx::selectPlusComponents(samples, 1, plus_k_max, options, quiet ? nullptr : &std::cerr);
+        chosen.emplace();
+        const mx::Selection selection =
+            mx::selectPlusComponents(samples, 1, plus_k_max, options, quiet ? nullptr : &std::cerr, &*chosen);
         components = selection.chosen;
         selection_json = mx::toJson(selection);
         std::printf("ILVS+: chosen K = %d (lowest %d-fold error of the trust)\n", components, options.folds);
@@ -239,7 +243,7 @@ int main(int argc, char** argv) {
           std::abs(model.metadata.depth_m - samples.metadata.depth_m) > 1e-9) {
         throw mx::TrainingError("the ILVS+ samples were recorded with another geometry than " + base_path + "'s");
       }
-      mx::IlvsPlusModel plus = mx::trainIlvsPlus(samples, components, options);
+      mx::IlvsPlusModel plus = chosen ? std::move(*chosen) : mx::trainIlvsPlus(samples, components, options);
       plus.training["data_files"] = plus_paths;
       plus.training["data_sha256"] = hashes;
       if (!selection_json.is_null()) plus.training["selection"] = selection_json;

@@ -1,15 +1,20 @@
 #include "ilvs_plus.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <exception>
 #include <fstream>
+#include <functional>
 #include <limits>
 #include <map>
+#include <optional>
 #include <ostream>
 #include <set>
 #include <sstream>
+#include <thread>
 
 #include "compile.hpp"
 #include "ilvs/gmr.hpp"
@@ -25,6 +30,30 @@ constexpr const char* kFilterKeys[3] = {"fast_process_noise", "slow_process_nois
 
 double (&filterField(IlvsPlusTablesT<double>& t, int which))[kTwistDim] {
   return which == 0 ? t.fast_process_noise : which == 1 ? t.slow_process_noise : t.measurement_variance;
+}
+
+// fn(0), …, fn(count − 1) on up to one thread per core. The first exception, in index order, is
+// rethrown once all are done: the error a serial loop would have stopped at.
+void forEachInParallel(std::size_t count, const std::function<void(std::size_t)>& fn) {
+  std::vector<std::exception_ptr> errors(count);
+  std::atomic<std::size_t> next{0};
+  auto worker = [&] {
+    for (std::size_t i = next++; i < count; i = next++) {
+      try {
+        fn(i);
+      } catch (...) {
+        errors[i] = std::current_exception();
+      }
+    }
+  };
+  const unsigned threads = std::max(1u, std::min<unsigned>(std::thread::hardware_concurrency(), static_cast<unsigned>(count)));
+  std::vector<std::thread> pool;
+  for (unsigned t = 1; t < threads; ++t) pool.emplace_back(worker);
+  worker();
+  for (std::thread& thread : pool) thread.join();
+  for (const std::exception_ptr& error : errors) {
+    if (error) std::rethrow_exception(error);
+  }
 }
 
 double quantile(std::vector<double> values, double q) {
@@ -243,7 +272,7 @@ double plusPredictionRmse(const IlvsPlusModel& model, const PlusSamples& samples
 }
 
 Selection selectPlusComponents(const PlusSamples& samples, int k_min, int k_max, const PlusTrainOptions& options,
-                               std::ostream* log) {
+                               std::ostream* log, IlvsPlusModel* chosen_model) {
   const std::vector<int> demos = samples.demoIds();
   const int folds = std::min<int>(options.folds, static_cast<int>(demos.size()));
   if (folds < 2) throw TrainingError("choosing K for ILVS+ needs at least 2 demonstrations");
@@ -251,25 +280,37 @@ Selection selectPlusComponents(const PlusSamples& samples, int k_min, int k_max,
   std::map<int, int> fold_of_demo;
   for (std::size_t i = 0; i < demos.size(); ++i) fold_of_demo[demos[i]] = static_cast<int>(i) % folds;
   Selection selection;
+  std::map<int, IlvsPlusModel> full_fits;  // by K
   for (int k = k_min; k <= k_max; ++k) {
     SelectionRow row;
     row.components = k;
     detail::addGridRow(
         row, "ILVS+ ", std::to_string(folds) + "-fold RMSE of the trust",
         [&](SelectionRow& r) {
+          // The folds' fits and the full one are independent: spread over the cores, summed in
+          // fold order (the same figures as one after another).
+          std::vector<double> fold_error(static_cast<std::size_t>(folds));
+          std::optional<IlvsPlusModel> full;
+          forEachInParallel(static_cast<std::size_t>(folds) + 1, [&](std::size_t f) {
+            if (f == static_cast<std::size_t>(folds)) {
+              full = trainIlvsPlus(samples, k, options);
+              return;
+            }
+            const int fold = static_cast<int>(f);
+            const IlvsPlusModel model = trainIlvsPlus(foldOf(samples, fold_of_demo, fold, false), k, options);
+            fold_error[f] = plusPredictionRmse(model, foldOf(samples, fold_of_demo, fold, true));
+          });
           double error_sum = 0;
-          for (int f = 0; f < folds; ++f) {
-            const IlvsPlusModel fold = trainIlvsPlus(foldOf(samples, fold_of_demo, f, false), k, options);
-            error_sum += plusPredictionRmse(fold, foldOf(samples, fold_of_demo, f, true));
-          }
+          for (double e : fold_error) error_sum += e;
           r.lodo_rmse = error_sum / folds;
-          const IlvsPlusModel full = trainIlvsPlus(samples, k, options);
-          r.mean_log_likelihood = full.training["mean_log_likelihood"].get<double>();
-          r.bic = bic(full.gmm, standardize(plusJoint(samples), full.scaling));
+          r.mean_log_likelihood = full->training["mean_log_likelihood"].get<double>();
+          r.bic = bic(full->gmm, standardize(plusJoint(samples), full->scaling));
+          full_fits.emplace(k, std::move(*full));
         },
         selection, log);
   }
   if (selection.chosen == 0) throw TrainingError("no K in the grid could be fitted to the ILVS+ samples");
+  if (chosen_model != nullptr) *chosen_model = full_fits.at(selection.chosen);
   return selection;
 }
 

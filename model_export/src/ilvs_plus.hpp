@@ -86,7 +86,9 @@ double plusPredictionRmse(const IlvsPlusModel& model, const PlusSamples& samples
 
 // K from `k_min`..`k_max` by the mean held-out RMSE over `options.folds` folds of whole
 // demonstrations; rows in the same layout as the paper's selection (lodo_rmse holds the fold RMSE).
+// `chosen_model`, if given, receives the chosen K's fit on all the samples (trainIlvsPlus's result,
+// fitted during the search anyway).
 Selection selectPlusComponents(const PlusSamples& samples, int k_min, int k_max, const PlusTrainOptions& options,
-                               std::ostream* log);
+                               std::ostream* log, IlvsPlusModel* chosen_model = nullptr);
 
 }  // namespace ilvs::model_export

@@ -149,10 +149,20 @@ TEST(IlvsPlusTraining, KIsChosenByFoldsOverWholeDemonstrations) {
   const PlusSamples samples = synthetic(4, 120, 4);
   PlusTrainOptions options;
   options.folds = 2;
-  const Selection selection = selectPlusComponents(samples, 1, 2, options, nullptr);
+  IlvsPlusModel chosen;
+  const Selection selection = selectPlusComponents(samples, 1, 2, options, nullptr, &chosen);
   ASSERT_EQ(selection.rows.size(), 2u);
   EXPECT_GE(selection.chosen, 1);
   for (const SelectionRow& row : selection.rows) EXPECT_TRUE(row.feasible) << row.note;
+  // The search's own fit of the chosen K (its folds ran in parallel) is the one a new fit gives.
+  const IlvsPlusModel again = trainIlvsPlus(samples, selection.chosen, options);
+  EXPECT_EQ(chosen.gmm.weights, again.gmm.weights);
+  EXPECT_EQ(chosen.gmm.means, again.gmm.means);
+  EXPECT_EQ(chosen.scaling.shift, again.scaling.shift);
+  EXPECT_EQ(chosen.tables.fade_zero_log_density, again.tables.fade_zero_log_density);
+  EXPECT_EQ(chosen.training.dump(), again.training.dump());
+  const Selection twice = selectPlusComponents(samples, 1, 2, options, nullptr);
+  for (std::size_t i = 0; i < selection.rows.size(); ++i) EXPECT_EQ(twice.rows[i].lodo_rmse, selection.rows[i].lodo_rmse);
   PlusSamples one = synthetic(1, 120, 5);
   EXPECT_THROW(selectPlusComponents(one, 1, 2, options, nullptr), TrainingError);
 }
