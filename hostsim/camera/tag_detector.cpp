@@ -95,9 +95,12 @@ bool TagDetector::detectWithin(const GrayImage& image, int right_px, int bottom_
     throw std::invalid_argument("TagDetector::detect: malformed image (stride or buffer too small)");
   if (image.width < kMinImageSidePx || image.height < kMinImageSidePx || image.data.empty()) return false;
 
-  // Beyond the content: 4 threshold tiles of 4 decimated pixels, and sizes in whole tiles.
-  const int tile_px = 4 * std::max(1, static_cast<int>(std::ceil(config_.quad_decimate)));
+  // Beyond the content: 4 threshold tiles of 4 decimated pixels, and sizes in whole tiles. A
+  // fractional decimation (libapriltag's 1.5 samples 3-pixel blocks) gets the whole image.
+  const bool whole_factor = config_.quad_decimate == std::floor(config_.quad_decimate) && config_.quad_decimate <= 64;
+  const int tile_px = whole_factor ? 4 * static_cast<int>(config_.quad_decimate) : 0;
   auto extent = [&](int content_px, int image_px) {
+    if (!whole_factor) return image_px;
     const int padded = (std::max(0, content_px) + 4 * tile_px + tile_px - 1) / tile_px * tile_px;
     return std::max(kMinImageSidePx, std::min(image_px, padded));
   };

@@ -56,7 +56,7 @@ class TagDetector {
   // same origin: every step it takes is local (decimation, 4-pixel threshold tiles and their
   // neighbours, components, edge fits in image coordinates), so the corners are the same to the
   // bit, in about the time the smaller image takes. The margin keeps whole background tiles
-  // beyond the content.
+  // beyond the content. With a fractional quad_decimate the whole image is searched.
   bool detectWithin(const GrayImage& image, int right_px, int bottom_px, int tag_id, Features8d& corners_px,
                     TagDetectionInfo* info = nullptr);
 

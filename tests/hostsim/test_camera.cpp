@@ -375,12 +375,12 @@ TEST(CameraDetector, WithinTheRenderedRegionGivesTheFullImagesCornersToTheBit) {
   TagRenderer renderer(kCamera);
   std::mt19937_64 rng(9);
   std::uniform_real_distribution<double> lateral(-0.03, 0.03), depth(0.07, 0.25), tilt(-25, 25), yaw(-180, 180);
-  for (float decimate : {1.0f, 2.0f, 4.0f}) {
+  for (float decimate : {1.0f, 1.5f, 2.0f, 4.0f}) {  // 1.5: libapriltag's 3-pixel blocks, the whole image
     TagDetectorConfig config;
     config.quad_decimate = decimate;
     TagDetector whole(config), within(config);
     int found = 0, smaller = 0;
-    for (int i = 0; i < (decimate == 1.0f ? 15 : 60); ++i) {
+    for (int i = 0; i < (decimate < 2.0f ? 15 : 60); ++i) {
       const GrayImage& image = renderer.render(
           tagPose({lateral(rng), lateral(rng), depth(rng)}, deg(yaw(rng)), deg(tilt(rng)), deg(tilt(rng))));
       const TagRenderer::Rect region = renderer.lastRegion();
@@ -396,7 +396,7 @@ TEST(CameraDetector, WithinTheRenderedRegionGivesTheFullImagesCornersToTheBit) {
       EXPECT_EQ(info_a.hamming, info_b.hamming);
       EXPECT_EQ(info_a.decision_margin, info_b.decision_margin);
     }
-    EXPECT_GT(found, decimate == 1.0f ? 8 : 35) << "decimate " << decimate;  // the comparison covers detections
+    EXPECT_GT(found, decimate < 2.0f ? 8 : 35) << "decimate " << decimate;  // the comparison covers detections
     EXPECT_GT(smaller, found / 3) << "decimate " << decimate;                 // on images that were cut
   }
 }
