@@ -29,14 +29,21 @@ struct Job {
   std::string key;
 };
 
+std::string runKey(const std::string& file, ControllerKind kind, double lambda) {
+  return file + "|" + toString(kind) + "|" + fmt("%.17g", lambda);
+}
+
 Job fileJob(Runner& runner, const std::string& file, ControllerKind kind, double lambda, std::string tag, bool figure) {
   Job job{withController(runner.scenario(file), kind, lambda), std::move(tag), figure, {}, {}};
-  job.key = file + "|" + toString(kind) + "|" + fmt("%.17g", lambda);
+  job.key = runKey(file, kind, lambda);
   return job;
 }
-Job fileJob(Runner& runner, const std::string& file, std::string tag, bool figure) {  // the file's own controller
-  const Scenario sc = runner.scenario(file);
-  return fileJob(runner, file, sc.controller.kind, sc.controller.lambda, std::move(tag), figure);
+// The file's own controller, tagged `tag_prefix` + the scenario's name.
+Job fileJob(Runner& runner, const std::string& file, const std::string& tag_prefix, bool figure) {
+  Job job{runner.scenario(file), {}, figure, {}, {}};
+  job.tag = tag_prefix + job.scenario.name;
+  job.key = runKey(file, job.scenario.controller.kind, job.scenario.controller.lambda);
+  return job;
 }
 
 // The keyed runs of the experiments so far.
@@ -151,7 +158,7 @@ void experiment3(Runner& runner, std::ostream& md, SharedRuns& shared) {
   const double depth_m = runner.model().geometry->depth_m;
   std::vector<Job> jobs;
   for (const char* file : {"similar_start.toml", "unseen_position.toml", "unseen_position_orientation.toml"}) {
-    jobs.push_back(fileJob(runner, file, std::string("exp3_") + runner.scenario(file).name, true));
+    jobs.push_back(fileJob(runner, file, "exp3_", true));
   }
   runJobs(runner, jobs, shared);
   md << "## 3. Unseen starts (paper Figs. 6–11)\n\nOnce the image error first falls below 5 px: the image error "
@@ -181,7 +188,7 @@ void experiment4(Runner& runner, std::ostream& md, SharedRuns& shared) {
   runner.say("Experiment 4: sudden displacement\n");
   std::vector<Job> jobs;
   for (const char* file : {"sudden_displacement.toml", "sudden_displacement_lambda10.toml"}) {
-    jobs.push_back(fileJob(runner, file, std::string("exp4_") + runner.scenario(file).name, true));
+    jobs.push_back(fileJob(runner, file, "exp4_", true));
   }
   runJobs(runner, jobs, shared);
   md << "## 4. Sudden displacement of the box (paper Sec. 4.4)\n\nThe box jumps 1.8 cm at t = 5 s. The paper reports "
