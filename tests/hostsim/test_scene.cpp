@@ -71,7 +71,7 @@ TEST(Scenario, ShippedFilesParse) {
   for (const char* name : {"demonstrations.toml", "same_as_demo.toml", "similar_start.toml", "unseen_position.toml",
                            "unseen_position_orientation.toml", "sudden_displacement.toml",
                            "sudden_displacement_lambda10.toml", "plain_vs_lambda2.toml", "plain_vs_lambda5.toml",
-                           "oracle.toml"}) {
+                           "oracle.toml", "ilvs_plus_speed_step.toml"}) {
     const Scenario s = scenarioFile(name);
     EXPECT_GT(s.duration_s, 0) << name;
     EXPECT_NEAR(s.conveyor.direction.norm(), 1, 1e-12) << name;
@@ -81,6 +81,10 @@ TEST(Scenario, ShippedFilesParse) {
   ASSERT_EQ(jump.conveyor.displacements.size(), 1u);
   EXPECT_DOUBLE_EQ(jump.controller.lambda, 10);
   EXPECT_EQ(jump.camera.source, FeatureSource::kRendered);
+  const Scenario plus = scenarioFile("ilvs_plus_speed_step.toml");
+  EXPECT_EQ(plus.controller.kind, ControllerKind::kIlvsPlus);
+  ASSERT_EQ(plus.conveyor.speed_changes.size(), 1u);
+  EXPECT_DOUBLE_EQ(plus.conveyor.speed_changes[0].speed_mps, 0.12);
 }
 
 TEST(Scenario, MistakesAreReportedWithLineAndKey) {

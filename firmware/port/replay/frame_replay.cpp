@@ -133,16 +133,25 @@ ReplayResult replayRecordedRun(const can::CanFrame* frames, std::size_t count, c
   CanNode node;
   const ModelCheck check = node.init(model, config);
   FlashReplayBus bus(frames, count, tolerance);
+  std::uint32_t plus_slow = 0, plus_fast = 0;
   // One frame at a time: the bus-synchronous node keeps what arrives until a Sync makes a step.
   can::CanFrame frame;
   while (bus.receive(frame)) {
     can::CanFrame tx[kMaxTxFramesPerStep];
+    const std::uint32_t steps_before = node.steps();
     const std::size_t sent = node.step(0, &frame, 1, 0, tx, kMaxTxFramesPerStep);
     for (std::size_t i = 0; i < sent; ++i) bus.send(tx[i]);
+    const ControllerOutputs& outputs = node.outputs();
+    const bool stepped = node.steps() != steps_before;
+    if (stepped && outputs.law_evaluated && outputs.status.mode == CompensationMode::kIlvsPlus) {
+      ++(outputs.law.slow_weight > 0 ? plus_slow : plus_fast);
+    }
   }
   ReplayResult result = bus.result();
   result.model_check = check;
   result.steps = node.steps();
+  result.plus_slow_steps = plus_slow;
+  result.plus_fast_steps = plus_fast;
   return result;
 }
 

@@ -29,6 +29,10 @@ struct ReplayResult {
   std::uint32_t status_mismatches = 0;
   std::uint64_t twist_abs_raw_sum = 0;      // Σ |raw component| over every twist frame sent
   double twist_abs_sum = 0;                 // the same in m/s and rad/s (× 1e-4): a digest of the run
+  // kIlvsPlus: law evaluations that fed the slow filter's estimate forward (t > 0), and those that
+  // did not (t = 0: the fast filter's), so a check can say the run went through both branches.
+  std::uint32_t plus_slow_steps = 0;
+  std::uint32_t plus_fast_steps = 0;
 
   bool passed() const {
     return model_check == ModelCheck::kOk && twist_mismatches == 0 && status_mismatches == 0 &&

@@ -1,6 +1,7 @@
 // ilvs-m7-control: the firmware application as it runs on the target (CanNode, the default model,
-// a CAN driver), with the driver playing the recorded lockstep run from flash. No stdio: reports
-// over direct semihosting. Exit status 0 only if every frame sent matched the recording.
+// a CAN driver), with the driver playing the recorded lockstep runs from flash (the paper's ILVS,
+// then ILVS+). No stdio: reports over direct semihosting. Exit status 0 only if every frame sent
+// matched its recording.
 //
 // Each CanNode::step that steps (a batch ending in a Sync) is timed with SysTick. Under QEMU's
 // -icount shift=N virtual time advances 2^N ns per guest instruction, so SysTick ticks convert to
@@ -17,6 +18,7 @@
 #include "model/default_model_tables.hpp"
 #include "port/replay/frame_replay.hpp"
 #include "semihosting.h"
+#include "targets/replay/recorded_ilvs_plus_speed_step.hpp"
 #include "targets/replay/recorded_similar_start.hpp"
 
 namespace {
@@ -25,7 +27,7 @@ using namespace ilvs;
 namespace gen = generated::default_model;
 
 constexpr float kTolerance = 1.5e-4f;  // 1.5 LSB of the twist encoding
-constexpr std::size_t kMaxSteps = 512;
+constexpr std::size_t kMaxSteps = 1024;  // the longer recording's 1000 steps
 
 // K = 11 models for timing only (their twists differ from the recording):
 // - cycled: the default model's components cycled to 11; responsibilities follow the default
@@ -92,10 +94,13 @@ double instructions(std::uint32_t ticks, const Calibration& c) {
 }
 
 // The port's main loop: drain the driver, step on each Sync (lockstep), send what the step made.
+// `own_mode`: the recording's host selected `mode` itself. Otherwise (another law on the paper's
+// recording, timing only) the host's commands are held back until the node servos: its host
+// selects kGmr before servoing starts, and SetMode is ignored while servoing.
 std::uint32_t runReplay(port::FlashReplayBus& bus, const ModelView& model, ModelCheck& check,
-                        CompensationMode mode = CompensationMode::kGmr) {
+                        CompensationMode mode = CompensationMode::kGmr, bool own_mode = true) {
   CanNodeConfig config = port::lockstepConfig(mode, 2.0f, 500.0f);
-  if (mode != CompensationMode::kGmr) config.controller.start_enabled = true;  // the host's Enable is not taken (below)
+  if (!own_mode) config.controller.start_enabled = true;  // the host's Enable is not taken (below)
   check = g_node.init(model, config);
   constexpr std::size_t kBatch = 16;
   can::CanFrame rx[kBatch];
@@ -103,10 +108,8 @@ std::uint32_t runReplay(port::FlashReplayBus& bus, const ModelView& model, Model
   std::uint32_t timed = 0;
   can::CanFrame frame;
   while (bus.receive(frame)) {
-    // The recording's host selects kGmr before servoing starts (and SetMode is ignored while
-    // servoing): another mode keeps its own by not taking the host's commands until it servos.
     const bool servoing = g_node.outputs().status.state == ControllerState::kServoing;
-    if (mode != CompensationMode::kGmr && frame.id == can::kIdHostCommand && !servoing) continue;
+    if (!own_mode && frame.id == can::kIdHostCommand && !servoing) continue;
     rx[batched++] = frame;
     const bool sync = frame.id == can::kIdSync;
     if (!sync && batched < kBatch) continue;
@@ -158,14 +161,39 @@ void reportSteps(int components, const char* variant, std::uint32_t count, const
   sh_write0(")\n");
 }
 
-// ILVS+ (two Kalman filters, the trust GMR 12 -> 1, the fade) on the same frames, timing only.
+void reportReplay(const char* name, const port::ReplayResult& r, std::uint32_t steps, bool passed) {
+  sh_write0("ilvs-m7-control: ");
+  sh_write0(name);
+  sh_write0(" steps=");
+  sh_write_u32(steps);
+  sh_write0(" twist_frames_compared=");
+  sh_write_u32(r.twist_frames_compared);
+  sh_write0(" twist_mismatches=");
+  sh_write_u32(r.twist_mismatches);
+  sh_write0(" max_twist_diff=");
+  sh_write_fixed(r.max_twist_diff, 6);
+  sh_write0(" status_frames_compared=");
+  sh_write_u32(r.status_frames_compared);
+  sh_write0(" status_mismatches=");
+  sh_write_u32(r.status_mismatches);
+  sh_write0(" twist_abs_sum=");
+  sh_write_fixed(r.twist_abs_sum, 4);
+  sh_write0(passed ? " result=pass\n" : " result=FAIL\n");
+}
+
+// ILVS+ (two Kalman filters, the trust GMR 12 -> 1, the fade): on its own recording, checked and
+// timed; with its component 0 repeated (none negligible), timed only; and on the paper's
+// recording, timed only. Returns whether its own recording's replay passed.
 // Not inlined: main's own frame stays as small as it was for the replay it checks.
-__attribute__((noinline)) void timeIlvsPlus(port::FlashReplayBus& bus, const ModelView& model, const Calibration& calibration) {
+__attribute__((noinline)) bool timeIlvsPlus(port::FlashReplayBus& paper_bus, const ModelView& model,
+                                            const Calibration& calibration) {
   if (!model.hasIlvsPlus()) {
-    sh_write0("ilvs-m7-control: the default model has no ILVS+ part: ILVS+ not timed\n");
-    return;
+    sh_write0("ilvs-m7-control: the default model has no ILVS+ part: ILVS+ not replayed\n");
+    return false;
   }
-  for (int variant = 0; variant < 2; ++variant) {
+  port::FlashReplayBus own_bus(replay::kIlvsPlusSpeedStepFrames, replay::kIlvsPlusSpeedStepFramesCount, kTolerance);
+  bool passed = false;
+  for (int variant = 0; variant < 3; ++variant) {
     ModelView plus_model = model;
     if (variant == 1) {
       for (PlusComponent& c : g_plus_all_active) c = model.plus_gmr.components[0];
@@ -173,14 +201,23 @@ __attribute__((noinline)) void timeIlvsPlus(port::FlashReplayBus& bus, const Mod
       plus_model.plus_gmr.count = kPlusTimingComponents;
       plus_model.crc32 = modelCrc(plus_model);
     }
+    const bool own = variant < 2;
+    port::FlashReplayBus& bus = own ? own_bus : paper_bus;
     bus.rewind();
     ModelCheck check;
-    const std::uint32_t timed = runReplay(bus, plus_model, check, CompensationMode::kIlvsPlus);
-    reportSteps(plus_model.plus_gmr.count, variant == 0 ? "ilvs-plus" : "ilvs-plus-all-active", timed, calibration);
+    const std::uint32_t timed = runReplay(bus, plus_model, check, CompensationMode::kIlvsPlus, own);
+    if (variant == 0) {
+      const port::ReplayResult r = bus.result();
+      passed = check == ModelCheck::kOk && r.passed() && g_node.steps() == 1000;
+      reportReplay("ilvs_plus_replay", r, g_node.steps(), passed);
+    }
+    const char* const names[3] = {"ilvs-plus", "ilvs-plus-all-active", "ilvs-plus-on-paper-run"};
+    reportSteps(plus_model.plus_gmr.count, names[variant], timed, calibration);
     if (check != ModelCheck::kOk || g_node.outputs().status.state != ControllerState::kServoing) {
       sh_write0("ilvs-m7-control: the ILVS+ timing model did not servo: timing not representative\n");
     }
   }
+  return passed;
 }
 
 }  // namespace
@@ -200,21 +237,7 @@ int main() {
   const std::uint32_t timed = runReplay(bus, model, check);
   const port::ReplayResult r = bus.result();
   const bool passed = check == ModelCheck::kOk && r.passed() && g_node.steps() == 500;
-  sh_write0("ilvs-m7-control: replay steps=");
-  sh_write_u32(g_node.steps());
-  sh_write0(" twist_frames_compared=");
-  sh_write_u32(r.twist_frames_compared);
-  sh_write0(" twist_mismatches=");
-  sh_write_u32(r.twist_mismatches);
-  sh_write0(" max_twist_diff=");
-  sh_write_fixed(r.max_twist_diff, 6);
-  sh_write0(" status_frames_compared=");
-  sh_write_u32(r.status_frames_compared);
-  sh_write0(" status_mismatches=");
-  sh_write_u32(r.status_mismatches);
-  sh_write0(" twist_abs_sum=");
-  sh_write_fixed(r.twist_abs_sum, 4);
-  sh_write0(passed ? " result=pass\n" : " result=FAIL\n");
+  reportReplay("replay", r, g_node.steps(), passed);
   reportSteps(model.gmr.count, "default", timed, calibration);
 
   // The same frames through the K = 11 timing models.
@@ -233,12 +256,12 @@ int main() {
     }
   }
 
-  timeIlvsPlus(bus, model, calibration);
+  const bool plus_passed = timeIlvsPlus(bus, model, calibration);
 
   sh_write0("ilvs-m7-control: stack_peak_bytes=");
   sh_write_u32(m7_stack_peak_bytes());
   sh_write0(" stack_size_bytes=");
   sh_write_u32(m7_stack_size_bytes());
   sh_write0("\n");
-  return passed ? 0 : 1;
+  return passed && plus_passed ? 0 : 1;
 }

@@ -33,6 +33,7 @@ SECTIONS
   {
     __replay_data_start = .;
     *(.rodata.*kSimilarStartFrames*)
+    *(.rodata.*kIlvsPlusSpeedStepFrames*)
     *(.test_data .test_data.*)
     __replay_data_end = .;
   } > FLASH

@@ -51,7 +51,7 @@ exidx=$(section "$control" .ARM.exidx); extab=$(section "$control" .ARM.extab)
 init=$(( $(section "$control" .preinit_array) + $(section "$control" .init_array) + $(section "$control" .fini_array) ))
 data=$(section "$control" .data); bss=$(section "$control" .bss); stack=$(section "$control" .stack)
 measure=$(section "$control" .measure); replay=$(section "$control" .replay_data)
-frames=$(symbols_size "$control" "kSimilarStartFrames")
+frames=$(symbols_size "$control" "kSimilarStartFrames|kIlvsPlusSpeedStepFrames")
 model=$(symbols_size "$control" "generated::default_model::")
 flash=$((vectors + text + rodata + exidx + extab + init + data))
 ram=$((data + bss + stack))
@@ -75,7 +75,7 @@ echo
 echo "Largest code and data symbols:"
 echo
 echo '```'
-arm-none-eabi-nm -S --size-sort -C "$control" | grep -vE 'kSimilarStartFrames|kCycledGmr|kAllActiveGmr|g_step_ticks' | tail -12 |
+arm-none-eabi-nm -S --size-sort -C "$control" | grep -vE 'kSimilarStartFrames|kIlvsPlusSpeedStepFrames|kCycledGmr|kAllActiveGmr|g_step_ticks' | tail -12 |
   while read -r address size type name; do printf "%7d %s %s\n" $((16#$size)) "$type" "$name"; done
 echo '```'
 echo
@@ -131,11 +131,13 @@ echo
 echo "min and median from shift=6. Under -icount shift=N QEMU advances virtual time 2^N ns per guest"
 echo "instruction; SysTick counts that time at 25 MHz, so shift=0 counts in steps of 40 instructions and"
 echo "shift=6 in steps of 0.625. The budget is judged on the larger of the two maxima."
-echo "default: the compiled-in model replaying the recorded run (its twists are checked); K=11 cycled: the"
-echo "default components cycled to 11; K=11 all-active: one component 11 times, none ever negligible (the"
-echo "GMR's worst case at K = 11); ilvs-plus: CompensationMode::kIlvsPlus with the default model's ILVS+"
-echo "part (its two filters, the trust GMR 12 -> 1 of K components, the fade); ilvs-plus-all-active: its"
-echo "component 0 four times (train-plus's largest K by default), none negligible. All but default are timing only."
+echo "default: the compiled-in model replaying the paper's recorded run (its twists are checked); K=11 cycled:"
+echo "the default components cycled to 11; K=11 all-active: one component 11 times, none ever negligible (the"
+echo "GMR's worst case at K = 11); ilvs-plus: CompensationMode::kIlvsPlus with the default model's ILVS+ part"
+echo "(its two filters, the trust GMR 12 -> 1 of K components, the fade) replaying ILVS+'s recorded run (its"
+echo "twists are checked); ilvs-plus-all-active: its component 0 four times (train-plus's largest K by"
+echo "default), none negligible, on the same run; ilvs-plus-on-paper-run: ILVS+ on the paper's recorded run"
+echo "(the host's commands held back until it servos). The K=11 rows and those two are timing only."
 echo
 
 exit $failed

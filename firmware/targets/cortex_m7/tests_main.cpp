@@ -17,6 +17,7 @@
 #include "ilvs/supervisor.hpp"
 #include "model/default_model.hpp"
 #include "port/replay/frame_replay.hpp"
+#include "targets/replay/recorded_ilvs_plus_speed_step.hpp"
 #include "targets/replay/recorded_similar_start.hpp"
 
 // printf's stdout buffer comes from malloc: a bounded heap (mps2_an500.ld, __heap_size).
@@ -327,6 +328,31 @@ void testReplay() {
               static_cast<unsigned long>(r.status_mismatches), r.twist_abs_sum);
 }
 
+// The recorded ILVS+ run (a yawed start, 0.07 m/s, a step to 0.12 m/s), closed loop on the target:
+// both filters, the trust GMR (its scalar kernel here), the fade and the slow filter's restart.
+void testReplayIlvsPlus() {
+  const CanNodeConfig config = port::lockstepConfig(CompensationMode::kIlvsPlus, 2.0f, 500.0f);
+  const port::ReplayResult r = port::replayRecordedRun(
+      replay::kIlvsPlusSpeedStepFrames, replay::kIlvsPlusSpeedStepFramesCount, defaultModel(), config, 1.5e-4f);
+  CHECK(r.model_check == ModelCheck::kOk);
+  CHECK(r.steps == 1000);
+  CHECK(r.twist_frames_compared == 2000);
+  CHECK(r.status_frames_compared == 40);
+  CHECK(r.twist_mismatches == 0);
+  CHECK(r.status_mismatches == 0);
+  CHECK(r.plus_fast_steps > 50 && r.plus_slow_steps > 500);
+  const port::ReplayResult exact = port::replayRecordedRun(
+      replay::kIlvsPlusSpeedStepFrames, replay::kIlvsPlusSpeedStepFramesCount, defaultModel(), config, 0.0f);
+  std::printf("ILVS+ replay: %lu steps (%lu fed the slow filter forward, %lu the fast one), %lu twist frames "
+              "compared, %lu mismatches at 1.5e-4 (%lu at 0), max diff %.6f, status frames %lu (%lu mismatches), "
+              "twist abs sum %.4f\n",
+              static_cast<unsigned long>(r.steps), static_cast<unsigned long>(r.plus_slow_steps),
+              static_cast<unsigned long>(r.plus_fast_steps), static_cast<unsigned long>(r.twist_frames_compared),
+              static_cast<unsigned long>(r.twist_mismatches), static_cast<unsigned long>(exact.twist_mismatches),
+              double(r.max_twist_diff), static_cast<unsigned long>(r.status_frames_compared),
+              static_cast<unsigned long>(r.status_mismatches), r.twist_abs_sum);
+}
+
 }  // namespace
 
 int main() {
@@ -338,6 +364,7 @@ int main() {
   testModelCrc();
   testE2e();
   testReplay();
+  testReplayIlvsPlus();
   std::printf("ilvs-m7-tests: %d checks, %d failed; stack peak %u bytes\n", g_checks, g_failures,
               static_cast<unsigned>(m7_stack_peak_bytes()));
   return g_failures;

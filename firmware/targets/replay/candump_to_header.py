@@ -6,7 +6,7 @@ interface names are dropped (a bus-synchronous replay steps on the Sync frames' 
 Lines with other IDs are skipped; a malformed line is an error naming it.
 
   candump_to_header.py LOG -o HEADER --name kFrames [--namespace ilvs::replay] [--model-crc 0x...]
-                       [--made-with CMD]... [--note TEXT]...
+                       [--made-with CMD]... [--note TEXT]... [--shown-log NAME]
 """
 import argparse
 import re
@@ -44,9 +44,10 @@ def main():
     parser.add_argument("--made-with", action="append", default=[],
                         help="command that made the log, recorded in the comment (this script's own is added)")
     parser.add_argument("--note", action="append", default=[], help="a line of comment (e.g. how to replay it)")
+    parser.add_argument("--shown-log", help="the log's name in the recorded command (e.g. for a temporary file)")
     parser.add_argument("--model-crc", help="CRC-32 of the model the run was recorded with: <name>ModelCrc")
     args = parser.parse_args()
-    own = ["firmware/targets/replay/candump_to_header.py", args.log, "-o", args.output, "--name", args.name]
+    own = ["firmware/targets/replay/candump_to_header.py", args.shown_log or args.log, "-o", args.output, "--name", args.name]
     if args.namespace != "ilvs::replay":
         own += ["--namespace", args.namespace]
     if args.model_crc:
