@@ -1,7 +1,8 @@
 // ilvs-export: demonstrations → GMM → firmware tables.
 //
 //   ilvs-export select  DEMOS.csv                 grid search of K (LODO error, BIC beside it)
-//   ilvs-export train   DEMOS.csv -o MODEL.json   fit the GMM (K given, or chosen by select)
+//   ilvs-export train   DEMOS.csv -o MODEL.json   fit the GMM (K given, or chosen by select); DEMOS.csv
+//                                                 may also be ILVS+ samples (their ε, ρ*)
 //   ilvs-export compile MODEL.json -o TABLES.hpp  constexpr tables for the firmware
 //   ilvs-export check   MODEL.json                validate the model as the firmware will
 //   ilvs-export info    MODEL.json                what is in a model file
@@ -13,6 +14,7 @@
 #include <fstream>
 #include <iostream>
 #include <optional>
+#include <set>
 #include <sstream>
 #include <string>
 
@@ -92,24 +94,27 @@ int main(int argc, char** argv) {
 
   std::string demos_path, model_path, output_path, selection_path, header_path, name = "default_model";
   std::string components_text = "auto";
-  int k_min = 1, k_max = 15;
+  int k_min = 1, k_max = 15, folds = 0;
   std::uint32_t model_version = 1;
   bool quiet = false;
   EmFlags em;
 
   CLI::App* select = app.add_subcommand("select", "choose K by leave-one-demonstration-out GMR error (BIC printed beside it)");
-  select->add_option("demonstrations", demos_path, "demonstration file (docs/model_export.md)")->required()->check(CLI::ExistingFile);
+  select->add_option("demonstrations", demos_path, "demonstration file, or ILVS+ samples (docs/model_export.md)")->required()->check(CLI::ExistingFile);
   select->add_option("--min-k", k_min, "smallest K of the grid")->check(CLI::Range(1, 32))->capture_default_str();
   select->add_option("--max-k", k_max, "largest K of the grid")->check(CLI::Range(1, 32))->capture_default_str();
+  select->add_option("--folds", folds, "hold out this many folds of whole demonstrations (0: one demonstration at a time)")
+      ->check(CLI::Range(0, 1000))->capture_default_str();
   select->add_option("--json", selection_path, "also write the table and the chosen K as JSON");
   em.add(*select);
 
   CLI::App* train = app.add_subcommand("train", "fit the GMM on the training set of paper eq. 7 and write a model file");
-  train->add_option("demonstrations", demos_path, "demonstration file")->required()->check(CLI::ExistingFile);
+  train->add_option("demonstrations", demos_path, "demonstration file, or ILVS+ samples (docs/model_export.md)")->required()->check(CLI::ExistingFile);
   train->add_option("-o,--output", output_path, "model file to write (JSON)")->required();
   train->add_option("-k,--components", components_text, "K, or 'auto' to run select first")->capture_default_str();
   train->add_option("--min-k", k_min, "smallest K for 'auto'")->check(CLI::Range(1, 32))->capture_default_str();
   train->add_option("--max-k", k_max, "largest K for 'auto'")->check(CLI::Range(1, 32))->capture_default_str();
+  train->add_option("--folds", folds, "for 'auto': see select --folds")->check(CLI::Range(0, 1000))->capture_default_str();
   train->add_option("--model-version", model_version, "version number carried into the tables")->capture_default_str();
   train->add_flag("-q,--quiet", quiet, "no progress output");
   em.add(*train);
@@ -170,18 +175,32 @@ int main(int argc, char** argv) {
   try {
     if (select->parsed() || train->parsed()) {
       if (k_max < k_min) throw mx::TrainingError("--max-k must not be below --min-k");
-      const mx::Demonstrations demos = mx::readDemonstrations(demos_path);
-      const mx::TrainingSet set = mx::buildTrainingSet(demos);
-      std::fprintf(stderr, "%s: %zu samples in %zu demonstrations\n", demos_path.c_str(), demos.samples.size(),
-                   demos.demoIds().size());
+      // Demonstrations (the paper's eq. 6), or ILVS+ samples (their ε and ρ*: the paper's GMM on envelope runs).
+      const bool plus_samples = mx::readTextFile(demos_path).rfind(mx::kPlusSamplesMagic, 0) == 0;
+      mx::TrainingSet set;
+      std::string source;
+      if (plus_samples) {
+        const mx::PlusSamples samples = mx::readPlusSamples(demos_path);
+        set = mx::paperTrainingSet(samples);
+        source = samples.metadata.source;
+      } else {
+        const mx::Demonstrations demos = mx::readDemonstrations(demos_path);
+        set = mx::buildTrainingSet(demos);
+        source = demos.metadata.source;
+      }
+      std::fprintf(stderr, "%s: %lld samples in %zu demonstrations%s\n", demos_path.c_str(),
+                   static_cast<long long>(set.joint.rows()),
+                   std::set<int>(set.demo_of_row.begin(), set.demo_of_row.end()).size(),
+                   plus_samples ? " (ILVS+ samples: their epsilon and rho*)" : "");
       const mx::TrainOptions options = em.options(train->parsed() && !quiet);
       nlohmann::json selection_json;
       int components = 0;
       if (select->parsed() || components_text == "auto") {
         const mx::Selection selection =
-            mx::selectComponents(set, k_min, k_max, options, quiet ? nullptr : &std::cerr);
+            mx::selectComponents(set, k_min, k_max, options, quiet ? nullptr : &std::cerr, folds);
         std::printf("%s", mx::formatSelectionTable(selection).c_str());
-        std::printf("chosen K = %d (lowest leave-one-demonstration-out error)\n", selection.chosen);
+        std::printf("chosen K = %d (lowest %s error)\n", selection.chosen,
+                    folds == 0 ? "leave-one-demonstration-out" : (std::to_string(folds) + "-fold").c_str());
         selection_json = mx::toJson(selection);
         components = selection.chosen;
         if (select->parsed()) {
@@ -202,7 +221,7 @@ int main(int argc, char** argv) {
       }
       mx::TrainedModel trained = mx::trainModel(set, components, options);
       trained.model.model_version = model_version;
-      trained.model.metadata.source = demos.metadata.source;
+      trained.model.metadata.source = source;
       trained.model.training["data_file"] = demos_path;
       trained.model.training["data_sha256"] = mx::fileSha256(demos_path);
       if (!selection_json.is_null()) trained.model.training["selection"] = selection_json;

@@ -32,30 +32,6 @@ double (&filterField(IlvsPlusTablesT<double>& t, int which))[kTwistDim] {
   return which == 0 ? t.fast_process_noise : which == 1 ? t.slow_process_noise : t.measurement_variance;
 }
 
-// fn(0), …, fn(count − 1) on up to one thread per core. The first exception, in index order, is
-// rethrown once all are done: the error a serial loop would have stopped at.
-void forEachInParallel(std::size_t count, const std::function<void(std::size_t)>& fn) {
-  std::vector<std::exception_ptr> errors(count);
-  std::atomic<std::size_t> next{0};
-  auto worker = [&] {
-    for (std::size_t i = next++; i < count; i = next++) {
-      try {
-        fn(i);
-      } catch (...) {
-        errors[i] = std::current_exception();
-      }
-    }
-  };
-  const unsigned threads = std::max(1u, std::min<unsigned>(std::thread::hardware_concurrency(), static_cast<unsigned>(count)));
-  std::vector<std::thread> pool;
-  for (unsigned t = 1; t < threads; ++t) pool.emplace_back(worker);
-  worker();
-  for (std::thread& thread : pool) thread.join();
-  for (const std::exception_ptr& error : errors) {
-    if (error) std::rethrow_exception(error);
-  }
-}
-
 double quantile(std::vector<double> values, double q) {
   std::sort(values.begin(), values.end());
   const double position = q * double(values.size() - 1);
@@ -76,6 +52,21 @@ PlusSamples foldOf(const PlusSamples& all, const std::map<int, int>& fold_of_dem
 }
 
 }  // namespace
+
+TrainingSet paperTrainingSet(const PlusSamples& samples) {
+  TrainingSet set;
+  set.geometry = geometryOf(samples.metadata);
+  set.joint.resize(static_cast<Eigen::Index>(samples.samples.size()), kJointDim);
+  set.demo_of_row.reserve(samples.samples.size());
+  Eigen::Index row = 0;
+  for (const PlusSample& s : samples.samples) {
+    set.joint.row(row).head<kTwistDim>() = s.epsilon.transpose();
+    set.joint.row(row).tail<kTwistDim>() = s.rho.transpose();
+    set.demo_of_row.push_back(s.demo);
+    ++row;
+  }
+  return set;
+}
 
 double trustLabel(const PlusSample& s, const IlvsPlusTablesT<double>& filters) {
   double fast_error = 0, slow_error = 0;
@@ -291,7 +282,7 @@ Selection selectPlusComponents(const PlusSamples& samples, int k_min, int k_max,
           // fold order (the same figures as one after another).
           std::vector<double> fold_error(static_cast<std::size_t>(folds));
           std::optional<IlvsPlusModel> full;
-          forEachInParallel(static_cast<std::size_t>(folds) + 1, [&](std::size_t f) {
+          detail::forEachInParallel(static_cast<std::size_t>(folds) + 1, [&](std::size_t f) {
             if (f == static_cast<std::size_t>(folds)) {
               full = trainIlvsPlus(samples, k, options);
               return;

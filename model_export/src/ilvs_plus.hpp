@@ -61,6 +61,11 @@ struct PlusTrainOptions {
   double fade_width = 6.9;            // zero weight this many nats below it (p(x) 1000 times lower)
 };
 
+// The paper's training set (eq. 7) from ILVS+ samples: ε as recorded, ρ = ρ* = −L̂⁺ ∂e/∂t, the
+// oracle's feedforward (eq. 3), which is what ρ = v + λ L̂⁺ e is on the oracle's own runs. Trains
+// the paper's GMM on the oracle's envelope runs (round 0 of the ILVS+ plan).
+TrainingSet paperTrainingSet(const PlusSamples& samples);
+
 // The label τ* of a sample (above), given the filters' measurement variances.
 double trustLabel(const PlusSample& sample, const IlvsPlusTablesT<double>& filters);
 

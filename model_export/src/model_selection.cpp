@@ -1,7 +1,13 @@
 #include "model_selection.hpp"
 
+#include <algorithm>
+#include <atomic>
 #include <chrono>
+#include <exception>
 #include <functional>
+#include <map>
+#include <optional>
+#include <thread>
 #include <cmath>
 #include <cstdio>
 #include <limits>
@@ -71,6 +77,28 @@ double predictionRmse(const ModelFile& model, const TrainingSet& set) {
 
 namespace detail {
 
+void forEachInParallel(std::size_t count, const std::function<void(std::size_t)>& fn) {
+  std::vector<std::exception_ptr> errors(count);
+  std::atomic<std::size_t> next{0};
+  auto worker = [&] {
+    for (std::size_t i = next++; i < count; i = next++) {
+      try {
+        fn(i);
+      } catch (...) {
+        errors[i] = std::current_exception();
+      }
+    }
+  };
+  const unsigned threads = std::max(1u, std::min<unsigned>(std::thread::hardware_concurrency(), static_cast<unsigned>(count)));
+  std::vector<std::thread> pool;
+  for (unsigned t = 1; t < threads; ++t) pool.emplace_back(worker);
+  worker();
+  for (std::thread& thread : pool) thread.join();
+  for (const std::exception_ptr& error : errors) {
+    if (error) std::rethrow_exception(error);
+  }
+}
+
 void addGridRow(SelectionRow row, const std::string& prefix, const std::string& error_name,
                 const std::function<void(SelectionRow&)>& fit, Selection& selection, std::ostream* log) {
   const auto start = std::chrono::steady_clock::now();
@@ -102,17 +130,30 @@ void addGridRow(SelectionRow row, const std::string& prefix, const std::string& 
 
 }  // namespace detail
 
-Selection selectComponents(const TrainingSet& set, int k_min, int k_max, const TrainOptions& options, std::ostream* log) {
+Selection selectComponents(const TrainingSet& set, int k_min, int k_max, const TrainOptions& options, std::ostream* log,
+                           int folds) {
   const std::set<int> demos(set.demo_of_row.begin(), set.demo_of_row.end());
-  if (demos.size() < 2) throw TrainingError("selecting K by leave-one-demonstration-out needs at least 2 demonstrations");
+  if (demos.size() < 2) throw TrainingError("selecting K by held-out demonstrations needs at least 2 demonstrations");
   if (k_min < 1 || k_max < k_min) throw TrainingError("the K grid must satisfy 1 <= min <= max");
+  if (folds < 0) throw TrainingError("the number of folds must not be negative");
+  const int fold_count = folds == 0 ? static_cast<int>(demos.size()) : std::min<int>(folds, static_cast<int>(demos.size()));
+  if (fold_count < 2) throw TrainingError("selecting K by held-out demonstrations needs at least 2 folds");
+  const bool lodo = fold_count == static_cast<int>(demos.size());
+  std::map<int, int> fold_of_demo;
+  int index = 0;
+  for (int d : demos) fold_of_demo[d] = index++ % fold_count;
+  std::vector<TrainingSet> held_out, kept;  // per fold
+  for (int f = 0; f < fold_count; ++f) {
+    held_out.push_back(selectFold(set, fold_of_demo, f, true));
+    kept.push_back(selectFold(set, fold_of_demo, f, false));
+  }
   Selection selection;
   for (int k = k_min; k <= k_max; ++k) {
     SelectionRow row;
     row.components = k;
     const long parameters = freeParameters(k, kJointDim);
     long smallest_fold = set.joint.rows();
-    for (int d : demos) smallest_fold = std::min<long>(smallest_fold, selectDemos(set, d, false).joint.rows());
+    for (const TrainingSet& fold : kept) smallest_fold = std::min<long>(smallest_fold, fold.joint.rows());
     if (smallest_fold < parameters) {
       row.note = std::to_string(parameters) + " parameters > " + std::to_string(smallest_fold) + " samples in a fold";
       selection.rows.push_back(row);
@@ -120,17 +161,25 @@ Selection selectComponents(const TrainingSet& set, int k_min, int k_max, const T
       continue;
     }
     detail::addGridRow(
-        row, "", "LODO RMSE",
+        row, "", lodo ? "LODO RMSE" : std::to_string(fold_count) + "-fold RMSE",
         [&](SelectionRow& r) {
+          // The folds' fits and the full one are independent: spread over the cores, summed in
+          // fold order (the same figures as one after another).
+          std::vector<double> fold_error(static_cast<std::size_t>(fold_count));
+          std::optional<TrainedModel> full;
+          detail::forEachInParallel(static_cast<std::size_t>(fold_count) + 1, [&](std::size_t f) {
+            if (f == static_cast<std::size_t>(fold_count)) {
+              full = trainModel(set, k, options);
+              return;
+            }
+            const TrainedModel fold = trainModel(kept[f], k, options);
+            fold_error[f] = predictionRmse(fold.model, held_out[f]);
+          });
           double error_sum = 0;
-          for (int d : demos) {
-            const TrainedModel fold = trainModel(selectDemos(set, d, false), k, options);
-            error_sum += predictionRmse(fold.model, selectDemos(set, d, true));
-          }
-          r.lodo_rmse = error_sum / double(demos.size());
-          const TrainedModel full = trainModel(set, k, options);
-          r.bic = bic(full.model.gmm, standardize(set.joint, full.model.scaling));
-          r.mean_log_likelihood = full.fit.mean_log_likelihood;
+          for (double e : fold_error) error_sum += e;
+          r.lodo_rmse = error_sum / double(fold_count);
+          r.bic = bic(full->model.gmm, standardize(set.joint, full->model.scaling));
+          r.mean_log_likelihood = full->fit.mean_log_likelihood;
         },
         selection, log);
   }
@@ -139,7 +188,7 @@ Selection selectComponents(const TrainingSet& set, int k_min, int k_max, const T
 }
 
 std::string formatSelectionTable(const Selection& selection) {
-  std::string out = "   K   LODO RMSE of rho      BIC          mean log-lik   \n";
+  std::string out = "   K   held-out RMSE of rho  BIC          mean log-lik   \n";
   for (const SelectionRow& row : selection.rows) {
     char line[200];
     if (row.feasible) {

@@ -1,7 +1,8 @@
 // Training one model, predicting with it through the firmware's GMR, and choosing K.
 //
 // K is chosen by leave-one-demonstration-out (LODO) prediction error of ρ̂: for each
-// demonstration d, fit on the others and predict ρ on d. BIC is computed on the full fit and
+// demonstration d, fit on the others and predict ρ on d; or, for many demonstrations, by the same
+// error over a few folds of whole demonstrations. BIC is computed on the full fit and
 // printed beside it, but not used: on a few thousand autocorrelated trajectory samples it keeps
 // falling up to the top of the grid.
 #pragma once
@@ -75,10 +76,17 @@ struct Selection {
   int chosen = 0;  // K with the lowest LODO error
 };
 
-// Needs ≥ 2 demonstrations. Writes progress lines to `log` if given.
-Selection selectComponents(const TrainingSet& set, int k_min, int k_max, const TrainOptions& options, std::ostream* log);
+// Needs ≥ 2 demonstrations. `folds`: 0 leaves one demonstration out at a time; N > 0 holds out
+// N folds of whole demonstrations in turn (the i-th in id order in fold i mod N; LODO if N is at
+// least their number). Writes progress lines to `log` if given.
+Selection selectComponents(const TrainingSet& set, int k_min, int k_max, const TrainOptions& options, std::ostream* log,
+                           int folds = 0);
 
 namespace detail {
+// fn(0), …, fn(count − 1) on up to one thread per core. The first exception, in index order, is
+// rethrown once all are done: the error a serial loop would have stopped at.
+void forEachInParallel(std::size_t count, const std::function<void(std::size_t)>& fn);
+
 // One K of a grid search, shared by the paper's selection and ILVS+'s: `fit` fills the row's
 // held-out error (lodo_rmse), BIC and mean log-likelihood, or throws TrainingError; the row is then
 // feasible if that error is finite, K is chosen if its error is the lowest so far, a line

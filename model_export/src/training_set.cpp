@@ -7,12 +7,18 @@
 
 namespace ilvs::model_export {
 
+GeometryTablesT<double> geometryOf(const DemoMetadata& m) {
+  GeometryTablesT<double> geometry{};
+  if (!makeGeometryTables<double>(m.camera, m.desired_px, m.depth_m, m.lambda, m.tag_size_m, geometry)) {
+    throw TrainingError("the interaction matrix at the desired features is rank-deficient: check desired_px and depth_m");
+  }
+  return geometry;
+}
+
 TrainingSet buildTrainingSet(const Demonstrations& demos) {
   const DemoMetadata& m = demos.metadata;
   TrainingSet set;
-  if (!makeGeometryTables<double>(m.camera, m.desired_px, m.depth_m, m.lambda, m.tag_size_m, set.geometry)) {
-    throw TrainingError("the interaction matrix at the desired features is rank-deficient: check desired_px and depth_m");
-  }
+  set.geometry = geometryOf(m);
   const Eigen::Map<const Eigen::Matrix<double, kTwistDim, kFeatureDim, Eigen::RowMajor>> lplus(&set.geometry.lplus[0][0]);
   set.joint.resize(static_cast<Eigen::Index>(demos.samples.size()), kJointDim);
   set.demo_of_row.reserve(demos.samples.size());
@@ -27,12 +33,14 @@ TrainingSet buildTrainingSet(const Demonstrations& demos) {
   return set;
 }
 
-TrainingSet selectDemos(const TrainingSet& set, int demo, bool keep) {
+namespace {
+template <typename Keep>
+TrainingSet selectRows(const TrainingSet& set, Keep keep) {
   TrainingSet out;
   out.geometry = set.geometry;
   std::vector<Eigen::Index> rows;
   for (std::size_t i = 0; i < set.demo_of_row.size(); ++i) {
-    if ((set.demo_of_row[i] == demo) == keep) rows.push_back(static_cast<Eigen::Index>(i));
+    if (keep(set.demo_of_row[i])) rows.push_back(static_cast<Eigen::Index>(i));
   }
   out.joint.resize(static_cast<Eigen::Index>(rows.size()), kJointDim);
   for (std::size_t i = 0; i < rows.size(); ++i) {
@@ -40,6 +48,15 @@ TrainingSet selectDemos(const TrainingSet& set, int demo, bool keep) {
     out.demo_of_row.push_back(set.demo_of_row[static_cast<std::size_t>(rows[i])]);
   }
   return out;
+}
+}  // namespace
+
+TrainingSet selectDemos(const TrainingSet& set, int demo, bool keep) {
+  return selectRows(set, [&](int d) { return (d == demo) == keep; });
+}
+
+TrainingSet selectFold(const TrainingSet& set, const std::map<int, int>& fold_of_demo, int fold, bool keep) {
+  return selectRows(set, [&](int d) { return (fold_of_demo.at(d) == fold) == keep; });
 }
 
 Scaling fitScaling(const SampleMatrix& joint, double floor_fraction) {

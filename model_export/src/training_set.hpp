@@ -4,6 +4,7 @@
 // And the per-dimension standardization the GMM is fitted in.
 #pragma once
 
+#include <map>
 #include <vector>
 
 #include <Eigen/Core>
@@ -24,8 +25,13 @@ struct TrainingSet {
 
 TrainingSet buildTrainingSet(const Demonstrations& demos);
 
+// s*, Z*, λ, camera and L̂⁺ of a data file's metadata (TrainingError if L̂ is rank-deficient).
+GeometryTablesT<double> geometryOf(const DemoMetadata& metadata);
+
 // The rows of `set` whose demonstration is (or is not) `demo`.
 TrainingSet selectDemos(const TrainingSet& set, int demo, bool keep);
+// The rows whose demonstration's fold (`fold_of_demo`, every demonstration of `set`) is (or is not) `fold`.
+TrainingSet selectFold(const TrainingSet& set, const std::map<int, int>& fold_of_demo, int fold, bool keep);
 
 // x_std = (x − shift) / scale, per dimension.
 struct Scaling {

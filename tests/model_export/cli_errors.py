@@ -44,6 +44,11 @@ one_demo = write("one_demo.csv", good_demos + "".join(f"{i * 0.1},0,{i},2,3,4,5,
 expect(["select", one_demo], 1, "needs at least 2 demonstrations")
 expect(["train", one_demo, "-o", out, "-k", "3"], 1, "samples")  # 5 samples, hundreds of parameters
 expect(["train", one_demo, "-o", out, "-k", "many"], 1, "--components must be 'auto' or a whole number")
+# ILVS+ samples are read by their own reader (the paper's GMM on their epsilon and rho*), errors and all.
+expect(["train", write("bad_plus.csv", "# ilvs-plus-samples 1\nhello\n"), "-o", out], 1,
+       "bad_plus.csv:2: metadata 'camera_px' is missing before the column header")
+two_demos = write("two_demos.csv", good_demos + "".join(f"{i * 0.1},{i % 2},{i},2,3,4,5,6,7,8,0.1,0,0,0,0,0\n" for i in range(6)))
+expect(["select", two_demos, "--folds", "1"], 1, "needs at least 2 folds")
 if os.path.exists(out):
     failed += 1
     print("FAIL: a failed training wrote a model file")

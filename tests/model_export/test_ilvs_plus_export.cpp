@@ -107,6 +107,25 @@ TEST(IlvsPlusSamples, MalformedFilesAreRejectedNamingTheLine) {
   }
 }
 
+// The paper's training set from ILVS+ samples: ε as recorded, ρ = ρ*, the samples' geometry.
+TEST(IlvsPlusSamples, GiveThePapersTrainingSetTheirEpsilonAndRho) {
+  const PlusSamples samples = synthetic(3, 7, 9);
+  const TrainingSet set = paperTrainingSet(samples);
+  ASSERT_EQ(set.joint.rows(), 21);
+  ASSERT_EQ(set.joint.cols(), kJointDim);
+  for (std::size_t n = 0; n < samples.samples.size(); ++n) {
+    const auto row = static_cast<Eigen::Index>(n);
+    EXPECT_EQ(Vector6d(set.joint.row(row).head<kTwistDim>().transpose()), samples.samples[n].epsilon);
+    EXPECT_EQ(Vector6d(set.joint.row(row).tail<kTwistDim>().transpose()), samples.samples[n].rho);
+    EXPECT_EQ(set.demo_of_row[n], samples.samples[n].demo);
+  }
+  EXPECT_DOUBLE_EQ(set.geometry.depth_m, 0.09116);
+  EXPECT_DOUBLE_EQ(set.geometry.lambda, 2);
+  PlusSamples flat = samples;
+  flat.metadata.depth_m = 0;  // no interaction matrix
+  EXPECT_THROW(paperTrainingSet(flat), TrainingError);
+}
+
 TEST(IlvsPlusTraining, TheLabelIsTheShareOfTheFastFiltersError) {
   PlusSample s;
   s.rho = -Vector6d::Constant(0.1);

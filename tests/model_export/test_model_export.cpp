@@ -294,6 +294,31 @@ TEST(Selection, GridSkipsInfeasibleKAndChoosesByLodoError) {
   EXPECT_THAT(log.str(), HasSubstr("K =  4"));
 }
 
+// Folds of whole demonstrations: as many folds as demonstrations is leave-one-out exactly; fewer
+// hold out several at a time (another error, the same kind of table). Run in parallel, the
+// figures are those of one fit after another: the same for the same data.
+TEST(Selection, FoldsOfWholeDemonstrationsAndAsManyAsThereAreIsLodo) {
+  TrainOptions options;
+  options.em.restarts = 1;
+  const Selection lodo = selectComponents(oracleTrainingSet(), 1, 3, options, nullptr);
+  const Selection three = selectComponents(oracleTrainingSet(), 1, 3, options, nullptr, 3);
+  const Selection many = selectComponents(oracleTrainingSet(), 1, 3, options, nullptr, 50);
+  std::ostringstream log;
+  const Selection two = selectComponents(oracleTrainingSet(), 1, 3, options, &log, 2);
+  ASSERT_EQ(lodo.rows.size(), 3u);
+  ASSERT_EQ(two.rows.size(), 3u);
+  for (std::size_t k = 0; k < 3; ++k) {
+    EXPECT_EQ(three.rows[k].lodo_rmse, lodo.rows[k].lodo_rmse) << "K = " << k + 1;
+    EXPECT_EQ(many.rows[k].lodo_rmse, lodo.rows[k].lodo_rmse) << "K = " << k + 1;
+    EXPECT_EQ(two.rows[k].bic, lodo.rows[k].bic) << "the full fit does not depend on the folds";
+    ASSERT_TRUE(two.rows[k].feasible);
+    EXPECT_NE(two.rows[k].lodo_rmse, lodo.rows[k].lodo_rmse) << "2 folds hold out demonstrations 0 and 2 together";
+  }
+  EXPECT_THAT(log.str(), HasSubstr("2-fold RMSE"));
+  EXPECT_THROW(selectComponents(oracleTrainingSet(), 1, 2, options, nullptr, -1), TrainingError);
+  EXPECT_THROW(selectComponents(oracleTrainingSet(), 1, 2, options, nullptr, 1), TrainingError);
+}
+
 TEST(Selection, NeedsTwoDemonstrationsAndAFeasibleGrid) {
   TrainOptions options;
   options.em.restarts = 1;
