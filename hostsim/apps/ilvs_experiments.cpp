@@ -62,6 +62,9 @@ int main(int argc, char** argv) {
   app.add_option("--envelope-seed", options.envelope_seed, "seed of experiment 7's cases")->capture_default_str();
   app.add_option("--plus-first-round", options.plus_first_round_model,
                  "experiment 7's ablation: ILVS+ trained on the oracle's round only (a model file)")->check(CLI::ExistingFile);
+  app.add_option("--envelope-ilvs", options.envelope_ilvs_model,
+                 "experiment 7's ablation: the paper's ILVS with this model file's GMM, trained on envelope runs")
+      ->check(CLI::ExistingFile);
   app.add_flag("--ideal", options.ideal_features, "experiments 1-5 on the ideal projection instead of rendered images");
   app.add_option("--can", options.link.can_interface,
                  "run the firmware as ilvs-firmware processes on this SocketCAN interface (default: in-process, loopback bus)");

@@ -27,6 +27,7 @@ struct Row {
   std::string what;  // one line for the ablation's table
   ControllerKind kind;
   const ModelView* model;
+  std::size_t case_stride = 1;  // runs every this-th case only (an ablation row too costly for all)
 };
 
 // ILVS+'s tables with the fade pinned: weight 0 everywhere (the learned term off: the fast
@@ -81,12 +82,14 @@ struct Summary {
   double median_px = NAN, p90_px = NAN, median_5px_s = NAN, worst_recovery_s = NAN, faded_percent = NAN;
 };
 
-Summary summarize(const std::vector<CaseRun>& runs, const std::vector<CaseRun>& oracle, const std::vector<EnvelopeCase>& cases) {
+// Over every `stride`-th case (a row run on those only, or another row on the same ones).
+Summary summarize(const std::vector<CaseRun>& runs, const std::vector<CaseRun>& oracle, const std::vector<EnvelopeCase>& cases,
+                  std::size_t stride = 1) {
   Summary s;
   std::vector<double> errors, times;
   long steps = 0, faded = 0;
   double worst = 0;
-  for (std::size_t i = 0; i < runs.size(); ++i) {
+  for (std::size_t i = 0; i < runs.size(); i += stride) {
     steps += runs[i].steps;
     faded += runs[i].faded_steps;
     if (!oracle[i].success) continue;
@@ -148,9 +151,11 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
     cases = drawEnvelope(base, model.geometry->depth_m, options.urdf_path, envelope);
   }
 
-  // The ablation's models: ILVS+ after its first (oracle) round only, and ILVS+ with its fade pinned.
-  std::unique_ptr<LoadedModel> first_round;
+  // The ablation's models: the paper's GMM trained on the oracle's envelope runs, ILVS+ after its
+  // first (oracle) round only, and ILVS+ with its fade pinned.
+  std::unique_ptr<LoadedModel> first_round, envelope_ilvs;
   if (!options.plus_first_round_model.empty()) first_round = LoadedModel::fromFile(options.plus_first_round_model);
+  if (!options.envelope_ilvs_model.empty()) envelope_ilvs = LoadedModel::fromFile(options.envelope_ilvs_model);
   const PinnedFade fallback_only(model, false), never_faded(model, true);
   std::vector<Row> rows = {
       {"oracle (eq. 3)", "knows the belt's velocity: the reference", ControllerKind::kOracle, &model},
@@ -159,6 +164,13 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
       {"ILVS (paper)", "ρ̂(ε), 3 demonstrations", ControllerKind::kIlvs, &model},
       {"PI (k_i = 1)", "integral action", ControllerKind::kIntegral, &model}};
   if (!options.quick_envelope) {
+    if (envelope_ilvs) {
+      // Every 4th case: it keeps the tag with errors of tens of pixels, so its runs go to the end
+      // (all 200 cost the main job about 80 s more).
+      rows.push_back({"ILVS (paper), envelope demonstrations",
+                      "ρ̂(ε) trained on the oracle's runs of ILVS+'s first round (no filter, no trust); every 4th case",
+                      ControllerKind::kIlvs, &envelope_ilvs->view(), 4});
+    }
     rows.push_back({"ILVS+, fast filter only", "the fade pinned to 0: −d̂_f − κ ε − κ_u ε, the learned trust never used (the fallback)",
                     ControllerKind::kIlvsPlus, &fallback_only.view});
     rows.push_back({"ILVS+, never faded", "the fade pinned to 1: the learned trust everywhere", ControllerKind::kIlvsPlus,
@@ -186,7 +198,7 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
   std::vector<std::pair<std::size_t, std::size_t>> tasks;  // (row, case)
   for (std::size_t r = 0; r < rows.size(); ++r) {
     if (r == never_faded_row) continue;
-    for (std::size_t i = 0; i < cases.size(); ++i) tasks.emplace_back(r, i);
+    for (std::size_t i = 0; i < cases.size(); i += rows[r].case_stride) tasks.emplace_back(r, i);
   }
   const unsigned threads = options.link.can_interface.empty() ? 0u : 1u;
   auto runTasks = [&](const char* what) {
@@ -214,7 +226,7 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
   }
 
   std::vector<Summary> summaries;
-  for (const auto& row_runs : runs) summaries.push_back(summarize(row_runs, runs[0], cases));
+  for (std::size_t r = 0; r < rows.size(); ++r) summaries.push_back(summarize(runs[r], runs[0], cases, rows[r].case_stride));
   const Summary& oracle = summaries[0];
   const Summary& plus = summaries[1];
   const Summary& kalman = summaries[2];
@@ -258,16 +270,33 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
     }
     return nullptr;
   };
-  auto line = [&](const char* part, const Summary* without) {
+  // `with` (ILVS+ unless given) against `without`, on the same cases.
+  auto line = [&](const char* part, const Summary* without, const Summary* with = nullptr) {
     if (without == nullptr) return;
-    md << "- " << part << ": success " << plus.success << " against " << without->success << ", median (p90) "
-       << pxOrDash(plus.median_px) << " (" << pxOrDash(plus.p90_px) << ") against " << pxOrDash(without->median_px) << " ("
-       << pxOrDash(without->p90_px) << "), within 1.5 × the oracle " << plus.within_ratio << " against "
-       << without->within_ratio << ", speed steps recovered " << plus.steps_recovered << " against "
+    const Summary& w = with != nullptr ? *with : plus;
+    md << "- " << part << ": success " << w.success << " against " << without->success << ", median (p90) "
+       << pxOrDash(w.median_px) << " (" << pxOrDash(w.p90_px) << ") against " << pxOrDash(without->median_px) << " ("
+       << pxOrDash(without->p90_px) << "), within 1.5 × the oracle " << w.within_ratio << " against "
+       << without->within_ratio << ", speed steps recovered " << w.steps_recovered << " against "
        << without->steps_recovered << ".\n";
   };
   if (rows.size() > 5) {
     md << "\nWhat each part earned (ILVS+ against the row without that part):\n\n";
+    for (std::size_t r = 0; r < rows.size(); ++r) {
+      if (rows[r].name != "ILVS (paper), envelope demonstrations") continue;
+      // On the cases that row ran: the paper's ILVS and ILVS+ over the same ones.
+      const std::size_t stride = rows[r].case_stride;
+      std::size_t paper_row = 0;
+      for (std::size_t q = 0; q < rows.size(); ++q) paper_row = rows[q].name == "ILVS (paper)" ? q : paper_row;
+      const Summary paper = summarize(runs[paper_row], runs[0], cases, stride);
+      const Summary plus_same = summarize(runs[1], runs[0], cases, stride);
+      md << "- on the " << summaries[r].feasible << " feasible cases of every " << stride << "th:\n  ";
+      line("demonstrations over the envelope alone (the paper's ILVS on the oracle's envelope runs, against its 3 demonstrations)",
+           &paper, &summaries[r]);
+      md << "  ";
+      line("the filters and the learned trust (ILVS+ against the paper's ILVS on the same demonstrations)", &summaries[r],
+           &plus_same);
+    }
     line("the learned trust (against the fast filter only)", find("ILVS+, fast filter only"));
     line("the fade (against never faded)", find("ILVS+, never faded"));
     if (never_faded_row < rows.size()) {

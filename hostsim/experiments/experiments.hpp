@@ -43,6 +43,7 @@ struct ExperimentOptions {
   int envelope_cases = 200;
   std::uint64_t envelope_seed = 11;
   std::string plus_first_round_model;  // ILVS+ trained on the oracle's round only (empty: row left out)
+  std::string envelope_ilvs_model;     // the paper's GMM trained on the oracle's envelope runs (empty: row left out)
   int envelope_rows = 0;               // the first this many controllers of experiment 7 (0: all)
   bool quick_envelope = false;         // CI: experiment 7 on a handful of fixed cases
   bool envelope_only = false;          // experiment 7 alone

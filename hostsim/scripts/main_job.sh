@@ -2,7 +2,8 @@
 # The main job: the paper's experiment end to end, on this machine, and ILVS+ beside it.
 #   oracle demonstrations → K by leave-one-demonstration-out → GMM (the paper's ILVS)
 #   → ILVS+: the oracle over a plan of envelope cases, then DAgger rounds (ILVS+ drives, the oracle
-#     labels) → its GMM added to the model → tables compiled into the firmware → every experiment
+#     labels) → its GMM added to the model (and the paper's GMM on the oracle's envelope runs, for
+#     experiment 7's ablation) → tables compiled into the firmware → every experiment
 #   → docs/results.md and docs/results/*.png
 # Deterministic; progress on stdout. Run from anywhere; needs the packages of toolchain/install-deps.sh.
 #
@@ -45,6 +46,13 @@ for round in $(seq 0 "$dagger_rounds"); do
   build/host/bin/ilvs-experiments --model "$out/model.json" --record-plus "$out/plus_samples$round.csv" \
     --plan-count "$plan_cases" --plan-seed $((101 + round)) "${learner[@]}"
   samples+=("$out/plus_samples$round.csv")
+  if [ "$round" -eq 0 ]; then
+    # Experiment 7's ablation: the paper's GMM on the same oracle runs (their epsilon and rho*), K by
+    # 5 folds. K 1..8: the held-out error is flat beyond K = 3, and the grid to 15 chose 3 as well (in 14 s, not 3).
+    echo "the paper's GMM on the oracle's runs of round 0 (experiment 7's ablation)"
+    build/host/bin/ilvs-export train "$out/plus_samples0.csv" --folds 5 --max-k 8 -o "$out/envelope_ilvs.json" -q \
+      | tee "$out/train_envelope_ilvs.log" | tail -1
+  fi
   build/host/bin/ilvs-export train-plus "${samples[@]}" --base "$out/model.json" -o "$out/plus_round$round.json" -q \
     | tee "$out/train_plus$round.log"
 done
@@ -71,6 +79,6 @@ chosen_plus=$(grep -o "chosen K = [0-9]*" "$out/train_plus$dagger_rounds.log" | 
 link=()
 [ -n "$vcan" ] && link=(--can "$vcan" --firmware "$bin/ilvs-firmware")
 "$bin/ilvs-experiments" "${link[@]}" --out docs/results.md --figures docs/results --logs "$out/logs" \
-  --demos "$out/demos.csv" --plus-first-round "$out/plus_round0.json" \
+  --demos "$out/demos.csv" --plus-first-round "$out/plus_round0.json" --envelope-ilvs "$out/envelope_ilvs.json" \
   --model-note "trained by this run: the paper's GMM on its own 3 oracle demonstrations (${chosen#chosen }, \`ilvs-export train --components auto\`, defaults); ILVS+'s on the oracle's $plan_cases envelope cases and $dagger_rounds DAgger rounds of $plan_cases (${chosen_plus#chosen }, \`ilvs-export train-plus\`, defaults); both compiled into the firmware build in ${bin%/bin}."
 step "done: docs/results.md"
