@@ -61,25 +61,36 @@ void monteCarloExperiment(Runner& runner, std::ostream& md) {
     }
   }
   const std::size_t per_envelope = tasks.size() / envelopes.size();
-  // Independent tasks spread over the cores; each task's result is the same whatever the order. One
-  // firmware process per run on a shared SocketCAN bus: those runs go one at a time.
+  // Every (controller, start) run is independent and its result the same whatever the order: they
+  // are spread over the cores one by one (a controller's 100 starts as one task left a core idle
+  // for the last long ones). One firmware process per run on a shared SocketCAN bus: those runs go
+  // one at a time.
+  struct StartOutcome {
+    bool success = false;
+    TrackingOutcome outcome;
+  };
+  const std::size_t starts = static_cast<std::size_t>(options.monte_carlo_runs);
+  std::vector<StartOutcome> outcomes(tasks.size() * starts);
   runParallel(
-      tasks.size(),
-      [&](std::size_t t) {
-        Task& task = tasks[t];
+      outcomes.size(),
+      [&](std::size_t r) {
+        const Task& task = tasks[r / starts];
         const Scenario variant = withController(mc, task.kind, task.lambda);
         ArmScene scene(variant, model, options.urdf_path);
-        for (const JointVector& q0 : task.envelope->starts) {
-          const TrackingOutcome o = outcomeOf(runOverLink(scene, variant, model, options.link, q0), variant.duration_s);
-          const bool success = !o.lost && o.steady_state_px < kConvergedPx;
-          task.succeeded.push_back(success);
-          if (success) {
-            task.times.push_back(o.first_below_5px_s);
-            task.errors.push_back(o.steady_state_px);
-          }
-        }
+        StartOutcome& out = outcomes[r];
+        out.outcome = outcomeOf(runOverLink(scene, variant, model, options.link, task.envelope->starts[r % starts]),
+                                variant.duration_s);
+        out.success = !out.outcome.lost && out.outcome.steady_state_px < kConvergedPx;
       },
-      &runner.progress(), "experiment 6 (a task: 100 starts)", options.link.can_interface.empty() ? 0u : 1u, 30.0);
+      &runner.progress(), "experiment 6 runs", options.link.can_interface.empty() ? 0u : 1u, 30.0);
+  for (std::size_t r = 0; r < outcomes.size(); ++r) {  // in start order, per controller
+    Task& task = tasks[r / starts];
+    task.succeeded.push_back(outcomes[r].success);
+    if (outcomes[r].success) {
+      task.times.push_back(outcomes[r].outcome.first_below_5px_s);
+      task.errors.push_back(outcomes[r].outcome.steady_state_px);
+    }
+  }
 
   md << "## 6. Monte Carlo: " << options.monte_carlo_runs << " random starts per envelope\n\n"
      << "Camera starts uniform in ±3 cm (x, y) and 0–5 cm above Z* around the tag, looking down with the "
