@@ -21,6 +21,10 @@ namespace {
 constexpr double kStepRecoveryPx = 1.0, kStepRecoveryLimit_s = 1.5;  // the targets
 constexpr double kErrorRatio = 1.5, kErrorSlackPx = 0.1;
 
+// Rows the report compares by name.
+constexpr const char* kPaperIlvsRow = "ILVS (paper)";
+constexpr const char* kEnvelopeIlvsRow = "ILVS (paper), envelope demonstrations";
+
 // A controller of the table: a kind and the model it runs (ILVS+ variants differ in their tables).
 struct Row {
   std::string name;
@@ -161,13 +165,13 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
       {"oracle (eq. 3)", "knows the belt's velocity: the reference", ControllerKind::kOracle, &model},
       {"ILVS+", "everything below together", ControllerKind::kIlvsPlus, &model},
       {"Kalman feedforward", "one filter's estimate fed forward (experiment 5's)", ControllerKind::kKalman, &model},
-      {"ILVS (paper)", "ρ̂(ε), 3 demonstrations", ControllerKind::kIlvs, &model},
+      {kPaperIlvsRow, "ρ̂(ε), 3 demonstrations", ControllerKind::kIlvs, &model},
       {"PI (k_i = 1)", "integral action", ControllerKind::kIntegral, &model}};
   if (!options.quick_envelope) {
     if (envelope_ilvs) {
       // Every 4th case: it keeps the tag with errors of tens of pixels, so its runs go to the end
       // (all 200 cost the main job about 80 s more).
-      rows.push_back({"ILVS (paper), envelope demonstrations",
+      rows.push_back({kEnvelopeIlvsRow,
                       "ρ̂(ε) trained on the oracle's runs of ILVS+'s first round (no filter, no trust); every 4th case",
                       ControllerKind::kIlvs, &envelope_ilvs->view(), 4});
     }
@@ -264,11 +268,14 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
   }
 
   // What each part earned: ILVS+ against the row without it (same cases).
+  auto indexOf = [&](const std::string& name) {  // rows.size() if there is no such row
+    std::size_t r = 0;
+    while (r < rows.size() && rows[r].name != name) ++r;
+    return r;
+  };
   auto find = [&](const std::string& name) -> const Summary* {
-    for (std::size_t r = 0; r < rows.size(); ++r) {
-      if (rows[r].name == name) return &summaries[r];
-    }
-    return nullptr;
+    const std::size_t r = indexOf(name);
+    return r < rows.size() ? &summaries[r] : nullptr;
   };
   // `with` (ILVS+ unless given) against `without`, on the same cases.
   auto line = [&](const char* part, const Summary* without, const Summary* with = nullptr) {
@@ -282,12 +289,10 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
   };
   if (rows.size() > 5) {
     md << "\nWhat each part earned (ILVS+ against the row without that part):\n\n";
-    for (std::size_t r = 0; r < rows.size(); ++r) {
-      if (rows[r].name != "ILVS (paper), envelope demonstrations") continue;
+    const std::size_t r = indexOf(kEnvelopeIlvsRow), paper_row = indexOf(kPaperIlvsRow);
+    if (r < rows.size() && paper_row < rows.size()) {
       // On the cases that row ran: the paper's ILVS and ILVS+ over the same ones.
       const std::size_t stride = rows[r].case_stride;
-      std::size_t paper_row = 0;
-      for (std::size_t q = 0; q < rows.size(); ++q) paper_row = rows[q].name == "ILVS (paper)" ? q : paper_row;
       const Summary paper = summarize(runs[paper_row], runs[0], cases, stride);
       const Summary plus_same = summarize(runs[1], runs[0], cases, stride);
       md << "- on the " << summaries[r].feasible << " feasible cases of every " << stride << "th:\n  ";

@@ -176,15 +176,16 @@ int main(int argc, char** argv) {
     if (select->parsed() || train->parsed()) {
       if (k_max < k_min) throw mx::TrainingError("--max-k must not be below --min-k");
       // Demonstrations (the paper's eq. 6), or ILVS+ samples (their ε and ρ*: the paper's GMM on envelope runs).
-      const bool plus_samples = mx::readTextFile(demos_path).rfind(mx::kPlusSamplesMagic, 0) == 0;
+      const std::string text = mx::readTextFile(demos_path);
+      const bool plus_samples = text.rfind(mx::kPlusSamplesMagic, 0) == 0;
       mx::TrainingSet set;
       std::string source;
       if (plus_samples) {
-        const mx::PlusSamples samples = mx::readPlusSamples(demos_path);
+        const mx::PlusSamples samples = mx::parsePlusSamples(text, demos_path);
         set = mx::paperTrainingSet(samples);
         source = samples.metadata.source;
       } else {
-        const mx::Demonstrations demos = mx::readDemonstrations(demos_path);
+        const mx::Demonstrations demos = mx::parseDemonstrations(text, demos_path);
         set = mx::buildTrainingSet(demos);
         source = demos.metadata.source;
       }

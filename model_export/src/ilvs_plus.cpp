@@ -1,11 +1,9 @@
 #include "ilvs_plus.hpp"
 
 #include <algorithm>
-#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <exception>
 #include <fstream>
 #include <functional>
 #include <limits>
@@ -14,7 +12,6 @@
 #include <ostream>
 #include <set>
 #include <sstream>
-#include <thread>
 
 #include "compile.hpp"
 #include "ilvs/gmr.hpp"
@@ -268,8 +265,7 @@ Selection selectPlusComponents(const PlusSamples& samples, int k_min, int k_max,
   const int folds = std::min<int>(options.folds, static_cast<int>(demos.size()));
   if (folds < 2) throw TrainingError("choosing K for ILVS+ needs at least 2 demonstrations");
   if (k_min < 1 || k_max < k_min) throw TrainingError("the K grid must satisfy 1 <= min <= max");
-  std::map<int, int> fold_of_demo;
-  for (std::size_t i = 0; i < demos.size(); ++i) fold_of_demo[demos[i]] = static_cast<int>(i) % folds;
+  const std::map<int, int> fold_of_demo = detail::foldOfDemo(demos, folds);
   Selection selection;
   std::map<int, IlvsPlusModel> full_fits;  // by K
   for (int k = k_min; k <= k_max; ++k) {

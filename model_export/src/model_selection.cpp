@@ -77,6 +77,12 @@ double predictionRmse(const ModelFile& model, const TrainingSet& set) {
 
 namespace detail {
 
+std::map<int, int> foldOfDemo(const std::vector<int>& demos, int folds) {
+  std::map<int, int> fold_of_demo;
+  for (std::size_t i = 0; i < demos.size(); ++i) fold_of_demo[demos[i]] = static_cast<int>(i) % folds;
+  return fold_of_demo;
+}
+
 void forEachInParallel(std::size_t count, const std::function<void(std::size_t)>& fn) {
   std::vector<std::exception_ptr> errors(count);
   std::atomic<std::size_t> next{0};
@@ -139,9 +145,8 @@ Selection selectComponents(const TrainingSet& set, int k_min, int k_max, const T
   const int fold_count = folds == 0 ? static_cast<int>(demos.size()) : std::min<int>(folds, static_cast<int>(demos.size()));
   if (fold_count < 2) throw TrainingError("selecting K by held-out demonstrations needs at least 2 folds");
   const bool lodo = fold_count == static_cast<int>(demos.size());
-  std::map<int, int> fold_of_demo;
-  int index = 0;
-  for (int d : demos) fold_of_demo[d] = index++ % fold_count;
+  const std::map<int, int> fold_of_demo =
+      detail::foldOfDemo(std::vector<int>(demos.begin(), demos.end()), fold_count);
   std::vector<TrainingSet> held_out, kept;  // per fold
   for (int f = 0; f < fold_count; ++f) {
     held_out.push_back(selectFold(set, fold_of_demo, f, true));

@@ -9,6 +9,7 @@
 
 #include <functional>
 #include <iosfwd>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -83,6 +84,10 @@ Selection selectComponents(const TrainingSet& set, int k_min, int k_max, const T
                            int folds = 0);
 
 namespace detail {
+// Folds of whole demonstrations, shared by both selections: the i-th of `demos` (ids in
+// ascending order) goes to fold i mod `folds`.
+std::map<int, int> foldOfDemo(const std::vector<int>& demos, int folds);
+
 // fn(0), …, fn(count − 1) on up to one thread per core. The first exception, in index order, is
 // rethrown once all are done: the error a serial loop would have stopped at.
 void forEachInParallel(std::size_t count, const std::function<void(std::size_t)>& fn);
