@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include "ilvs/interaction.hpp"
+
 namespace ilvs {
 
 namespace {
@@ -16,6 +18,35 @@ using Axes = Eigen::Array<Scalar, kTwistDim, 1>;  // per-axis arithmetic of the 
 bool allFinite(const Axes& a, const Axes& b, const Axes& c, const Axes& d) {
   return std::isfinite((a + b + c + d).sum());
 }
+// M's columns 2..5 at the feature set s (IlvsPlusCameraModel): Σ over the corners of L̂⁺'s two
+// columns of the corner times its two rows of L(s, Z*) (interaction.hpp), as plain loops: 192
+// multiply-adds, where a general 6 × 8 × 8 × 6 product costs many times that in code and time on
+// a core without vector units.
+void computeCameraModel(const GeometryTables& geometry, const FeatureVector& s_px, IlvsPlusCameraModel& model) {
+  for (auto& column : model.columns) {
+    for (Scalar& m : column) m = 0;
+  }
+  for (int corner = 0; corner < kCorners; ++corner) {
+    const Eigen::Matrix<Scalar, 2, kTwistDim> rows =
+        pointInteractionPx<Scalar>(s_px(2 * corner), s_px(2 * corner + 1), geometry.depth_m, geometry.camera);
+    for (int j = 2; j < kTwistDim; ++j) {
+      for (int r = 0; r < kTwistDim; ++r) {
+        model.columns[j - 2][r] +=
+            geometry.lplus[r][2 * corner] * rows(0, j) + geometry.lplus[r][2 * corner + 1] * rows(1, j);
+      }
+    }
+  }
+}
+
+// M v = (v_x, v_y, 0, 0, 0, 0) + Σ_{j=2..5} M_j v_j.
+Twist cameraMotion(const IlvsPlusCameraModel& model, const Twist& v) {
+  Twist u;
+  u << v(0), v(1), 0, 0, 0, 0;
+  for (int j = 2; j < kTwistDim; ++j) {
+    for (int r = 0; r < kTwistDim; ++r) u(r) += model.columns[j - 2][r] * v(j);
+  }
+  return u;
+}
 }  // namespace
 
 Twist kalmanMeasurementVariance(const GeometryTables& geometry, Scalar corner_noise_px) {
@@ -23,8 +54,8 @@ Twist kalmanMeasurementVariance(const GeometryTables& geometry, Scalar corner_no
   return corner_noise_px * corner_noise_px * PinvMap(&geometry.lplus[0][0]).rowwise().squaredNorm();
 }
 
-void stepKalman(const KalmanConfig& config, KalmanState& state, const Twist& epsilon, const Twist& command, Scalar dt,
-                bool fresh) {
+void stepKalman(const KalmanConfig& config, KalmanState& state, const Twist& epsilon, const Twist& camera_motion,
+                Scalar dt, bool fresh) {
   if (!state.started) {
     if (!epsilon.allFinite()) return;  // nothing to start from: ρ̂ stays 0
     state.epsilon = epsilon;
@@ -37,11 +68,11 @@ void stepKalman(const KalmanConfig& config, KalmanState& state, const Twist& eps
   }
   const Axes q = config.process_noise.array();
   const Axes r = config.measurement_variance.array();
-  // Predict, ε̇ = v + d, ḋ = w: x ← F x + (v dt, 0), P ← F P Fᵀ + Q,
+  // Predict, ε̇ = u + d, ḋ = w: x ← F x + (u dt, 0), P ← F P Fᵀ + Q,
   // F = [[1, dt], [0, 1]], Q = q [[dt³/3, dt²/2], [dt²/2, dt]].
   // (Each stage computes into locals and commits only finite results: no copy of the state.)
   {
-    const Axes epsilon_predicted = state.epsilon.array() + (command + state.disturbance).array() * dt;
+    const Axes epsilon_predicted = state.epsilon.array() + (camera_motion + state.disturbance).array() * dt;
     const Axes p_ee = state.p_ee.array() + 2 * dt * state.p_ed.array() + dt * dt * state.p_dd.array() +
                       q * (dt * dt * dt / 3);
     const Axes p_ed = state.p_ed.array() + dt * state.p_dd.array() + q * (dt * dt / 2);
@@ -133,28 +164,30 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
       out.compensation = (-state.kalman.disturbance).cwiseMax(-config.kalman.limit).cwiseMin(config.kalman.limit);
       break;
     case CompensationMode::kIlvsPlus: {
-      stepKalman(config.plus_fast, state.kalman, out.epsilon, previous_command, dt, fresh_features);
-      stepKalman(config.plus_slow, state.slow, out.epsilon, previous_command, dt, fresh_features);
+      // The filters' model of the camera's own motion: ε̇ = M v + d, M = L̂⁺ L(s, Z*) (ε = L̂⁺ e and
+      // ė = L(s, Z) v + ∂e/∂t, eq. 2, with Z ≈ Z*). With ε̇ = v + d (M taken as I) the fast filter
+      // took L̂⁺'s error far from s* (a start) for target motion and fed it forward.
+      if (fresh_features || !state.kalman.started) computeCameraModel(geometry, s_px, state.camera);
+      const Twist camera_motion = cameraMotion(state.camera, previous_command);
+      stepKalman(config.plus_fast, state.kalman, out.epsilon, camera_motion, dt, fresh_features);
+      stepKalman(config.plus_slow, state.slow, out.epsilon, camera_motion, dt, fresh_features);
       out.fast_motion = state.kalman.disturbance;
       out.slow_motion = state.slow.disturbance;
       const Twist delta = out.fast_motion - out.slow_motion;
-      Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1> x;
-      x << out.epsilon, delta;  // x = (ε, Δ)
       IlvsPlusTrustCache& cache = state.trust;
-      // A fresh set changes x (evaluated without comparing); otherwise x is compared with the cached
-      // input (a NaN never equals: evaluated).
-      if (fresh_features || !cache.valid || !(x.array() == cache.input.array()).all()) {
+      const bool evaluate = cache.pending;  // the held set's trust, in the step after it arrived
+      cache.pending = fresh_features && !evaluate;
+      if (evaluate) {
+        Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1> x;
+        x << out.epsilon, delta;  // x = (ε, Δ)
         Eigen::Matrix<Scalar, kIlvsPlusOutputDim, 1> trust;
         Scalar log_density = 0;
         cache.status = evaluateGmr(model.plus_gmr, x, trust, &log_density);  // τ(x)
         const bool ok = cache.status == GmrStatus::kOk;
         cache.trust = ok ? std::min(std::max(trust(0), Scalar(0)), Scalar(1)) : Scalar(0);
         cache.fade = ok ? ilvsPlusFade(*model.plus, log_density) : Scalar(0);
-        cache.input = x;
-        cache.valid = ok;
       }
       out.gmr_status = cache.status;
-      const bool ok = out.gmr_status == GmrStatus::kOk;
       out.trust = cache.trust;
       out.fade = cache.fade;
       // t = w [τ ≥ ½]: the slow filter is trusted, or not (a blend would pass a share of the fast
@@ -170,11 +203,11 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
                           ((1 - t) * config.plus_untrusted_gain) * nearer_epsilon)
                              .cwiseMax(-config.plus_fast.limit)
                              .cwiseMin(config.plus_fast.limit);
-      // Interaction (as in an interacting-multiple-model filter): while the slow filter is not
-      // trusted it restarts from the fast one, state and covariance, so a speed change does not
+      // Interaction (as in an interacting-multiple-model filter): a set whose slow filter is not
+      // trusted restarts it from the fast one, state and covariance, so a speed change does not
       // leave it lagging: once trusted again its averaging starts over from there, quickly at first
       // (the fast filter's covariance), ever more precisely after (its own small q).
-      if (ok && fresh_features && t < Scalar(1)) state.slow = state.kalman;
+      if (evaluate && out.gmr_status == GmrStatus::kOk && t < Scalar(1)) state.slow = state.kalman;
       break;
     }
   }

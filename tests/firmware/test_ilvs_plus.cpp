@@ -9,6 +9,7 @@
 #include <Eigen/LU>
 
 #include "ilvs/control_law.hpp"
+#include "ilvs/interaction.hpp"
 #include "model/default_model.hpp"
 
 namespace ilvs {
@@ -74,7 +75,8 @@ TEST(IlvsPlus, TheTestModelIsValid) {
 }
 
 // Faded out, ILVS+ is the fast filter's feedforward with κ ε and κ_u ε beside λ, and the slow
-// filter follows the fast one (it restarts from it at every fresh set).
+// filter follows the fast one (it restarts from it at every set's trust evaluation, the step after
+// the set).
 TEST(IlvsPlus, FadedOutItIsTheFastFilterWithKappa) {
   const PlusModel m(1, 0);
   const LawConfig law = plusLaw(m);
@@ -87,18 +89,22 @@ TEST(IlvsPlus, FadedOutItIsTheFastFilterWithKappa) {
     ASSERT_EQ(out.fade, Scalar(0));
     const Twist expected = -state.kalman.disturbance - untrustedFeedback(out.epsilon, law, m.tables.error_gain);
     ASSERT_TRUE(out.compensation.isApprox(expected, Scalar(1e-5))) << "step " << k;
-    if (fresh) {
+    if (k % 17 == 1) {
       ASSERT_EQ(state.slow.disturbance, state.kalman.disturbance) << "step " << k;
     }
   }
 }
 
 // Trusted (τ ≥ ½, weight 1), the slow filter's estimate is fed forward and it is left to average.
+// In the first set's own step there is no trust yet (it is evaluated in the next): the fast filter.
 TEST(IlvsPlus, TrustedItFeedsTheSlowFilterForward) {
   const PlusModel m(Scalar(0.8), 1);
   const LawConfig law = plusLaw(m);
   LawState state;
-  for (int k = 0; k < 400; ++k) {
+  const LawOutput first = computeLaw(offset(4, 1), m.view, law, state, kDt, false, true, Twist::Zero());
+  ASSERT_EQ(first.trust, Scalar(0));
+  ASSERT_EQ(first.slow_weight, Scalar(0));
+  for (int k = 1; k < 400; ++k) {
     const LawOutput out = computeLaw(offset(4 - 0.01 * k, 1), m.view, law, state, kDt, false, k % 17 == 0,
                                      Twist::Constant(Scalar(0.02)));
     ASSERT_EQ(out.fade, Scalar(1));
@@ -166,40 +172,84 @@ TEST(IlvsPlus, TracksAConstantTargetMotionToZeroError) {
   EXPECT_TRUE(state.slow.disturbance.isApprox(d, Scalar(0.05))) << state.slow.disturbance.transpose();
 }
 
-// The trust GMR is evaluated only when its input x = (ε, Δ) changes, i.e. at a fresh feature set:
-// between sets x is bitwise the same (the held ε, d̂ changed only by an update), and the law's
-// outputs equal those of a state that evaluates at every step. With the default model's own trust
-// GMR (4 components, 12 → 1), so the trust and the fade vary.
-TEST(IlvsPlus, TheTrustIsEvaluatedOnlyWhenItsInputChangesAndTheOutputsAreTheSame) {
+// The filters model the camera's own motion through M = L̂⁺ L(s, Z*): a camera moving at a constant
+// twist over a still tag seen as at a start, turned 25° and some 150 px off s* (where L̂⁺ L(s, Z*)
+// is far from I), is not taken for target motion. The features move by ṡ = L(s, Z*) v, the
+// filters' model without its error in Z; the law holds each set for 17 steps and is told v: d̂_f
+// stays near 0, where the model ε̇ = v + d of the constant L̂⁺ alone would take (M − I) v for the
+// target's motion.
+TEST(IlvsPlus, TheCamerasOwnMotionAtAYawedStartIsNotTakenForTargetMotion) {
+  const PlusModel m(1, 0);
+  const LawConfig law = plusLaw(m);
+  const GeometryTables& g = *defaultModel().geometry;
+  const CameraIntrinsicsT<double> camera{g.camera.fx_px, g.camera.fy_px, g.camera.cx_px, g.camera.cy_px,
+                                         g.camera.width_px, g.camera.height_px};
+  const double yaw = 25.0 * 3.14159265358979 / 180.0;
+  FeatureVectorT<double> s;
+  for (int c = 0; c < kCorners; ++c) {
+    const double du = g.desired_px[2 * c] - camera.cx_px, dv = g.desired_px[2 * c + 1] - camera.cy_px;
+    s(2 * c) = camera.cx_px + 120 + std::cos(yaw) * du - std::sin(yaw) * dv;
+    s(2 * c + 1) = camera.cy_px - 90 + std::sin(yaw) * du + std::cos(yaw) * dv;
+  }
+  Twist v;
+  v << Scalar(0.01), Scalar(-0.005), Scalar(0.005), Scalar(0.05), Scalar(-0.05), Scalar(0.05);
+  FeatureVector held = s.cast<Scalar>();
+  LawState state;
+  for (int k = 0; k < 250; ++k) {
+    const bool fresh = k % 17 == 0;
+    if (fresh) held = s.cast<Scalar>();
+    const LawOutput out = computeLaw(held, m.view, law, state, kDt, false, fresh, v);
+    ASSERT_TRUE(out.velocity.allFinite());
+    s += interactionMatrixPx<double>(s, g.depth_m, camera) * v.cast<double>() * kDt;
+  }
+  const Eigen::Matrix<double, kTwistDim, kTwistDim> map =
+      Eigen::Map<const Eigen::Matrix<Scalar, kTwistDim, kFeatureDim, Eigen::RowMajor>>(&g.lplus[0][0]).cast<double>() *
+      interactionMatrixPx<double>(s, g.depth_m, camera);
+  const double misattributed = ((map - Eigen::Matrix<double, kTwistDim, kTwistDim>::Identity()) * v.cast<double>()).norm();
+  ASSERT_GT(misattributed, 0.2 * v.norm());  // the set-up: the constant-L̂⁺ model would be far off here
+  EXPECT_LT(state.kalman.disturbance.norm(), 0.05 * misattributed) << state.kalman.disturbance.transpose();
+}
+
+// The trust GMR is evaluated once per feature set, in the step after the set (its own step updates
+// the filters): there τ and w are the GMR's on that step's x = (ε, Δ), and in every other step they
+// are held. Sets 17 steps apart, and from step 1500 on pairs of sets in consecutive steps, whose
+// second is evaluated in its own step (so again at k % 17 == 1). With the default model's own
+// trust GMR (4 components, 12 → 1), so the trust and the fade vary.
+TEST(IlvsPlus, TheTrustIsEvaluatedOncePerSetInTheStepAfterIt) {
   const ModelView model = defaultModel();
   ASSERT_TRUE(model.hasIlvsPlus());
   LawConfig law;
   law.mode = CompensationMode::kIlvsPlus;
   setIlvsPlusFilters(*model.plus, law);
-  LawState cached, uncached;
+  LawState state;
   Twist command = Twist::Zero();
-  int reused = 0, trusted = 0;
+  int evaluated = 0, trusted = 0;
+  Scalar held_trust = 0, held_fade = 0;
   FeatureVector s = offset(0, 0);
   for (int k = 0; k < 3000; ++k) {
-    const bool fresh = k % 17 == 0;
+    const bool fresh = k % 17 == 0 || (k >= 1500 && k % 17 == 1);
     if (fresh) s = offset(2 * std::sin(0.004 * k), 1.5 * std::cos(0.003 * k));  // held between sets, as the controller does
-    const Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1> before = cached.trust.input;
-    const bool was_valid = cached.trust.valid;
-    uncached.trust.valid = false;  // forces an evaluation
-    const LawOutput a = computeLaw(s, model, law, cached, kDt, false, fresh, command);
-    const LawOutput b = computeLaw(s, model, law, uncached, kDt, false, fresh, command);
-    ASSERT_EQ(a.gmr_status, GmrStatus::kOk);
-    ASSERT_EQ(a.compensation, b.compensation) << "step " << k;
-    ASSERT_EQ(a.trust, b.trust) << "step " << k;
-    ASSERT_EQ(a.fade, b.fade) << "step " << k;
-    if (!fresh && was_valid) {
-      ASSERT_EQ(cached.trust.input, before) << "step " << k << ": x changed between feature sets";
-      ++reused;
+    const LawOutput out = computeLaw(s, model, law, state, kDt, false, fresh, command);
+    ASSERT_EQ(out.gmr_status, GmrStatus::kOk);
+    if (k % 17 == 1) {
+      Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1> x;
+      x << out.epsilon, out.fast_motion - out.slow_motion;
+      Eigen::Matrix<Scalar, kIlvsPlusOutputDim, 1> trust;
+      Scalar log_density = 0;
+      ASSERT_EQ(evaluateGmr(model.plus_gmr, x, trust, &log_density), GmrStatus::kOk);
+      ASSERT_EQ(out.trust, std::min(std::max(trust(0), Scalar(0)), Scalar(1))) << "step " << k;
+      ASSERT_EQ(out.fade, ilvsPlusFade(*model.plus, log_density)) << "step " << k;
+      evaluated += out.trust != held_trust;
+    } else {
+      ASSERT_EQ(out.trust, held_trust) << "step " << k << ": the trust changed without an evaluation";
+      ASSERT_EQ(out.fade, held_fade) << "step " << k;
     }
-    trusted += a.slow_weight > 0;
-    command = a.velocity * Scalar(0.5);
+    held_trust = out.trust;
+    held_fade = out.fade;
+    trusted += out.slow_weight > 0;
+    command = out.velocity * Scalar(0.5);
   }
-  EXPECT_GT(reused, 2500) << "steps between sets reuse the evaluation";
+  EXPECT_GT(evaluated, 150) << "the evaluations gave new values (of 177 sets)";
   EXPECT_GT(trusted, 0) << "the trust never passed ½: the test did not exercise it";
 }
 

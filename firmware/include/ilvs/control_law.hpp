@@ -15,7 +15,8 @@
 //
 // ILVS+: the paper's ρ̂(ε) cannot know the belt's speed (at steady state ε → 0 at every speed), and
 // a Kalman estimate of the target's motion trades precision for responsiveness through its process
-// noise q. ILVS+ runs two of the filters below on the same ε and command: a fast one (d̂_f: follows
+// noise q. ILVS+ runs two of the filters below on the same ε and camera motion (M v, below: the
+// command through L̂⁺ L(s, Z*), not v alone as kKalman has it): a fast one (d̂_f: follows
 // a speed change within a few frames, noisy) and a slow one (d̂_s, a much smaller q: precise at a
 // constant speed, lags a change), and feeds one of them forward, chosen by a learned trust in the
 // slow one: a GMR (gmr.hpp) trained over the whole envelope (model_export) on states labelled with
@@ -128,15 +129,25 @@ struct KalmanState {
   Twist p_dd = Twist::Zero();            // var d̂ [m²/s², rad²/s²]
 };
 
-// ILVS+'s last trust evaluation, kept because its input x = (ε, Δ) changes only with a fresh
-// feature set (ε from the held set, d̂ only in a filter's update): between sets the same x gives
-// the same τ and w, and the control loop does not evaluate the GMR again for it.
+// ILVS+'s trust, evaluated once per feature set and held until the next. A set's work is split over
+// two steps so that neither carries all of it: its own step updates the filters (and computes M,
+// below) with the trust held from the previous set; the next step evaluates the trust GMR on the
+// set's x = (ε, Δ) (which does not change between sets: ε from the held set, d̂ only in an update).
+// A set that arrives while the previous one's trust is still pending (sets at every step) is
+// evaluated in its own step.
 struct IlvsPlusTrustCache {
-  bool valid = false;
-  Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1> input = Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1>::Zero();
+  bool pending = false;  // a set arrived whose trust is not evaluated yet
   GmrStatus status = GmrStatus::kOk;
   Scalar trust = 0;  // τ(x), clamped to [0, 1]
   Scalar fade = 0;   // w(x)
+};
+
+// ILVS+'s filters predict ε̇ = M v + d, M = L̂⁺ L(s, Z*): how the camera's twist v moves ε at the
+// held feature set s (M = I at s*). L's translation columns x and y do not depend on s at a fixed
+// depth, so M's first two columns are those of L̂⁺ L(s*, Z*) = I; the other four are computed at
+// each set, in its own step (and in the step that starts the filters).
+struct IlvsPlusCameraModel {
+  Scalar columns[kTwistDim - 2][kTwistDim] = {};  // M's columns 2..5 (v_z, ω_x, ω_y, ω_z)
 };
 
 struct LawState {
@@ -144,15 +155,19 @@ struct LawState {
   KalmanState kalman{};            // kKalman's filter, and ILVS+'s fast one
   KalmanState slow{};              // ILVS+'s slow filter
   IlvsPlusTrustCache trust{};      // ILVS+
+  IlvsPlusCameraModel camera{};    // ILVS+
 
   // Servoing starts over: a zero integral, the filters restart from the next measured ε (their
-  // other fields are set then), no trust cached. Equivalent to LawState{}, without zeroing ~100
-  // values in the step that starts servoing.
+  // other fields are set then; M is computed in that step), no trust until the first set's is
+  // evaluated. Equivalent to LawState{}, without zeroing ~100 values in the step that starts servoing.
   void restart() {
     integral.setZero();
     kalman.started = false;
     slow.started = false;
-    trust.valid = false;
+    trust.pending = false;
+    trust.status = GmrStatus::kOk;
+    trust.trust = 0;
+    trust.fade = 0;
   }
 };
 
@@ -173,10 +188,11 @@ struct LawOutput {
 };
 
 // One control period of the kKalman filters. Not started: starts at ε̂ = ε, d̂ = 0, P = P₀ (if ε is
-// finite). Otherwise predicts over dt [s] with `command` [m/s, rad/s], the twist commanded for the
-// period that just ended, and, if `fresh`, updates with the measured `epsilon` [m, rad].
-void stepKalman(const KalmanConfig& config, KalmanState& state, const Twist& epsilon, const Twist& command, Scalar dt,
-                bool fresh);
+// finite). Otherwise predicts over dt [s] with `camera_motion` u [m/s, rad/s], the rate of ε that
+// the twist commanded for the period that just ended caused (kKalman: u = v; ILVS+: u = M v,
+// IlvsPlusCameraModel), and, if `fresh`, updates with the measured `epsilon` [m, rad].
+void stepKalman(const KalmanConfig& config, KalmanState& state, const Twist& epsilon, const Twist& camera_motion,
+                Scalar dt, bool fresh);
 
 // One evaluation of the law for features s, updating the PI or Kalman state over dt [s].
 // `output_limited` says whether the output stage limited the previous command (anti-windup).
