@@ -214,7 +214,7 @@ TEST(IlvsPlus, TheCamerasOwnMotionAtAYawedStartIsNotTakenForTargetMotion) {
 // the filters): there τ and w are the GMR's on that step's x = (ε, Δ), and in every other step they
 // are held. Sets 17 steps apart, and from step 1500 on pairs of sets in consecutive steps, whose
 // second is evaluated in its own step (so again at k % 17 == 1). With the default model's own
-// trust GMR (4 components, 12 → 1), so the trust and the fade vary.
+// trust GMR (12 → 1), so the trust and the fade vary.
 TEST(IlvsPlus, TheTrustIsEvaluatedOncePerSetInTheStepAfterIt) {
   const ModelView model = defaultModel();
   ASSERT_TRUE(model.hasIlvsPlus());
@@ -249,7 +249,7 @@ TEST(IlvsPlus, TheTrustIsEvaluatedOncePerSetInTheStepAfterIt) {
     trusted += out.slow_weight > 0;
     command = out.velocity * Scalar(0.5);
   }
-  EXPECT_GT(evaluated, 150) << "the evaluations gave new values (of 177 sets)";
+  EXPECT_GT(evaluated, 150) << "the evaluations gave new values (of 177 evaluations)";
   EXPECT_GT(trusted, 0) << "the trust never passed ½: the test did not exercise it";
 }
 
