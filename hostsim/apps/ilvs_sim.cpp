@@ -1,7 +1,7 @@
 // ilvs-sim: the Simbody simulation of the Panda, the conveyor and the camera, closed around the
 // firmware core (in-process) or the oracle.
 //
-//   ilvs-sim run SCENARIO.toml [--log RUN.csv] [--plot PREFIX [--demos DEMOS.csv]]
+//   ilvs-sim run SCENARIO.toml [--log RUN.csv] [--plot PREFIX [--demos DEMOS.csv]] [--law-log LAW.csv]
 //   ilvs-sim run SCENARIO.toml --can vcan0 [--sync] [--can-log HOST.log]   the firmware is another
 //                                              process (ilvs-firmware) on a SocketCAN bus
 //   ilvs-sim run SCENARIO.toml --loopback      the same frames to the core in-process (lockstep)
@@ -22,6 +22,7 @@
 #include "camera_ik.hpp"
 #include "can_link.hpp"
 #include "compile.hpp"
+#include "ilvs_plus_replay.hpp"
 #include "port/socketcan/socketcan_bus.hpp"
 #include "run_log_compare.hpp"
 #include "model/default_model.hpp"
@@ -50,6 +51,31 @@ void printSummary(const ilvs::sim::Scenario& sc, const ilvs::sim::RunResult& res
   std::printf("  final state: %s\n", ilvs::toString(result.samples.back().state));
 }
 
+// ILVS+'s law replayed on the run (ilvs_plus_replay.hpp): exactly the firmware's filters, trust and
+// fade at each step, which the run log (what the arm did) does not show.
+void writeLawLog(const std::string& path, const ilvs::sim::RunResult& result, const ilvs::ModelView& model,
+                 const ilvs::sim::Scenario& sc) {
+  if (sc.controller.kind != ilvs::sim::ControllerKind::kIlvsPlus) throw ilvs::sim::ScenarioError("--law-log needs an ilvs-plus run");
+  const auto steps = ilvs::sim::replayIlvsPlus(result, model, sc.controller.rate_hz, sc.controller.lambda);
+  std::FILE* out = std::fopen(path.c_str(), "w");
+  if (out == nullptr) throw ilvs::sim::ScenarioError(path + ": cannot write");
+  std::fprintf(out, "time_s,frame,error_rms_px");
+  for (const char* name : {"eps", "fast", "slow", "rho"}) {
+    for (int i = 0; i < 6; ++i) std::fprintf(out, ",%s%d", name, i);
+  }
+  std::fprintf(out, ",trust,fade,slow_weight\n");
+  for (std::size_t k = 0; k < steps.size(); ++k) {
+    if (!steps[k].law_evaluated) continue;
+    const ilvs::LawOutput& law = steps[k].law;
+    std::fprintf(out, "%.3f,%d,%.4f", result.samples[k].t_s, int(result.samples[k].frame), result.samples[k].error_rms_px);
+    for (const ilvs::Twist* v : {&law.epsilon, &law.fast_motion, &law.slow_motion, &law.compensation}) {
+      for (int i = 0; i < 6; ++i) std::fprintf(out, ",%.7g", double((*v)(i)));
+    }
+    std::fprintf(out, ",%.4f,%.4f,%.4f\n", double(law.trust), double(law.fade), double(law.slow_weight));
+  }
+  if (std::fclose(out) != 0) throw ilvs::sim::ScenarioError(path + ": cannot write");
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -65,6 +91,9 @@ int main(int argc, char** argv) {
   CLI::App* run = app.add_subcommand("run", "run a scenario");
   run->add_option("scenario", scenario_path, "scenario file (TOML)")->required()->check(CLI::ExistingFile);
   run->add_option("--log", log_path, "per-step CSV log");
+  std::string law_log_path;
+  run->add_option("--law-log", law_log_path,
+                  "ILVS+ runs: per-step CSV of the law replayed (ε, d̂_f, d̂_s, τ, w, t: why the slow filter was trusted or not)");
   run->add_option("--plot", plot_prefix, "write PREFIX_features.png and PREFIX_error.png (needs --log)");
   run->add_option("--demos", demos_path, "demonstrations to draw in the feature plot")->check(CLI::ExistingFile);
   run->add_option("--source", source_override, "override camera.source")->check(CLI::IsMember({"ideal", "rendered"}));
@@ -215,6 +244,7 @@ int main(int argc, char** argv) {
       printSummary(sc, result);
       if (link) std::printf("ilvs-sim: link metrics %s\n", link->metricsLine().c_str());
       if (!log_path.empty()) ilvs::sim::writeRunLog(log_path, result, *model.geometry, sc);
+      if (!law_log_path.empty()) writeLawLog(law_log_path, result, model, sc);
       if (!plot_prefix.empty()) {
         if (log_path.empty()) throw ilvs::sim::ScenarioError("--plot needs --log");
         std::string command = std::string("/usr/bin/python3 ") + ILVS_PLOT_SCRIPT + " '" + log_path + "' -o '" +

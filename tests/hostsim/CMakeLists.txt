@@ -13,6 +13,13 @@ add_test(NAME hostsim.cli_run_log_and_plots
          COMMAND ${CMAKE_COMMAND} -DSIM=$<TARGET_FILE:ilvs-sim> -DSCENARIO=${PROJECT_SOURCE_DIR}/hostsim/scenarios/oracle.toml
                  -DOUT=${CMAKE_CURRENT_BINARY_DIR}/cli_run -P ${CMAKE_CURRENT_SOURCE_DIR}/cli_run.cmake)
 
+# ILVS+'s law replayed beside a run (--law-log): the trust, the fade and both filters per step.
+add_test(NAME hostsim.cli_law_log
+         COMMAND ${CMAKE_COMMAND} -DSIM=$<TARGET_FILE:ilvs-sim>
+                 -DPLUS_SCENARIO=${PROJECT_SOURCE_DIR}/hostsim/scenarios/ilvs_plus_speed_step.toml
+                 -DOTHER_SCENARIO=${PROJECT_SOURCE_DIR}/hostsim/scenarios/oracle.toml
+                 -DOUT=${CMAKE_CURRENT_BINARY_DIR}/cli_law_log -P ${CMAKE_CURRENT_SOURCE_DIR}/cli_law_log.cmake)
+
 # The main job's reduced version: experiment 1 with ideal features and the compiled-in model;
 # fails unless ILVS < 2 px and ILVS < plain VS λ = 5 < λ = 2 < λ = 1 (in tracking quality).
 add_test(NAME main_job.reduced_headline_ordering COMMAND ilvs-experiments --quick)
