@@ -192,15 +192,19 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
       out.fade = cache.fade;
       // t = w [τ ≥ ½]: the slow filter is trusted, or not (a blend would pass a share of the fast
       // filter's noise on at every speed);
-      //   ρ̂ = −((1 − t) d̂_f + t d̂_s) − κ sat(ε) − (1 − t) κ_u sat_u(ε),  |ρ̂ᵢ| ≤ limit,
-      // sat(ε) ε bounded to plus_error_bound, sat_u(ε) to plus_untrusted_bound.
+      //   ρ̂ = −((1 − t) d̂_f + t d̂_s) − κ sat(ε) − u κ_u sat_u(ε),  |ρ̂ᵢ| ≤ limit,
+      // sat(ε) ε bounded to plus_error_bound, sat_u(ε) to plus_untrusted_bound; u = 1 within T_u
+      // (plus_untrusted_hold_s) of the last step with t < 1, else 1 − t (0 once trusted).
       const Scalar t = out.fade * (out.trust >= Scalar(0.5) ? Scalar(1) : Scalar(0));
       out.slow_weight = t;
+      cache.untrusted_left_s =
+          t < Scalar(1) ? config.plus_untrusted_hold_s : std::max(cache.untrusted_left_s - dt, Scalar(0));
+      const Scalar untrusted = cache.untrusted_left_s > Scalar(0.5) * dt ? Scalar(1) : 1 - t;  // T_u / dt steps
       const Twist near_epsilon = out.epsilon.cwiseMax(-config.plus_error_bound).cwiseMin(config.plus_error_bound);
       const Twist nearer_epsilon =
           out.epsilon.cwiseMax(-config.plus_untrusted_bound).cwiseMin(config.plus_untrusted_bound);
       out.compensation = (t * delta - out.fast_motion - model.plus->error_gain * near_epsilon -
-                          ((1 - t) * config.plus_untrusted_gain) * nearer_epsilon)
+                          (untrusted * config.plus_untrusted_gain) * nearer_epsilon)
                              .cwiseMax(-config.plus_fast.limit)
                              .cwiseMin(config.plus_fast.limit);
       // Interaction (as in an interacting-multiple-model filter): a set whose slow filter is not

@@ -97,22 +97,64 @@ TEST(IlvsPlus, FadedOutItIsTheFastFilterWithKappa) {
 
 // Trusted (τ ≥ ½, weight 1), the slow filter's estimate is fed forward and it is left to average.
 // In the first set's own step there is no trust yet (it is evaluated in the next): the fast filter.
+// κ_u stays on for T_u after that untrusted step (LawConfig::plus_untrusted_hold_s), then is off.
 TEST(IlvsPlus, TrustedItFeedsTheSlowFilterForward) {
   const PlusModel m(Scalar(0.8), 1);
   const LawConfig law = plusLaw(m);
+  ASSERT_GT(law.plus_untrusted_hold_s, 0);
+  const int hold_steps = static_cast<int>(std::lround(law.plus_untrusted_hold_s / kDt));
   LawState state;
   const LawOutput first = computeLaw(offset(4, 1), m.view, law, state, kDt, false, true, Twist::Zero());
   ASSERT_EQ(first.trust, Scalar(0));
   ASSERT_EQ(first.slow_weight, Scalar(0));
-  for (int k = 1; k < 400; ++k) {
-    const LawOutput out = computeLaw(offset(4 - 0.01 * k, 1), m.view, law, state, kDt, false, k % 17 == 0,
+  for (int k = 1; k < hold_steps + 300; ++k) {
+    const LawOutput out = computeLaw(offset(4 - 0.005 * k, 1), m.view, law, state, kDt, false, k % 17 == 0,
                                      Twist::Constant(Scalar(0.02)));
     ASSERT_EQ(out.fade, Scalar(1));
     ASSERT_FLOAT_EQ(out.trust, Scalar(0.8));
-    const Twist expected = -state.slow.disturbance - m.tables.error_gain * saturated(out.epsilon, law);
-    ASSERT_TRUE(out.compensation.isApprox(expected, Scalar(1e-5))) << "step " << k;
+    ASSERT_EQ(out.slow_weight, Scalar(1));
+    const Twist feedback = k < hold_steps ? untrustedFeedback(out.epsilon, law, m.tables.error_gain)
+                                          : Twist(m.tables.error_gain * saturated(out.epsilon, law));
+    const Twist expected = -state.slow.disturbance - feedback;
+    ASSERT_TRUE(out.compensation.isApprox(expected, Scalar(1e-5))) << "step " << k << " of a hold of " << hold_steps;
   }
   EXPECT_GT((state.slow.disturbance - state.kalman.disturbance).norm(), 0) << "the slow filter was not left alone";
+}
+
+// T_u = 0 is the law without the hold: κ_u's weight is 1 − t, off from the first trusted step on.
+// With T_u, a step whose slow filter is not trusted (τ < ½ here) re-arms the whole hold.
+TEST(IlvsPlus, TheUntrustedGainsHoldIsReArmedByEveryUntrustedStep) {
+  const PlusModel trusted(Scalar(0.8), 1), untrusted(Scalar(0.2), 1);
+  LawConfig law = plusLaw(trusted);
+  law.plus_untrusted_hold_s = 0;
+  LawState state;
+  computeLaw(offset(2, 1), trusted.view, law, state, kDt, false, true, Twist::Zero());
+  const LawOutput at_once = computeLaw(offset(2, 1), trusted.view, law, state, kDt, false, false, Twist::Zero());
+  ASSERT_EQ(at_once.slow_weight, Scalar(1));
+  EXPECT_TRUE(at_once.compensation.isApprox(
+      Twist(-state.slow.disturbance - trusted.tables.error_gain * saturated(at_once.epsilon, law)), Scalar(1e-5)));
+
+  law.plus_untrusted_hold_s = Scalar(0.1);  // 50 steps
+  LawState held;
+  // Untrusted for 30 steps (sets every 10), then trusted: κ_u on for 50 steps after the last
+  // untrusted one. The untrusted model's trust is evaluated in the step after each set, so the last
+  // untrusted step is step 30 (the first trusted set's own step, its trust still pending).
+  auto kappaUIsOn = [&](const LawOutput& out, const LawState& s) {
+    const Twist feedforward = -s.slow.disturbance;
+    const Twist with_u = feedforward - untrustedFeedback(out.epsilon, law, trusted.tables.error_gain);
+    return out.compensation.isApprox(with_u, Scalar(1e-5));
+  };
+  int last_untrusted = -1;
+  for (int k = 0; k < 120; ++k) {
+    const PlusModel& m = k < 30 ? untrusted : trusted;
+    const LawOutput out = computeLaw(offset(2, 1), m.view, law, held, kDt, false, k % 10 == 0, Twist::Zero());
+    if (out.slow_weight < 1) {
+      last_untrusted = k;
+      continue;
+    }
+    ASSERT_EQ(last_untrusted, 30) << "step " << k;
+    EXPECT_EQ(kappaUIsOn(out, held), k - last_untrusted < 50) << "step " << k;
+  }
 }
 
 // Far from s* (a start's transient) κ and κ_u add at most κ × the bound + κ_u × theirs: the paper's

@@ -9,8 +9,9 @@
 //   kIntegral  ρ̂ = −k_i ∫ ε dt                              (classic PI baseline)
 //   kKalman    ρ̂ = −d̂, d̂ the Kalman estimate of L̂⁺ ∂e/∂t   (paper eq. 4 with an estimated ∂e/∂t;
 //                                                            Chaumette & Santos 1993)
-//   kIlvsPlus  ρ̂ = −((1 − t) d̂_f + t d̂_s) − κ sat(ε) − (1 − t) κ_u sat_u(ε),
-//              t = w(x)·[τ(x) ≥ ½], x = (ε, Δ)                              (ILVS+, below)
+//   kIlvsPlus  ρ̂ = −((1 − t) d̂_f + t d̂_s) − κ sat(ε) − u κ_u sat_u(ε),
+//              t = w(x)·[τ(x) ≥ ½], x = (ε, Δ), u = 1 within T_u of a step with t < 1, else 1 − t
+//                                                                           (ILVS+, below)
 // L̂⁺ is the constant table of the model (its value at s*, Z*), never recomputed here.
 //
 // ILVS+: the paper's ρ̂(ε) cannot know the belt's speed (at steady state ε → 0 at every speed), and
@@ -30,7 +31,8 @@
 // some 40 px that λ = 2 alone takes about 2 s to work off. While the slow filter is not trusted (a
 // start, a speed change) κ_u adds more, on ε bounded tighter (sat_u): near s* the lag goes about
 // twice as fast, while far from it (a start's transient, where L̂⁺ is least exact) it adds at most
-// κ_u × the bound. |ρ̂ᵢ| ≤ the Kalman limit. The filters' q and r and κ are the model's; κ_u and the
+// κ_u × the bound. κ_u stays on for T_u after the slow filter is trusted again: the trust returns
+// while the change's lag is still being worked off (the filters agree before ε is small). |ρ̂ᵢ| ≤ the Kalman limit. The filters' q and r and κ are the model's; κ_u and the
 // bounds are LawConfig's (the regression learned the states all of them produce).
 //
 // PI anti-windup: each axis of k_i ∫ε is clamped to ±integral_limit, and integration is
@@ -103,6 +105,10 @@ struct LawConfig {
   Scalar plus_untrusted_gain = 2;
   Twist plus_untrusted_bound = (Twist() << Scalar(0.001), Scalar(0.001), Scalar(0.001), Scalar(0.01), Scalar(0.01),
                                 Scalar(0.01)).finished();
+  // kIlvsPlus: T_u [s], how long κ_u stays on after the last step whose slow filter was not fully
+  // trusted (t < 1). 0: only while t < 1 (weighted 1 − t). Measured (docs/ilvs_plus.md): 1 s took the
+  // reduced check's speed step from 1.56 s to 0.86 s below 1 px, the trust having returned at ~30 px.
+  Scalar plus_untrusted_hold_s = 1;
 };
 
 // Sets the two ILVS+ filters of `config` from a model's tables: the kKalman defaults with the
@@ -140,6 +146,7 @@ struct IlvsPlusTrustCache {
   GmrStatus status = GmrStatus::kOk;
   Scalar trust = 0;  // τ(x), clamped to [0, 1]
   Scalar fade = 0;   // w(x)
+  Scalar untrusted_left_s = 0;  // κ_u's time left after the last step with t < 1 (LawConfig::plus_untrusted_hold_s)
 };
 
 // ILVS+'s filters predict ε̇ = M v + d, M = L̂⁺ L(s, Z*): how the camera's twist v moves ε at the
@@ -168,6 +175,7 @@ struct LawState {
     trust.status = GmrStatus::kOk;
     trust.trust = 0;
     trust.fade = 0;
+    trust.untrusted_left_s = 0;
   }
 };
 
