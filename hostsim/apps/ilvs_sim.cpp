@@ -61,7 +61,7 @@ void writeLawLog(const std::string& path, const ilvs::sim::RunResult& result, co
   if (out == nullptr) throw ilvs::sim::ScenarioError(path + ": cannot write");
   std::fprintf(out, "time_s,frame,error_rms_px");
   for (const char* name : {"eps", "fast", "slow", "rho"}) {
-    for (int i = 0; i < 6; ++i) std::fprintf(out, ",%s%d", name, i);
+    for (int i = 0; i < ilvs::kTwistDim; ++i) std::fprintf(out, ",%s%d", name, i);
   }
   std::fprintf(out, ",trust,fade,slow_weight\n");
   for (std::size_t k = 0; k < steps.size(); ++k) {
@@ -69,7 +69,7 @@ void writeLawLog(const std::string& path, const ilvs::sim::RunResult& result, co
     const ilvs::LawOutput& law = steps[k].law;
     std::fprintf(out, "%.3f,%d,%.4f", result.samples[k].t_s, int(result.samples[k].frame), result.samples[k].error_rms_px);
     for (const ilvs::Twist* v : {&law.epsilon, &law.fast_motion, &law.slow_motion, &law.compensation}) {
-      for (int i = 0; i < 6; ++i) std::fprintf(out, ",%.7g", double((*v)(i)));
+      for (int i = 0; i < ilvs::kTwistDim; ++i) std::fprintf(out, ",%.7g", double((*v)(i)));
     }
     std::fprintf(out, ",%.4f,%.4f,%.4f\n", double(law.trust), double(law.fade), double(law.slow_weight));
   }

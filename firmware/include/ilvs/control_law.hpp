@@ -32,7 +32,8 @@
 // start, a speed change) κ_u adds more, on ε bounded tighter (sat_u): near s* the lag goes about
 // twice as fast, while far from it (a start's transient, where L̂⁺ is least exact) it adds at most
 // κ_u × the bound. κ_u stays on for T_u after the slow filter is trusted again: the trust returns
-// while the change's lag is still being worked off (the filters agree before ε is small). |ρ̂ᵢ| ≤ the Kalman limit. The filters' q and r and κ are the model's; κ_u and the
+// while the change's lag is still being worked off (the filters agree before ε is small).
+// |ρ̂ᵢ| ≤ the Kalman limit. The filters' q and r and κ are the model's; κ_u, its hold and the
 // bounds are LawConfig's (the regression learned the states all of them produce).
 //
 // PI anti-windup: each axis of k_i ∫ε is clamped to ±integral_limit, and integration is
