@@ -56,6 +56,11 @@ Twist kalmanMeasurementVariance(const GeometryTables& geometry, Scalar corner_no
 
 void stepKalman(const KalmanConfig& config, KalmanState& state, const Twist& epsilon, const Twist& camera_motion,
                 Scalar dt, bool fresh) {
+  stepKalman(config, config.process_noise, state, epsilon, camera_motion, dt, fresh);
+}
+
+void stepKalman(const KalmanConfig& config, const Twist& process_noise, KalmanState& state, const Twist& epsilon,
+                const Twist& camera_motion, Scalar dt, bool fresh) {
   if (!state.started) {
     if (!epsilon.allFinite()) return;  // nothing to start from: ρ̂ stays 0
     state.epsilon = epsilon;
@@ -66,7 +71,7 @@ void stepKalman(const KalmanConfig& config, KalmanState& state, const Twist& eps
     state.started = true;
     return;
   }
-  const Axes q = config.process_noise.array();
+  const Axes q = process_noise.array();
   const Axes r = config.measurement_variance.array();
   // Predict, ε̇ = u + d, ḋ = w: x ← F x + (u dt, 0), P ← F P Fᵀ + Q,
   // F = [[1, dt], [0, 1]], Q = q [[dt³/3, dt²/2], [dt²/2, dt]].
@@ -110,6 +115,9 @@ void setIlvsPlusFilters(const IlvsPlusTables& tables, LawConfig& config) {
   config.plus_fast.initial_epsilon_variance = config.plus_fast.measurement_variance;
   config.plus_slow = config.plus_fast;
   config.plus_slow.process_noise = Eigen::Map<const Twist>(tables.slow_process_noise);
+  for (int i = 0; i < kTwistDim; ++i) {  // q > 0 on both (validateModel())
+    config.plus_slow_log_q_ratio(i) = std::log(config.plus_fast.process_noise(i) / config.plus_slow.process_noise(i));
+  }
 }
 
 IlvsPlusTables defaultIlvsPlusFilters() {
@@ -117,7 +125,7 @@ IlvsPlusTables defaultIlvsPlusFilters() {
   IlvsPlusTables t{};
   for (int i = 0; i < kTwistDim; ++i) {
     t.fast_process_noise[i] = kalman.process_noise(i);
-    t.slow_process_noise[i] = kalman.process_noise(i) * Scalar(1e-5);
+    t.slow_process_noise[i] = kalman.process_noise(i) * Scalar(1e-6);
     t.measurement_variance[i] = kalman.measurement_variance(i);
   }
   t.error_gain = 1;
@@ -170,11 +178,16 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
       if (fresh_features || !state.kalman.started) computeCameraModel(geometry, s_px, state.camera);
       const Twist camera_motion = cameraMotion(state.camera, previous_command);
       stepKalman(config.plus_fast, state.kalman, out.epsilon, camera_motion, dt, fresh_features);
-      stepKalman(config.plus_slow, state.slow, out.epsilon, camera_motion, dt, fresh_features);
+      // The slow filter's q over κ_u's hold: q_s (q_f / q_s)^h, h = the share of T_u left (1 after
+      // a step with t < 1): its memory starts once the fast filter it restarted from has settled.
+      IlvsPlusTrustCache& cache = state.trust;
+      const Scalar h = config.plus_untrusted_hold_s > 0 ? cache.untrusted_left_s / config.plus_untrusted_hold_s : 0;
+      Twist slow_q = config.plus_slow.process_noise;
+      if (h > 0) slow_q.array() *= (h * config.plus_slow_log_q_ratio.array()).exp();
+      stepKalman(config.plus_slow, slow_q, state.slow, out.epsilon, camera_motion, dt, fresh_features);
       out.fast_motion = state.kalman.disturbance;
       out.slow_motion = state.slow.disturbance;
       const Twist delta = out.fast_motion - out.slow_motion;
-      IlvsPlusTrustCache& cache = state.trust;
       const bool evaluate = cache.pending;  // the held set's trust, in the step after it arrived
       cache.pending = fresh_features && !evaluate;
       if (evaluate) {

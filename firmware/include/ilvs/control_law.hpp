@@ -32,7 +32,10 @@
 // start, a speed change) κ_u adds more, on ε bounded tighter (sat_u): near s* the lag goes about
 // twice as fast, while far from it (a start's transient, where L̂⁺ is least exact) it adds at most
 // κ_u × the bound. κ_u stays on for T_u after the slow filter is trusted again: the trust returns
-// while the change's lag is still being worked off (the filters agree before ε is small).
+// while the change's lag is still being worked off (the filters agree before ε is small). Over
+// the same T_u the slow filter's memory lengthens, q = q_s (q_f / q_s)^h with h the share of T_u
+// left (1 in a step with t < 1, 0 once the hold is over): restarted from the fast filter while it
+// settles on a new speed, it would otherwise average that transient in for seconds.
 // |ρ̂ᵢ| ≤ the Kalman limit. The filters' q and r and κ are the model's; κ_u, its hold and the
 // bounds are LawConfig's (the regression learned the states all of them produce).
 //
@@ -110,10 +113,13 @@ struct LawConfig {
   // trusted (t < 1). 0: only while t < 1 (weighted 1 − t). Measured (docs/ilvs_plus.md): 1 s took the
   // reduced check's speed step from 1.56 s to 0.86 s below 1 px, the trust having returned at ~30 px.
   Scalar plus_untrusted_hold_s = 1;
+  // kIlvsPlus: ln(q_f / q_s) per axis, the slow filter's q over κ_u's hold (setIlvsPlusFilters();
+  // 0: the slow filter keeps q_s throughout).
+  Twist plus_slow_log_q_ratio = Twist::Zero();
 };
 
 // Sets the two ILVS+ filters of `config` from a model's tables: the kKalman defaults with the
-// model's q (fast, slow) and r.
+// model's q (fast, slow) and r, and ln(q_f / q_s).
 void setIlvsPlusFilters(const IlvsPlusTables& tables, LawConfig& config);
 
 // ILVS+'s fade weight for the GMM's log-density of its input (model.hpp, IlvsPlusTables).
@@ -121,8 +127,10 @@ Scalar ilvsPlusFade(const IlvsPlusTables& tables, Scalar log_density);
 
 // The filters and gain ILVS+ samples are recorded behind unless told otherwise (model_export copies
 // them into the model): fast = the kKalman filter (its q and r: 3 × its q lost the tag in start
-// transients); slow = the kKalman q / 10⁵, precise to ~0.1 px at a constant belt speed under 0.3 px
-// of corner noise; κ = 1/s. The fade is left unset (no regression yet). Measured: docs/ilvs_plus.md.
+// transients); slow = the kKalman q / 10⁶: at a constant belt speed under 0.3 px of corner noise its
+// estimate's wander left ~0.2 px at slow belts with q / 10⁵, ~0.1 px with q / 10⁶ (its memory starts
+// after κ_u's hold, so a longer one no longer lags a speed change); κ = 1/s. The fade is left unset
+// (no regression yet). Measured: docs/ilvs_plus.md.
 IlvsPlusTables defaultIlvsPlusFilters();
 
 // The 6 filters of kKalman. P = [[p_ee, p_ed], [p_ed, p_dd]] per axis: stored as its 3 distinct
@@ -202,6 +210,9 @@ struct LawOutput {
 // IlvsPlusCameraModel), and, if `fresh`, updates with the measured `epsilon` [m, rad].
 void stepKalman(const KalmanConfig& config, KalmanState& state, const Twist& epsilon, const Twist& camera_motion,
                 Scalar dt, bool fresh);
+// The same with the process noise q given here instead of config's (ILVS+'s slow filter).
+void stepKalman(const KalmanConfig& config, const Twist& process_noise, KalmanState& state, const Twist& epsilon,
+                const Twist& camera_motion, Scalar dt, bool fresh);
 
 // One evaluation of the law for features s, updating the PI or Kalman state over dt [s].
 // `output_limited` says whether the output stage limited the previous command (anti-windup).
