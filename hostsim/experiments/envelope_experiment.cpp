@@ -54,6 +54,7 @@ struct CaseRun {
   TrackingOutcome outcome;
   double recovered_s = std::numeric_limits<double>::quiet_NaN();  // after a speed step: below 1 px for good
   long steps = 0, faded_steps = 0;                                // ILVS+: steps with w < 1
+  double first_features_s = -1;  // when the first feature set reached the controller (−1: never)
 };
 
 CaseRun runCase(const EnvelopeCase& c, const Row& row, const ExperimentOptions& options) {
@@ -66,6 +67,11 @@ CaseRun runCase(const EnvelopeCase& c, const Row& row, const ExperimentOptions& 
   out.outcome = outcomeOf(result, sc.duration_s);
   out.success = !out.outcome.lost && out.outcome.steady_state_px < kConvergedPx;
   if (c.profile == SpeedProfile::kStep) out.recovered_s = recoveredAfterChangeS(c, result, kStepRecoveryPx);
+  for (const RunSample& sample : result.samples) {
+    if (!sample.frame) continue;
+    out.first_features_s = sample.t_s;
+    break;
+  }
   if (row.kind == ControllerKind::kIlvsPlus) {
     for (const ReplayedStep& step : replayIlvsPlus(result, *row.model, sc.controller.rate_hz, sc.controller.lambda)) {
       if (!step.law_evaluated) continue;
@@ -316,7 +322,12 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
   std::vector<std::string> failed;
   for (std::size_t i = 0; i < cases.size(); ++i) {
     if (runs[0][i].success && !runs[1][i].success) {
-      failed.push_back("case " + std::to_string(cases[i].id) + " (" + cases[i].label() + "): " + describe(runs[1][i].outcome));
+      // A start whose tag the detector did not find at once (at an image edge): when it first did.
+      const double first_s = runs[1][i].first_features_s;
+      const std::string late = first_s > 0.1 ? fmt(", its first feature set at %.2f s (the oracle's at %.2f s)", first_s,
+                                                    runs[0][i].first_features_s)
+                                             : std::string();
+      failed.push_back("case " + std::to_string(cases[i].id) + " (" + cases[i].label() + "): " + describe(runs[1][i].outcome) + late);
     }
   }
   if (!failed.empty()) {
