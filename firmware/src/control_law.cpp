@@ -182,8 +182,16 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
       // a step with t < 1): its memory starts once the fast filter it restarted from has settled.
       IlvsPlusTrustCache& cache = state.trust;
       const Scalar h = config.plus_untrusted_hold_s > 0 ? cache.untrusted_left_s / config.plus_untrusted_hold_s : 0;
+      // As q_s / exp(−h ln(q_f / q_s)): an exponent in [−60, 0], where the GMR's exp is within 2 ulp
+      // at about 20 instructions (clamped: a ratio beyond e⁶⁰ starts the hold at q_s e⁶⁰, q_s ≥ q_f
+      // keeps q_s).
       Twist slow_q = config.plus_slow.process_noise;
-      if (h > 0) slow_q.array() *= (h * config.plus_slow_log_q_ratio.array()).exp();
+      if (h > 0) {
+        for (int i = 0; i < kTwistDim; ++i) {
+          const Scalar exponent = std::min(std::max(-h * config.plus_slow_log_q_ratio(i), Scalar(-60)), Scalar(0));
+          slow_q(i) /= detail::expNonPositive(exponent);
+        }
+      }
       stepKalman(config.plus_slow, slow_q, state.slow, out.epsilon, camera_motion, dt, fresh_features);
       out.fast_motion = state.kalman.disturbance;
       out.slow_motion = state.slow.disturbance;
