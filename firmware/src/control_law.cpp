@@ -178,10 +178,11 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
       if (fresh_features || !state.kalman.started) computeCameraModel(geometry, s_px, state.camera);
       const Twist camera_motion = cameraMotion(state.camera, previous_command);
       stepKalman(config.plus_fast, state.kalman, out.epsilon, camera_motion, dt, fresh_features);
-      // The slow filter's q over κ_u's hold: q_s (q_f / q_s)^h, h = the share of T_u left (1 after
-      // a step with t < 1): its memory starts once the fast filter it restarted from has settled.
+      // The slow filter's q after a restart: q_s (q_f / q_s)^h, h = the share of T_u left since it
+      // (1 in the step after it, 0 from T_u on): its memory starts once the fast filter it restarted
+      // from has settled.
       IlvsPlusTrustCache& cache = state.trust;
-      const Scalar h = config.plus_untrusted_hold_s > 0 ? cache.untrusted_left_s / config.plus_untrusted_hold_s : 0;
+      const Scalar h = config.plus_untrusted_hold_s > 0 ? cache.slow_restart_left_s / config.plus_untrusted_hold_s : 0;
       // As q_s / exp(−h ln(q_f / q_s)): an exponent in [−60, 0], where the GMR's exp is within 2 ulp
       // at about 20 instructions (clamped: a ratio beyond e⁶⁰ starts the hold at q_s e⁶⁰, q_s ≥ q_f
       // keeps q_s).
@@ -193,6 +194,7 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
         }
       }
       stepKalman(config.plus_slow, slow_q, state.slow, out.epsilon, camera_motion, dt, fresh_features);
+      cache.slow_restart_left_s = std::max(cache.slow_restart_left_s - dt, Scalar(0));
       out.fast_motion = state.kalman.disturbance;
       out.slow_motion = state.slow.disturbance;
       const Twist delta = out.fast_motion - out.slow_motion;
@@ -232,7 +234,10 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
       // trusted restarts it from the fast one, state and covariance, so a speed change does not
       // leave it lagging: once trusted again its averaging starts over from there, quickly at first
       // (the fast filter's covariance), ever more precisely after (its own small q).
-      if (evaluate && out.gmr_status == GmrStatus::kOk && t < Scalar(1)) state.slow = state.kalman;
+      if (evaluate && out.gmr_status == GmrStatus::kOk && t < Scalar(1)) {
+        state.slow = state.kalman;
+        cache.slow_restart_left_s = config.plus_untrusted_hold_s;
+      }
       break;
     }
   }

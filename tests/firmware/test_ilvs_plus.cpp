@@ -157,12 +157,12 @@ TEST(IlvsPlus, TheUntrustedGainsHoldIsReArmedByEveryUntrustedStep) {
   }
 }
 
-// Over κ_u's hold the slow filter's q falls from q_f to q_s geometrically, q_s^(1 − h) q_f^h with h
-// the share of T_u left: the law's slow filter is the one stepped here on that schedule. Restarted
-// from the fast one as a target's speed changes, it ends the hold with under a quarter of the error
-// of a filter on q_s alone (which still carries the transient it was handed); with
-// ln(q_f / q_s) = 0 it is that filter.
-TEST(IlvsPlus, TheSlowFiltersMemoryLengthensOverTheHold) {
+// Over T_u after a restart the slow filter's q falls from q_f to q_s geometrically, q_s^(1 − h) q_f^h
+// with h the share of T_u left: never restarted it keeps q_s; restarted (an untrusted set as the
+// target's speed changes), it is the filter stepped here from the restart on that schedule, and it
+// ends T_u with under a quarter of the error of a filter on q_s alone (which still carries the
+// transient the fast one handed it); with ln(q_f / q_s) = 0 it is that filter.
+TEST(IlvsPlus, TheSlowFiltersMemoryLengthensAfterARestart) {
   const PlusModel trusted(Scalar(0.8), 1), untrusted(Scalar(0.2), 1);
   const LawConfig law = plusLaw(trusted);
   LawConfig fixed_memory = law;
@@ -171,34 +171,38 @@ TEST(IlvsPlus, TheSlowFiltersMemoryLengthensOverTheHold) {
   ASSERT_GT(hold_s, 0);
   const int hold_steps = static_cast<int>(std::lround(hold_s / kDt));
   LawState state, fixed_state;
-  KalmanState expected, with_q_s;
+  KalmanState expected;
   // The target at 10 px/s from step 0, at 30 px/s from `change` on; sets every 17 steps; the set
   // after the change is not trusted (both laws restart their slow filter from the fast one).
   const int change = 2 * hold_steps + 3 * 17;
+  int restart = -1;
   double u = 4;
-  for (int k = 0; k <= change + hold_steps; ++k) {
+  for (int k = 0; k <= change + 17 + hold_steps; ++k) {
     const bool fresh = k % 17 == 0;
     const PlusModel& m = k > change && k <= change + 17 ? untrusted : trusted;
     u -= k < change ? 0.02 : 0.06;
     const LawOutput out = computeLaw(offset(u, 1), m.view, law, state, kDt, false, fresh, Twist::Zero());
     computeLaw(offset(u, 1), m.view, fixed_memory, fixed_state, kDt, false, fresh, Twist::Zero());
-    if (k < change) {
-      // Step 0 has no trust yet (t = 0): the hold starts after it, so step k has (k − 1) dt of it gone.
-      const Scalar h = k == 0 ? Scalar(0) : std::max(hold_s - Scalar(k - 1) * kDt, Scalar(0)) / hold_s;
-      Twist q;
-      for (int i = 0; i < kTwistDim; ++i) {
-        q(i) = std::pow(law.plus_slow.process_noise(i), 1 - h) * std::pow(law.plus_fast.process_noise(i), h);
+    if (restart < 0) {
+      ASSERT_TRUE(state.slow.disturbance.isApprox(fixed_state.slow.disturbance, Scalar(1e-6))) << "step " << k;
+      if (k > change && out.slow_weight < 1) {
+        ASSERT_EQ(state.slow.disturbance, state.kalman.disturbance) << "step " << k << ": no restart";
+        restart = k;
+        expected = state.slow;
       }
-      stepKalman(law.plus_slow, q, expected, out.epsilon, Twist::Zero(), kDt, fresh);
-      stepKalman(law.plus_slow, with_q_s, out.epsilon, Twist::Zero(), kDt, fresh);
-      if (k > 0) {
-        ASSERT_EQ(out.slow_weight, Scalar(1)) << "step " << k;
-      }
-      ASSERT_TRUE(state.slow.disturbance.isApprox(expected.disturbance, Scalar(1e-3))) << "step " << k;
-      ASSERT_TRUE(state.slow.p_dd.isApprox(expected.p_dd, Scalar(1e-3))) << "step " << k;
-      ASSERT_TRUE(fixed_state.slow.disturbance.isApprox(with_q_s.disturbance, Scalar(1e-5))) << "step " << k;
+      continue;
     }
+    // Step restart + 1 has h = 1; each step after, dt less.
+    const Scalar h = std::max(hold_s - Scalar(k - restart - 1) * kDt, Scalar(0)) / hold_s;
+    Twist q;
+    for (int i = 0; i < kTwistDim; ++i) {
+      q(i) = std::pow(law.plus_slow.process_noise(i), 1 - h) * std::pow(law.plus_fast.process_noise(i), h);
+    }
+    stepKalman(law.plus_slow, q, expected, out.epsilon, Twist::Zero(), kDt, fresh);
+    ASSERT_TRUE(state.slow.disturbance.isApprox(expected.disturbance, Scalar(1e-3))) << "step " << k;
+    ASSERT_TRUE(state.slow.p_dd.isApprox(expected.p_dd, Scalar(1e-3))) << "step " << k;
   }
+  ASSERT_GT(restart, change);
   // The truth: ε̇ of the target at 30 px/s, ε = L̂⁺ e linear in e.
   LawState scratch;
   const Twist truth = (computeLaw(offset(u - 0.06, 1), trusted.view, law, scratch, kDt, false, true).epsilon -

@@ -33,9 +33,9 @@
 // twice as fast, while far from it (a start's transient, where L̂⁺ is least exact) it adds at most
 // κ_u × the bound. κ_u stays on for T_u after the slow filter is trusted again: the trust returns
 // while the change's lag is still being worked off (the filters agree before ε is small). Over
-// the same T_u the slow filter's memory lengthens, q = q_s (q_f / q_s)^h with h the share of T_u
-// left (1 in a step with t < 1, 0 once the hold is over): restarted from the fast filter while it
-// settles on a new speed, it would otherwise average that transient in for seconds.
+// T_u after each restart the slow filter's memory lengthens, q = q_s (q_f / q_s)^h with h the share
+// of T_u left (1 in the step after the restart, 0 from T_u on): restarted from the fast filter while
+// that one settles on a new speed, it would otherwise average the transient in for seconds.
 // |ρ̂ᵢ| ≤ the Kalman limit. The filters' q and r and κ are the model's; κ_u, its hold and the
 // bounds are LawConfig's (the regression learned the states all of them produce).
 //
@@ -112,9 +112,10 @@ struct LawConfig {
   // kIlvsPlus: T_u [s], how long κ_u stays on after the last step whose slow filter was not fully
   // trusted (t < 1). 0: only while t < 1 (weighted 1 − t). Measured (docs/ilvs_plus.md): 1 s took the
   // reduced check's speed step from 1.56 s to 0.86 s below 1 px, the trust having returned at ~30 px.
+  // Also how long the slow filter's memory takes to lengthen after a restart (below).
   Scalar plus_untrusted_hold_s = 1;
-  // kIlvsPlus: ln(q_f / q_s) per axis, the slow filter's q over κ_u's hold (setIlvsPlusFilters();
-  // 0: the slow filter keeps q_s throughout).
+  // kIlvsPlus: ln(q_f / q_s) per axis, the slow filter's q over T_u after a restart
+  // (setIlvsPlusFilters(); 0: the slow filter keeps q_s throughout).
   Twist plus_slow_log_q_ratio = Twist::Zero();
 };
 
@@ -129,7 +130,7 @@ Scalar ilvsPlusFade(const IlvsPlusTables& tables, Scalar log_density);
 // them into the model): fast = the kKalman filter (its q and r: 3 × its q lost the tag in start
 // transients); slow = the kKalman q / 10⁶: at a constant belt speed under 0.3 px of corner noise its
 // estimate's wander left ~0.2 px at slow belts with q / 10⁵, ~0.1 px with q / 10⁶ (its memory starts
-// after κ_u's hold, so a longer one no longer lags a speed change); κ = 1/s. The fade is left unset
+// T_u after a restart, so a longer one no longer lags a speed change); κ = 1/s. The fade is left unset
 // (no regression yet). Measured: docs/ilvs_plus.md.
 IlvsPlusTables defaultIlvsPlusFilters();
 
@@ -156,6 +157,7 @@ struct IlvsPlusTrustCache {
   Scalar trust = 0;  // τ(x), clamped to [0, 1]
   Scalar fade = 0;   // w(x)
   Scalar untrusted_left_s = 0;  // κ_u's time left after the last step with t < 1 (LawConfig::plus_untrusted_hold_s)
+  Scalar slow_restart_left_s = 0;  // the slow filter's q schedule: T_u left after its last restart
 };
 
 // ILVS+'s filters predict ε̇ = M v + d, M = L̂⁺ L(s, Z*): how the camera's twist v moves ε at the
@@ -185,6 +187,7 @@ struct LawState {
     trust.trust = 0;
     trust.fade = 0;
     trust.untrusted_left_s = 0;
+    trust.slow_restart_left_s = 0;
   }
 };
 
