@@ -180,12 +180,11 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
       stepKalman(config.plus_fast, state.kalman, out.epsilon, camera_motion, dt, fresh_features);
       // The slow filter's q after a restart: q_s (q_f / q_s)^h, h = the share of T_u left since it
       // (1 in the step after it, 0 from T_u on): its memory starts once the fast filter it restarted
-      // from has settled.
+      // from has settled. Computed as q_s / exp(−h ln(q_f / q_s)), an exponent in [−60, 0], where the
+      // GMR's exp is within 2 ulp at about 20 instructions (clamped: a ratio beyond e⁶⁰ starts at
+      // q_s e⁶⁰; q_s ≥ q_f keeps q_s).
       IlvsPlusTrustCache& cache = state.trust;
       const Scalar h = config.plus_untrusted_hold_s > 0 ? cache.slow_restart_left_s / config.plus_untrusted_hold_s : 0;
-      // As q_s / exp(−h ln(q_f / q_s)): an exponent in [−60, 0], where the GMR's exp is within 2 ulp
-      // at about 20 instructions (clamped: a ratio beyond e⁶⁰ starts the hold at q_s e⁶⁰, q_s ≥ q_f
-      // keeps q_s).
       Twist slow_q = config.plus_slow.process_noise;
       if (h > 0) {
         for (int i = 0; i < kTwistDim; ++i) {
@@ -233,7 +232,7 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
       // Interaction (as in an interacting-multiple-model filter): a set whose slow filter is not
       // trusted restarts it from the fast one, state and covariance, so a speed change does not
       // leave it lagging: once trusted again its averaging starts over from there, quickly at first
-      // (the fast filter's covariance), ever more precisely after (its own small q).
+      // (the fast filter's covariance and, over T_u, its q), ever more precisely after (its own small q).
       if (evaluate && out.gmr_status == GmrStatus::kOk && t < Scalar(1)) {
         state.slow = state.kalman;
         cache.slow_restart_left_s = config.plus_untrusted_hold_s;
