@@ -115,8 +115,11 @@ void setIlvsPlusFilters(const IlvsPlusTables& tables, LawConfig& config) {
   config.plus_fast.initial_epsilon_variance = config.plus_fast.measurement_variance;
   config.plus_slow = config.plus_fast;
   config.plus_slow.process_noise = Eigen::Map<const Twist>(tables.slow_process_noise);
-  for (int i = 0; i < kTwistDim; ++i) {  // q > 0 on both (validateModel())
-    config.plus_slow_log_q_ratio(i) = std::log(config.plus_fast.process_noise(i) / config.plus_slow.process_noise(i));
+  // q > 0 on both (validateModel()). Clamped to [0, 60] here, so that the control loop's exponent
+  // −h ln(q_f / q_s) is always in the GMR exp's range [−60, 0] (q_s ≥ q_f keeps q_s).
+  for (int i = 0; i < kTwistDim; ++i) {
+    const Scalar log_ratio = std::log(config.plus_fast.process_noise(i) / config.plus_slow.process_noise(i));
+    config.plus_slow_log_q_ratio(i) = std::min(std::max(log_ratio, Scalar(0)), Scalar(60));
   }
 }
 
@@ -180,17 +183,13 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
       stepKalman(config.plus_fast, state.kalman, out.epsilon, camera_motion, dt, fresh_features);
       // The slow filter's q after a restart: q_s (q_f / q_s)^h, h = the share of T_u left since it
       // (1 in the step after it, 0 from T_u on): its memory starts once the fast filter it restarted
-      // from has settled. Computed as q_s / exp(−h ln(q_f / q_s)), an exponent in [−60, 0], where the
-      // GMR's exp is within 2 ulp at about 20 instructions (clamped: a ratio beyond e⁶⁰ starts at
-      // q_s e⁶⁰; q_s ≥ q_f keeps q_s).
+      // from has settled. Computed as q_s / exp(−h ln(q_f / q_s)): the exponent is in [−60, 0] (the
+      // ratio's log clamped at init), where the GMR's exp is within 2 ulp at about 20 instructions.
       IlvsPlusTrustCache& cache = state.trust;
       const Scalar h = config.plus_untrusted_hold_s > 0 ? cache.slow_restart_left_s / config.plus_untrusted_hold_s : 0;
       Twist slow_q = config.plus_slow.process_noise;
       if (h > 0) {
-        for (int i = 0; i < kTwistDim; ++i) {
-          const Scalar exponent = std::min(std::max(-h * config.plus_slow_log_q_ratio(i), Scalar(-60)), Scalar(0));
-          slow_q(i) /= detail::expNonPositive(exponent);
-        }
+        for (int i = 0; i < kTwistDim; ++i) slow_q(i) /= detail::expNonPositive(-h * config.plus_slow_log_q_ratio(i));
       }
       stepKalman(config.plus_slow, slow_q, state.slow, out.epsilon, camera_motion, dt, fresh_features);
       cache.slow_restart_left_s = std::max(cache.slow_restart_left_s - dt, Scalar(0));

@@ -114,7 +114,7 @@ struct LawConfig {
   // reduced check's speed step from 1.56 s to 0.86 s below 1 px, the trust having returned at ~30 px.
   // Also how long the slow filter's memory takes to lengthen after a restart (below).
   Scalar plus_untrusted_hold_s = 1;
-  // kIlvsPlus: ln(q_f / q_s) per axis, the slow filter's q over T_u after a restart
+  // kIlvsPlus: ln(q_f / q_s) per axis, in [0, 60], the slow filter's q over T_u after a restart
   // (setIlvsPlusFilters(); 0: the slow filter keeps q_s throughout).
   Twist plus_slow_log_q_ratio = Twist::Zero();
 };
