@@ -5,7 +5,17 @@
 #include <sstream>
 #include <stdexcept>
 
+// Debian's Simbody is built without NDEBUG, and with it StateImpl.h gives CacheEntryInfo
+// debug-only members. Every State member is inline in that header, so this file compiles them:
+// it must see the library's layout, or a write to a State (updY) corrupts the library's caches.
+#ifdef NDEBUG
+#undef NDEBUG
 #include <Simbody.h>
+#define NDEBUG
+#include <cassert>  // assert() off again for the code below
+#else
+#include <Simbody.h>
+#endif
 
 namespace ilvs::sim {
 namespace {
@@ -98,10 +108,20 @@ struct ArmSim::Impl {
     u_index.clear();
     const SimTK::State& defaults = system.getDefaultState();
     for (const SimTK::MobilizedBody& mobod : mobods) u_index.push_back(mobod.getFirstUIndex(defaults));
-    integrator = std::make_unique<SimTK::RungeKutta2Integrator>(system);  // see arm_sim.hpp, step 3
-    integrator->setFixedStepSize(config.control_period_s);
-    // Torques change at every tick: never hand back states interpolated across a tick boundary.
-    integrator->setAllowInterpolation(false);
+    // Joint i's column of a Jacobian needs the bodies it moves: i itself and its descendants.
+    moved_by.assign(model.bodies.size(), std::vector<bool>(model.bodies.size(), false));
+    for (std::size_t b = 0; b < model.bodies.size(); ++b)
+      for (int j = static_cast<int>(b); j >= 0; j = model.bodies[static_cast<std::size_t>(j)].parent_body)
+        moved_by[static_cast<std::size_t>(j)][b] = true;
+    const int nu = defaults.getNU();
+    accel_desired.resize(nu), tau_unclamped.resize(nu), gravity_generalized.resize(nu), tau.resize(nu);
+    q_now.resize(model.dof()), qdot_now.resize(model.dof());
+    if (config.simbody_reference) {
+      integrator = std::make_unique<SimTK::RungeKutta2Integrator>(system);  // see arm_sim.hpp, step 3
+      integrator->setFixedStepSize(config.control_period_s);
+      // Torques change at every tick: never hand back states interpolated across a tick boundary.
+      integrator->setAllowInterpolation(false);
+    }
   }
 
   void resetState(const Eigen::VectorXd& q_rad, double time_s) {
@@ -113,10 +133,37 @@ struct ArmSim::Impl {
     }
     joint_torques.clearAllForces(s);
     system.realize(s, SimTK::Stage::Position);
-    integrator->initialize(s);
+    if (integrator) {
+      integrator->initialize(s);
+    } else {
+      own_state = s;
+      system.realize(own_state, SimTK::Stage::Velocity);
+    }
   }
 
-  const SimTK::State& state() const { return integrator->getState(); }
+  const SimTK::State& state() const { return integrator ? integrator->getState() : own_state; }
+  SimTK::State& updState() { return integrator ? integrator->updAdvancedState() : own_state; }
+
+  // One step of the explicit trapezoid rule to t1, Simbody's RungeKutta2Integrator's tableau
+  // (0 | ; 1 | 1 ; ½ ½) with its arithmetic, so the same state to the bit:
+  //   f0 = f(t0, y0),  f1 = f(t1, y0 + h·f0),  y1 = y0 + (h/2)·(f0 + f1);
+  // the end state realized through Velocity, as the integrator leaves it. No error norm, no
+  // projection: the step is fixed and the tree has no constraints (Pins have no quaternions).
+  void stepTrapezoid(double t1) {
+    SimTK::State& s = own_state;
+    const double h = t1 - s.getTime();
+    system.realize(s, SimTK::Stage::Acceleration);
+    y0 = s.getY();
+    f0 = s.getYDot();
+    SimTK::Vector& y = s.updY();
+    for (int i = 0; i < y.size(); ++i) y[i] = y0[i] + h * f0[i];
+    s.updTime() = t1;
+    system.realize(s, SimTK::Stage::Acceleration);
+    f1 = s.getYDot();
+    SimTK::Vector& y1 = s.updY();
+    for (int i = 0; i < y1.size(); ++i) y1[i] = y0[i] + (h / 2) * (f0[i] + f1[i]);
+    system.realize(s, SimTK::Stage::Velocity);
+  }
 
   const FrameOnBody& frame(const std::string& name) const {
     const auto it = model.frames.find(name);
@@ -131,11 +178,15 @@ struct ArmSim::Impl {
     return toEigen(mobods[static_cast<std::size_t>(frame.body)].getBodyTransform(s)) * frame.body_T_frame;
   }
 
-  Eigen::VectorXd jointValues(bool velocities) const {
-    Eigen::VectorXd out(model.dof());
+  void readJointValues(bool velocities, Eigen::VectorXd& out) const {
+    out.resize(model.dof());
     for (std::size_t i = 0; i < mobods.size(); ++i)
       out(static_cast<Eigen::Index>(i)) = velocities ? mobods[i].getOneU(state(), SimTK::MobilizerUIndex(0))
                                                      : mobods[i].getOneQ(state(), SimTK::MobilizerQIndex(0));
+  }
+  Eigen::VectorXd jointValues(bool velocities) const {
+    Eigen::VectorXd out;
+    readJointValues(velocities, out);
     return out;
   }
 
@@ -171,27 +222,25 @@ struct ArmSim::Impl {
   void tick() {
     const SimTK::State& s = state();
     system.realize(s, SimTK::Stage::Velocity);
-    const Eigen::VectorXd q_rad = jointValues(false);
-    const Eigen::VectorXd qdot_rad_s = jointValues(true);
-    limitCommand(q_rad);
+    readJointValues(false, q_now);
+    readJointValues(true, qdot_now);
+    limitCommand(q_now);
 
-    const int nu = s.getNU();
-    SimTK::Vector accel_desired(nu, 0.0), tau_unclamped(nu);
+    accel_desired = 0.0;
     for (int i = 0; i < model.dof(); ++i)
-      accel_desired[u_index[i]] = config.velocity_gain_per_s * (limited(i) - qdot_rad_s(i));
+      accel_desired[u_index[i]] = config.velocity_gain_per_s * (limited(i) - qdot_now(i));
     const SimTK::Vector_<SimTK::SpatialVec>& gravity_forces = gravity.getBodyForces(s);
     if (config.compensate_coriolis) {
       // Inverse dynamics: τ = M·q̈d + c(q, q̇) − Jᵀ·F_gravity, with q̈d = Kv·(q̇d − q̇).
       matter.calcResidualForceIgnoringConstraints(s, SimTK::Vector(), gravity_forces, accel_desired, tau_unclamped);
     } else {
       // τ = g(q) + M(q)·Kv·(q̇d − q̇); gravity's generalized force is Jᵀ·F_gravity, holding needs −that.
-      SimTK::Vector gravity_generalized(nu);
       matter.multiplyBySystemJacobianTranspose(s, gravity_forces, gravity_generalized);
       matter.multiplyByM(s, accel_desired, tau_unclamped);
       tau_unclamped -= gravity_generalized;
     }
 
-    SimTK::Vector tau(nu, 0.0);
+    tau = 0.0;
     for (int i = 0; i < model.dof(); ++i) {
       const SimTK::UIndex u = u_index[i];
       const double effort = limits.effort_Nm(i);
@@ -199,10 +248,14 @@ struct ArmSim::Impl {
       tau[u] = torques(i);
     }
     // Held for the whole tick (a discrete state variable, so the integrator sees the change).
-    joint_torques.setAllMobilityForces(integrator->updAdvancedState(), tau);
+    joint_torques.setAllMobilityForces(updState(), tau);
 
     ++tick_count;
     const double t_next = static_cast<double>(tick_count) * config.control_period_s;
+    if (!integrator) {
+      stepTrapezoid(t_next);
+      return;
+    }
     // The first call after initialize() only reports the start of the interval.
     for (int calls = 0; integrator->getTime() < t_next; ++calls) {
       if (calls > 100) throw std::runtime_error("ArmSim: Simbody integrator does not reach the next control tick");
@@ -221,7 +274,12 @@ struct ArmSim::Impl {
   SimTK::Force::DiscreteForces joint_torques;
   std::vector<SimTK::MobilizedBody> mobods;  // joint i moves mobods[i]
   std::vector<SimTK::UIndex> u_index;        // joint i ↔ Simbody u
-  std::unique_ptr<SimTK::Integrator> integrator;
+  std::vector<std::vector<bool>> moved_by;    // moved_by[joint][body]
+  std::unique_ptr<SimTK::Integrator> integrator;  // only with simbody_reference
+  SimTK::State own_state;                         // otherwise: stepTrapezoid() advances this
+  SimTK::Vector y0, f0, f1;                       // stepTrapezoid()'s
+  SimTK::Vector accel_desired, tau_unclamped, gravity_generalized, tau;  // tick()'s
+  Eigen::VectorXd q_now, qdot_now;                                       // tick()'s
 
   long long tick_count = 0;
   double pending_s = 0;  // requested time not yet run (less than a tick)
@@ -302,11 +360,29 @@ CameraJacobian ArmSim::frameJacobian(const std::string& frame_name) const {
   CameraJacobian J = CameraJacobian::Zero(6, dof());
   if (frame.body < 0) return J;
   const SimTK::State& s = impl_->state();
+  const Eigen::Matrix3d frame_R_world = world_T_frame.linear().transpose();
+  if (!impl_->config.simbody_reference) {
+    // A revolute joint i turning at q̇ᵢ about its world axis aᵢ through its origin oᵢ moves the
+    // frame origin p at ω = aᵢ·q̇ᵢ, v = aᵢ × (p − oᵢ)·q̇ᵢ, if it carries the frame's body. The
+    // body frame is the joint frame (ArmBody), so oᵢ and aᵢ come from body i's pose.
+    const Eigen::Vector3d p = world_T_frame.translation();
+    const auto& moved = impl_->moved_by;
+    for (int i = 0; i < dof(); ++i) {
+      if (!moved[static_cast<std::size_t>(i)][static_cast<std::size_t>(frame.body)]) continue;
+      const SimTK::Transform& X = impl_->mobods[static_cast<std::size_t>(i)].getBodyTransform(s);
+      const Eigen::Vector3d axis_body = impl_->model.bodies[static_cast<std::size_t>(i)].axis_joint;
+      const SimTK::Vec3 a = X.R() * toVec3(axis_body);
+      const Eigen::Vector3d axis_world(a[0], a[1], a[2]);
+      const Eigen::Vector3d origin_world(X.p()[0], X.p()[1], X.p()[2]);
+      J.block<3, 1>(0, i) = frame_R_world * axis_world.cross(p - origin_world);
+      J.block<3, 1>(3, i) = frame_R_world * axis_world;
+    }
+    return J;
+  }
   // Simbody: rows (ω; v) of the frame origin, in Ground, columns by u.
   SimTK::Matrix JF;
   impl_->matter.calcFrameJacobian(s, impl_->mobods[static_cast<std::size_t>(frame.body)].getMobilizedBodyIndex(),
                                   toVec3(frame.body_T_frame.translation()), JF);
-  const Eigen::Matrix3d frame_R_world = world_T_frame.linear().transpose();
   for (int i = 0; i < dof(); ++i) {
     const int u = impl_->u_index[i];
     const Eigen::Vector3d omega_world(JF(0, u), JF(1, u), JF(2, u));

@@ -9,10 +9,11 @@
 //        limit; nothing further in once there.
 //   2. τ = g(q) + M(q)·Kv·(q̇d − q̇) (+ c(q, q̇) if compensate_coriolis), clamped to the URDF
 //      effort limits, held for the tick;
-//   3. Simbody integrates the rigid-body dynamics (gravity −9.81 z) over the tick, in one fixed
-//      second-order Runge–Kutta step: the torque is constant over the tick and the closed-loop
-//      velocity dynamics (time constant 1/Kv = 10 ms) are much slower than the step, so error
-//      control (Runge–Kutta–Merson at 1e-6 cost 1.6× more) buys nothing the tests can see.
+//   3. the rigid-body dynamics (gravity −9.81 z, Simbody's forward dynamics) are integrated over the
+//      tick in one fixed second-order Runge–Kutta step (explicit trapezoid, Simbody's RK2 tableau):
+//      the torque is constant over the tick and the closed-loop velocity dynamics (time constant
+//      1/Kv = 10 ms) are much slower than the step, so error control (Runge–Kutta–Merson at 1e-6
+//      cost 1.6× more) buys nothing the tests can see.
 // Time advances in whole ticks. Not thread-safe, const accessors included (Simbody fills caches).
 #pragma once
 
@@ -50,6 +51,12 @@ struct ArmSimConfig {
   // first order up to the torque being held over a tick. Off (the law as specified), the
   // uncompensated c(q, q̇) leaves a small velocity error ≈ (Kv·M)⁻¹·c (≈ 1 % at 1–2 rad/s).
   bool compensate_coriolis = false;
+  // The step and the camera Jacobian through Simbody's general machinery: RungeKutta2Integrator
+  // (which also computes an error norm and a constraint projection that a fixed step with no
+  // constraints never uses) and calcFrameJacobian. The default computes the same trapezoid step
+  // itself, equal to the bit, and the Jacobian from the joint axes; the tests hold both against
+  // these references.
+  bool simbody_reference = false;
 };
 
 class ArmSim {

@@ -242,8 +242,58 @@ TEST(ArmKinematics, CameraJacobianMatchesFiniteDifferences) {
   }
 }
 
+// Joint i's column from its axis and origin against Simbody's calcFrameJacobian (simbody_reference).
+TEST(ArmKinematics, CameraJacobianEqualsSimbodysFrameJacobian) {
+  ArmSimConfig reference_config;
+  reference_config.simbody_reference = true;
+  ArmSim reference(defaultPandaUrdfPath(), reference_config);
+  ArmSim& sim = panda();
+  std::mt19937 rng(3);
+  for (int trial = 0; trial < 50; ++trial) {
+    Eigen::VectorXd q(7);
+    for (int i = 0; i < 7; ++i) {
+      const JointLimits& limits = sim.jointLimits();
+      q(i) = std::uniform_real_distribution<double>(limits.lower_rad(i), limits.upper_rad(i))(rng);
+    }
+    sim.setJointPositions(q);
+    reference.setJointPositions(q);
+    for (const char* frame : {"camera_optical", "panda_link4", "panda_link1"}) {
+      const CameraJacobian J = sim.frameJacobian(frame), J_ref = reference.frameJacobian(frame);
+      EXPECT_LT((J - J_ref).cwiseAbs().maxCoeff(), 1e-14) << frame << "\n" << J << "\n" << J_ref;
+    }
+  }
+}
+
 // ---------------------------------------------------------------------------------------------
 // Joint control
+
+// The step ArmSim takes itself is Simbody's RungeKutta2Integrator's, to the bit: the same
+// commands (changing every tick, hitting the velocity and acceleration limits) give the same q and q̇.
+TEST(ArmControl, TheTrapezoidStepIsSimbodysRungeKutta2ToTheBit) {
+  ArmSimConfig reference_config;
+  reference_config.simbody_reference = true;
+  ArmSim reference(defaultPandaUrdfPath(), reference_config);
+  ArmSim sim(defaultPandaUrdfPath());
+  sim.setJointPositions(kOddPose);
+  reference.setJointPositions(kOddPose);
+  std::mt19937 rng(5);
+  std::normal_distribution<double> command(0.0, 1.0);
+  for (int tick = 0; tick < 1500; ++tick) {
+    Eigen::VectorXd qd(7);
+    for (int i = 0; i < 7; ++i) qd(i) = command(rng);
+    sim.commandJointVelocities(qd);
+    reference.commandJointVelocities(qd);
+    sim.advance(0.001);
+    reference.advance(0.001);
+    ASSERT_EQ(sim.time(), reference.time());
+    for (int i = 0; i < 7; ++i) {
+      ASSERT_EQ(sim.q()(i), reference.q()(i)) << "tick " << tick << " joint " << i;
+      ASSERT_EQ(sim.qdot()(i), reference.qdot()(i)) << "tick " << tick << " joint " << i;
+      ASSERT_EQ(sim.jointTorques()(i), reference.jointTorques()(i)) << "tick " << tick << " joint " << i;
+    }
+  }
+  EXPECT_GT((sim.q() - kOddPose).cwiseAbs().maxCoeff(), 0.05);  // it did move
+}
 
 TEST(ArmControl, GravityCompensatedHoldDoesNotDrift) {
   ArmSim& sim = panda();
