@@ -108,11 +108,6 @@ struct ArmSim::Impl {
     u_index.clear();
     const SimTK::State& defaults = system.getDefaultState();
     for (const SimTK::MobilizedBody& mobod : mobods) u_index.push_back(mobod.getFirstUIndex(defaults));
-    // Joint i's column of a Jacobian needs the bodies it moves: i itself and its descendants.
-    moved_by.assign(model.bodies.size(), std::vector<bool>(model.bodies.size(), false));
-    for (std::size_t b = 0; b < model.bodies.size(); ++b)
-      for (int j = static_cast<int>(b); j >= 0; j = model.bodies[static_cast<std::size_t>(j)].parent_body)
-        moved_by[static_cast<std::size_t>(j)][b] = true;
     const int nu = defaults.getNU();
     accel_desired.resize(nu), tau_unclamped.resize(nu), gravity_generalized.resize(nu), tau.resize(nu);
     q_now.resize(model.dof()), qdot_now.resize(model.dof());
@@ -274,7 +269,6 @@ struct ArmSim::Impl {
   SimTK::Force::DiscreteForces joint_torques;
   std::vector<SimTK::MobilizedBody> mobods;  // joint i moves mobods[i]
   std::vector<SimTK::UIndex> u_index;        // joint i ↔ Simbody u
-  std::vector<std::vector<bool>> moved_by;    // moved_by[joint][body]
   std::unique_ptr<SimTK::Integrator> integrator;  // only with simbody_reference
   SimTK::State own_state;                         // otherwise: stepTrapezoid() advances this
   SimTK::Vector y0, f0, f1;                       // stepTrapezoid()'s
@@ -361,24 +355,6 @@ CameraJacobian ArmSim::frameJacobian(const std::string& frame_name) const {
   if (frame.body < 0) return J;
   const SimTK::State& s = impl_->state();
   const Eigen::Matrix3d frame_R_world = world_T_frame.linear().transpose();
-  if (!impl_->config.simbody_reference) {
-    // A revolute joint i turning at q̇ᵢ about its world axis aᵢ through its origin oᵢ moves the
-    // frame origin p at ω = aᵢ·q̇ᵢ, v = aᵢ × (p − oᵢ)·q̇ᵢ, if it carries the frame's body. The
-    // body frame is the joint frame (ArmBody), so oᵢ and aᵢ come from body i's pose.
-    const Eigen::Vector3d p = world_T_frame.translation();
-    const auto& moved = impl_->moved_by;
-    for (int i = 0; i < dof(); ++i) {
-      if (!moved[static_cast<std::size_t>(i)][static_cast<std::size_t>(frame.body)]) continue;
-      const SimTK::Transform& X = impl_->mobods[static_cast<std::size_t>(i)].getBodyTransform(s);
-      const Eigen::Vector3d axis_body = impl_->model.bodies[static_cast<std::size_t>(i)].axis_joint;
-      const SimTK::Vec3 a = X.R() * toVec3(axis_body);
-      const Eigen::Vector3d axis_world(a[0], a[1], a[2]);
-      const Eigen::Vector3d origin_world(X.p()[0], X.p()[1], X.p()[2]);
-      J.block<3, 1>(0, i) = frame_R_world * axis_world.cross(p - origin_world);
-      J.block<3, 1>(3, i) = frame_R_world * axis_world;
-    }
-    return J;
-  }
   // Simbody: rows (ω; v) of the frame origin, in Ground, columns by u.
   SimTK::Matrix JF;
   impl_->matter.calcFrameJacobian(s, impl_->mobods[static_cast<std::size_t>(frame.body)].getMobilizedBodyIndex(),

@@ -51,11 +51,9 @@ struct ArmSimConfig {
   // first order up to the torque being held over a tick. Off (the law as specified), the
   // uncompensated c(q, q̇) leaves a small velocity error ≈ (Kv·M)⁻¹·c (≈ 1 % at 1–2 rad/s).
   bool compensate_coriolis = false;
-  // The step and the camera Jacobian through Simbody's general machinery: RungeKutta2Integrator
-  // (which also computes an error norm and a constraint projection that a fixed step with no
-  // constraints never uses) and calcFrameJacobian. The default computes the same trapezoid step
-  // itself, equal to the bit, and the Jacobian from the joint axes; the tests hold both against
-  // these references.
+  // Each tick through Simbody's RungeKutta2Integrator, which also computes an error norm and a
+  // constraint projection that a fixed step on a tree without constraints never uses. The default
+  // takes the same trapezoid step itself, equal to the bit (tested against this reference).
   bool simbody_reference = false;
 };
 

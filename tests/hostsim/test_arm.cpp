@@ -242,28 +242,6 @@ TEST(ArmKinematics, CameraJacobianMatchesFiniteDifferences) {
   }
 }
 
-// Joint i's column from its axis and origin against Simbody's calcFrameJacobian (simbody_reference).
-TEST(ArmKinematics, CameraJacobianEqualsSimbodysFrameJacobian) {
-  ArmSimConfig reference_config;
-  reference_config.simbody_reference = true;
-  ArmSim reference(defaultPandaUrdfPath(), reference_config);
-  ArmSim& sim = panda();
-  std::mt19937 rng(3);
-  for (int trial = 0; trial < 50; ++trial) {
-    Eigen::VectorXd q(7);
-    for (int i = 0; i < 7; ++i) {
-      const JointLimits& limits = sim.jointLimits();
-      q(i) = std::uniform_real_distribution<double>(limits.lower_rad(i), limits.upper_rad(i))(rng);
-    }
-    sim.setJointPositions(q);
-    reference.setJointPositions(q);
-    for (const char* frame : {"camera_optical", "panda_link4", "panda_link1"}) {
-      const CameraJacobian J = sim.frameJacobian(frame), J_ref = reference.frameJacobian(frame);
-      EXPECT_LT((J - J_ref).cwiseAbs().maxCoeff(), 1e-14) << frame << "\n" << J << "\n" << J_ref;
-    }
-  }
-}
-
 // ---------------------------------------------------------------------------------------------
 // Joint control
 
