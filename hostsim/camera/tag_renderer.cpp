@@ -227,28 +227,8 @@ void TagRenderer::shadeRegion(const Rect& r) {
   };
 
   // Blocks of b × b pixels first: a block whose 4 corners share a class is filled at once (most
-  // of a tag seen from near: its cells are tens of pixels wide); a mixed one is split in four,
-  // down to kLeafPx, whose pixels go one by one. Every corner is classified at the same (u, v)
-  // the pixel-by-pixel rendering uses, so the image is the same. b = 1 is that rendering itself.
-  constexpr int kLeafPx = 2;
-  auto refine = [&](auto& self, int xa, int ya, int xb, int yb, int c00, int c10, int c01, int c11) -> void {
-    const int uniform = uniformLevel(c00, c10, c01, c11);
-    if (uniform >= 0) {
-      fillRect(image_, Rect{xa, ya, xb, yb}, static_cast<std::uint8_t>(uniform));
-      return;
-    }
-    if (xb - xa <= kLeafPx || yb - ya <= kLeafPx) {
-      shadePixels(xa, xb, ya, yb);
-      return;
-    }
-    const int xm = (xa + xb) / 2, ym = (ya + yb) / 2;
-    const int top = classify(xm, ya), bottom = classify(xm, yb), left = classify(xa, ym), right = classify(xb, ym);
-    const int centre = classify(xm, ym);
-    self(self, xa, ya, xm, ym, c00, top, left, centre);
-    self(self, xm, ya, xb, ym, top, c10, centre, right);
-    self(self, xa, ym, xm, yb, left, centre, c01, bottom);
-    self(self, xm, ym, xb, yb, centre, right, bottom, c11);
-  };
+  // of a tag seen from near: its cells are tens of pixels wide); runs of the other blocks go
+  // pixel by pixel. b = 1 is the pixel-by-pixel rendering itself.
   const int b = config_.block_px;
   if (b <= 1) {
     shadePixels(r.x0, r.x1, r.y0, r.y1);
@@ -262,9 +242,21 @@ void TagRenderer::shadeRegion(const Rect& r) {
       block_top_[j] = classify(blockX(j), ya);
       block_bottom_[j] = classify(blockX(j), yb);
     }
-    for (int j = 0; j < blocks; ++j)
-      refine(refine, blockX(j), ya, blockX(j + 1), yb, block_top_[j], block_top_[j + 1], block_bottom_[j],
-             block_bottom_[j + 1]);
+    for (int j = 0; j < blocks;) {
+      const int uniform = uniformLevel(block_top_[j], block_top_[j + 1], block_bottom_[j], block_bottom_[j + 1]);
+      if (uniform >= 0) {
+        const Rect block{blockX(j), ya, blockX(j + 1), yb};
+        fillRect(image_, block, static_cast<std::uint8_t>(uniform));
+        ++j;
+        continue;
+      }
+      int end = j + 1;  // the run of mixed blocks from j
+      while (end < blocks &&
+             uniformLevel(block_top_[end], block_top_[end + 1], block_bottom_[end], block_bottom_[end + 1]) < 0)
+        ++end;
+      shadePixels(blockX(j), blockX(end), ya, yb);
+      j = end;
+    }
   }
 }
 
