@@ -246,7 +246,7 @@ TEST(ArmKinematics, CameraJacobianMatchesFiniteDifferences) {
 // Joint control
 
 // The step ArmSim takes itself is Simbody's RungeKutta2Integrator's, to the bit: the same
-// commands (changing every tick, hitting the velocity and acceleration limits) give the same q and q̇.
+// commands (changing every tick, so the acceleration limit binds) give the same q, q̇ and τ.
 TEST(ArmControl, TheTrapezoidStepIsSimbodysRungeKutta2ToTheBit) {
   ArmSimConfig reference_config;
   reference_config.simbody_reference = true;
