@@ -6,6 +6,8 @@
 //                                ordering (ILVS < 2 px, ILVS < λ5 < λ2 < λ1) does not hold
 //   ilvs-experiments --quick --quick-envelope   and experiment 7 on 4 fixed cases; exit status 1 if
 //                                ILVS+ misses one of its targets there
+//   ilvs-experiments --envelope-only [--envelope-rows R] [--envelope-case-ids 20,31,117]
+//                                experiment 7 alone: its first R controllers, on the named cases
 //   ilvs-experiments --record-plus SAMPLES.csv [--plan-count N] [--plan-seed S] [--learner MODEL.json]
 //                                ILVS+'s demonstrations over a plan of envelope cases: the oracle
 //                                drives, or (DAgger) ILVS+ with MODEL drives and the oracle labels
@@ -60,6 +62,10 @@ int main(int argc, char** argv) {
           "0 or 3-100"))
       ->capture_default_str();
   app.add_option("--envelope-seed", options.envelope_seed, "seed of experiment 7's cases")->capture_default_str();
+  app.add_option("--envelope-case-ids", options.envelope_case_ids,
+                 "experiment 7 on these drawn cases only, e.g. 20,31,117 (the ids docs/results.md names)")
+      ->delimiter(',')
+      ->excludes("--quick-envelope");
   app.add_option("--plus-first-round", options.plus_first_round_model,
                  "experiment 7's ablation: ILVS+ trained on the oracle's round only (a model file)")->check(CLI::ExistingFile);
   app.add_option("--envelope-ilvs", options.envelope_ilvs_model,

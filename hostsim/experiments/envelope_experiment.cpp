@@ -5,6 +5,8 @@
 #include <cmath>
 #include <limits>
 #include <memory>
+#include <stdexcept>
+#include <string>
 #include <utility>
 #include <vector>
 
@@ -159,6 +161,18 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
     add(SpeedProfile::kStep, 0.1, 0.15, 0);
   } else {
     cases = drawEnvelope(base, model.geometry->depth_m, options.urdf_path, envelope);
+    if (!options.envelope_case_ids.empty()) {
+      // A few drawn cases alone, as they were drawn (the draw is the same, the others are not run).
+      std::vector<EnvelopeCase> chosen;
+      for (const int id : options.envelope_case_ids) {
+        if (id < 0 || id >= static_cast<int>(cases.size())) {
+          throw std::runtime_error("--envelope-case-ids: no case " + std::to_string(id) + " among " +
+                                   std::to_string(cases.size()));
+        }
+        chosen.push_back(cases[static_cast<std::size_t>(id)]);
+      }
+      cases = std::move(chosen);
+    }
   }
 
   // The ablation's models: the paper's GMM trained on the oracle's envelope runs, ILVS+ after its

@@ -6,6 +6,7 @@
 #include <iosfwd>
 #include <limits>
 #include <string>
+#include <vector>
 
 #include "arm_scene.hpp"
 #include "can_link.hpp"
@@ -45,6 +46,7 @@ struct ExperimentOptions {
   std::string plus_first_round_model;  // ILVS+ trained on the oracle's round only (empty: row left out)
   std::string envelope_ilvs_model;     // the paper's GMM trained on the oracle's envelope runs (empty: row left out)
   int envelope_rows = 0;               // the first this many controllers of experiment 7 (0: all)
+  std::vector<int> envelope_case_ids;  // only these of the drawn cases, their ids kept (empty: all)
   bool quick_envelope = false;         // CI: experiment 7 on a handful of fixed cases
   bool envelope_only = false;          // experiment 7 alone
   LinkOptions link;             // the firmware core behind the loopback bus, or ilvs-firmware over SocketCAN
