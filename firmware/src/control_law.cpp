@@ -196,6 +196,10 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
       out.fast_motion = state.kalman.disturbance;
       out.slow_motion = state.slow.disturbance;
       const Twist delta = out.fast_motion - out.slow_motion;
+      // The lag test's low-pass, every step (Δ changes only at an update, between them it is held).
+      if (config.plus_lag_gate > 0) {
+        cache.lag += std::min(dt / config.plus_lag_filter_s, Scalar(1)) * (delta - cache.lag);
+      }
       const bool evaluate = cache.pending;  // the held set's trust, in the step after it arrived
       cache.pending = fresh_features && !evaluate;
       if (evaluate) {
@@ -207,16 +211,21 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
         const bool ok = cache.status == GmrStatus::kOk;
         cache.trust = ok ? std::min(std::max(trust(0), Scalar(0)), Scalar(1)) : Scalar(0);
         cache.fade = ok ? ilvsPlusFade(*model.plus, log_density) : Scalar(0);
+        // |lagᵢ| > g_lag √p_dd,f,ᵢ on a translation axis, compared squared.
+        cache.lagging = config.plus_lag_gate > 0 &&
+                        ((cache.lag.head<3>().array().square() -
+                          (config.plus_lag_gate * config.plus_lag_gate) * state.kalman.p_dd.head<3>().array()) > Scalar(0))
+                            .any();
       }
       out.gmr_status = cache.status;
       out.trust = cache.trust;
       out.fade = cache.fade;
-      // t = w [τ ≥ ½]: the slow filter is trusted, or not (a blend would pass a share of the fast
-      // filter's noise on at every speed);
+      // t = w [τ ≥ ½] [lag test passed]: the slow filter is trusted, or not (a blend would pass a
+      // share of the fast filter's noise on at every speed);
       //   ρ̂ = −((1 − t) d̂_f + t d̂_s) − κ sat(ε) − u κ_u sat_u(ε),  |ρ̂ᵢ| ≤ limit,
       // sat(ε) ε bounded to plus_error_bound, sat_u(ε) to plus_untrusted_bound; u = 1 within T_u
       // (plus_untrusted_hold_s) of the last step with t < 1, else 1 − t (0 once trusted).
-      const Scalar t = out.fade * (out.trust >= Scalar(0.5) ? Scalar(1) : Scalar(0));
+      const Scalar t = out.fade * (out.trust >= Scalar(0.5) && !cache.lagging ? Scalar(1) : Scalar(0));
       out.slow_weight = t;
       cache.untrusted_left_s =
           t < Scalar(1) ? config.plus_untrusted_hold_s : std::max(cache.untrusted_left_s - dt, Scalar(0));
@@ -235,6 +244,7 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
       if (evaluate && out.gmr_status == GmrStatus::kOk && t < Scalar(1)) {
         state.slow = state.kalman;
         cache.slow_restart_left_s = config.plus_untrusted_hold_s;
+        cache.lag.setZero();
       }
       break;
     }

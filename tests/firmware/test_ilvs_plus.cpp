@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <limits>
+#include <random>
 
 #include <Eigen/LU>
 
@@ -208,6 +209,60 @@ TEST(IlvsPlus, TheSlowFiltersMemoryLengthensAfterARestart) {
   const Twist truth = (computeLaw(offset(u - 0.06, 1), trusted.view, law, scratch, kDt, false, true).epsilon -
                        computeLaw(offset(u, 1), trusted.view, law, scratch, kDt, false, true).epsilon) / kDt;
   EXPECT_LT((state.slow.disturbance - truth).norm(), Scalar(0.25) * (fixed_state.slow.disturbance - truth).norm());
+}
+
+// The lag test (LawConfig::plus_lag_gate): on a slow ramp of the target's speed the slow filter
+// falls behind the fast one by less than the fast one's noise per set but for seconds; low-passed,
+// Δ crosses g_lag √p_dd,f and the set is not trusted, so the slow filter restarts from the fast
+// one and ends the ramp closer to the truth than without the test (which trusts it throughout).
+TEST(IlvsPlus, TheLagTestRestartsASlowFilterThatLagsARamp) {
+  const PlusModel m(Scalar(0.8), 1);
+  const LawConfig law = plusLaw(m);
+  ASSERT_GT(law.plus_lag_gate, 0);
+  LawConfig untested = law;
+  untested.plus_lag_gate = 0;
+  LawState state, untested_state;
+  // The target's image speed ramps from 0 to 100 px/s over 4 s (about 6.5 mm/s of ε).
+  constexpr int kSteps = 2000;
+  int restarts_after_1s = 0;
+  double u = 4, rate_px_s = 0;
+  for (int k = 0; k < kSteps; ++k) {
+    rate_px_s = 100.0 * k / kSteps;
+    u -= rate_px_s * kDt;
+    const bool fresh = k % 17 == 0;
+    const LawOutput out = computeLaw(offset(u, 1), m.view, law, state, kDt, false, fresh, Twist::Zero());
+    const LawOutput plain = computeLaw(offset(u, 1), m.view, untested, untested_state, kDt, false, fresh, Twist::Zero());
+    if (k > 0) {
+      ASSERT_EQ(plain.slow_weight, Scalar(1)) << "step " << k << ": without the test, always trusted";
+    }
+    if (k > 500 && k % 17 == 1 && out.slow_weight < 1) {  // a set's evaluation step
+      ++restarts_after_1s;
+      ASSERT_EQ(state.slow.disturbance, state.kalman.disturbance) << "step " << k << ": no restart";
+    }
+  }
+  EXPECT_GT(restarts_after_1s, 0);
+  LawState scratch;
+  const Scalar truth = (computeLaw(offset(u - rate_px_s * kDt, 1), m.view, law, scratch, kDt, false, true).epsilon(0) -
+                        computeLaw(offset(u, 1), m.view, law, scratch, kDt, false, true).epsilon(0)) / kDt;
+  EXPECT_LT(std::abs(state.slow.disturbance(0) - truth), Scalar(0.5) * std::abs(untested_state.slow.disturbance(0) - truth));
+}
+
+// At a constant speed under the envelope's 0.3 px of corner noise the lag test stays quiet: 20 s,
+// not one set distrusted after the first second.
+TEST(IlvsPlus, TheLagTestStaysQuietAtAConstantSpeedUnderCornerNoise) {
+  const PlusModel m(Scalar(0.8), 1);
+  const LawConfig law = plusLaw(m);
+  LawState state;
+  std::mt19937 rng(5);
+  std::normal_distribution<double> noise(0, 0.3);
+  for (int k = 0; k < 10000; ++k) {
+    FeatureVector s = offset(4 - 20.0 * k * kDt, 1 + 10.0 * k * kDt);
+    for (int i = 0; i < kFeatureDim; ++i) s(i) += Scalar(noise(rng));
+    const LawOutput out = computeLaw(s, m.view, law, state, kDt, false, k % 17 == 0, Twist::Zero());
+    if (k > 500) {
+      ASSERT_EQ(out.slow_weight, Scalar(1)) << "step " << k;
+    }
+  }
 }
 
 // Far from s* (a start's transient) κ and κ_u add at most κ × the bound + κ_u × theirs: the paper's

@@ -10,7 +10,8 @@
 //   kKalman    ρ̂ = −d̂, d̂ the Kalman estimate of L̂⁺ ∂e/∂t   (paper eq. 4 with an estimated ∂e/∂t;
 //                                                            Chaumette & Santos 1993)
 //   kIlvsPlus  ρ̂ = −((1 − t) d̂_f + t d̂_s) − κ sat(ε) − u κ_u sat_u(ε),
-//              t = w(x)·[τ(x) ≥ ½], x = (ε, Δ), u = 1 within T_u of a step with t < 1, else 1 − t
+//              t = w(x)·[τ(x) ≥ ½]·[lag test], x = (ε, Δ), u = 1 within T_u of a step with t < 1,
+//              else 1 − t
 //                                                                           (ILVS+, below)
 // L̂⁺ is the constant table of the model (its value at s*, Z*), never recomputed here.
 //
@@ -35,7 +36,9 @@
 // while the change's lag is still being worked off (the filters agree before ε is small). Over
 // T_u after each restart the slow filter's memory lengthens, q = q_s (q_f / q_s)^h with h the share
 // of T_u left (1 in the step after the restart, 0 from T_u on): restarted from the fast filter while
-// that one settles on a new speed, it would otherwise average the transient in for seconds.
+// that one settles on a new speed, it would otherwise average the transient in for seconds. The
+// lag test distrusts a slow filter whose low-passed Δ has drifted (a slow ramp of the speed, which
+// the trust's x, Δ per set, cannot tell from the fast filter's noise): it restarts too.
 // |ρ̂ᵢ| ≤ the Kalman limit. The filters' q and r and κ are the model's; κ_u, its hold and the
 // bounds are LawConfig's (the regression learned the states all of them produce).
 //
@@ -117,6 +120,18 @@ struct LawConfig {
   // kIlvsPlus: ln(q_f / q_s) per axis, in [0, 60], the slow filter's q over T_u after a restart
   // (setIlvsPlusFilters(); 0: the slow filter keeps q_s throughout).
   Twist plus_slow_log_q_ratio = Twist::Zero();
+  // kIlvsPlus: the lag test. Δ low-passed with time constant T_lag [s]; a set whose low-passed
+  // Δᵢ exceeds g_lag √p_dd,f,ᵢ on a translation axis (p_dd,f: the fast filter's own variance of d̂)
+  // does not trust the slow filter (t = 0: it restarts, and the low-pass with it). A slow ramp
+  // moves d̂_s away from d̂_f by less than the fast filter's noise per set, too little for the
+  // trust's x to show, but for seconds; low-passed, the lag stands out. With 30 Hz sets a 1 s
+  // low-pass passes √(h / 2T) ≈ 0.13 of the fast filter's white noise: g_lag = 0.25 is about 2σ of
+  // it at the r the filters assume (0.5 px of corner noise), about 3σ at the envelope's 0.3 px.
+  // Translation only: the belt moves the target along it, while the rotation estimates wander
+  // about twice as much (4 points couple v_x with ω_y, v_y with ω_x) and showed no ramp's lag.
+  // g_lag = 0: no lag test. Measured (docs/ilvs_plus.md).
+  Scalar plus_lag_filter_s = 1;
+  Scalar plus_lag_gate = Scalar(0.25);
 };
 
 // Sets the two ILVS+ filters of `config` from a model's tables: the kKalman defaults with the
@@ -158,6 +173,8 @@ struct IlvsPlusTrustCache {
   Scalar fade = 0;   // w(x)
   Scalar untrusted_left_s = 0;  // κ_u's time left after the last step with t < 1 (LawConfig::plus_untrusted_hold_s)
   Scalar slow_restart_left_s = 0;  // the slow filter's q schedule: T_u left after its last restart
+  Twist lag = Twist::Zero();  // Δ low-passed over LawConfig::plus_lag_filter_s, from 0 at each restart
+  bool lagging = false;       // the held set's lag test failed
 };
 
 // ILVS+'s filters predict ε̇ = M v + d, M = L̂⁺ L(s, Z*): how the camera's twist v moves ε at the
@@ -188,6 +205,8 @@ struct LawState {
     trust.fade = 0;
     trust.untrusted_left_s = 0;
     trust.slow_restart_left_s = 0;
+    trust.lag.setZero();
+    trust.lagging = false;
   }
 };
 
