@@ -2,10 +2,10 @@
 // A recorded lockstep run: every frame the firmware received and sent, in log order.
 // Made with:
 //   build/host/bin/ilvs-sim run hostsim/scenarios/ilvs_plus_speed_step.toml --source ideal --duration 2 --loopback --can-log /tmp/ilvs_plus_speed_step.log
-//   firmware/targets/replay/candump_to_header.py /tmp/ilvs_plus_speed_step.log -o firmware/targets/replay/recorded_ilvs_plus_speed_step.hpp --name kIlvsPlusSpeedStepFrames --model-crc 0x3B055E05 --note 'Replay: port::replayRecordedRun(kIlvsPlusSpeedStepFrames, kIlvsPlusSpeedStepFramesCount, defaultModel(),' --note '  port::lockstepConfig(CompensationMode::kIlvsPlus, 2, 500), tolerance) (port/replay/frame_replay.hpp).' --note 'Recorded with the default model of CRC-32 0x3B055E05: bash firmware/targets/replay/record.sh when it changes.' --made-with 'build/host/bin/ilvs-sim run hostsim/scenarios/ilvs_plus_speed_step.toml --source ideal --duration 2 --loopback --can-log /tmp/ilvs_plus_speed_step.log'
+//   firmware/targets/replay/candump_to_header.py /tmp/ilvs_plus_speed_step.log -o firmware/targets/replay/recorded_ilvs_plus_speed_step.hpp --name kIlvsPlusSpeedStepFrames --model-crc 0x31CB8574 --note 'Replay: port::replayRecordedRun(kIlvsPlusSpeedStepFrames, kIlvsPlusSpeedStepFramesCount, defaultModel(),' --note '  port::lockstepConfig(CompensationMode::kIlvsPlus, 2, 500), tolerance) (port/replay/frame_replay.hpp).' --note 'Recorded with the default model of CRC-32 0x31CB8574: bash firmware/targets/replay/record.sh when it changes.' --made-with 'build/host/bin/ilvs-sim run hostsim/scenarios/ilvs_plus_speed_step.toml --source ideal --duration 2 --loopback --can-log /tmp/ilvs_plus_speed_step.log'
 // Replay: port::replayRecordedRun(kIlvsPlusSpeedStepFrames, kIlvsPlusSpeedStepFramesCount, defaultModel(),
 //   port::lockstepConfig(CompensationMode::kIlvsPlus, 2, 500), tolerance) (port/replay/frame_replay.hpp).
-// Recorded with the default model of CRC-32 0x3B055E05: bash firmware/targets/replay/record.sh when it changes.
+// Recorded with the default model of CRC-32 0x31CB8574: bash firmware/targets/replay/record.sh when it changes.
 // Frames per ID: 0x060 x1000, 0x080 x2, 0x0C0 x1000, 0x0C1 x1000, 0x101 x60, 0x102 x60, 0x103 x60, 0x104 x60, 0x200 x20, 0x201 x20
 #pragma once
 
@@ -16,7 +16,7 @@
 
 namespace ilvs::replay {
 
-inline constexpr std::uint32_t kIlvsPlusSpeedStepFramesModelCrc = 0x3B055E05u;
+inline constexpr std::uint32_t kIlvsPlusSpeedStepFramesModelCrc = 0x31CB8574u;
 
 inline constexpr can::CanFrame kIlvsPlusSpeedStepFrames[] = {
     {0x080, 8, {0x01, 0x30, 0x04, 0x00, 0x00, 0x00, 0x00, 0x00}},
