@@ -26,30 +26,78 @@ done
 [ -f "$initrd" ] || die "no initramfs $initrd: run tests/hil/build_initramfs.sh first"
 command -v qemu-system-x86_64 >/dev/null || die "qemu-system-x86_64 not found (apt-get install qemu-system-x86)"
 
-# QEMU tries the accelerators in order: KVM where it opens, else TCG (software).
-accel=(-accel tcg)
-if [ -r /dev/kvm ] && [ -w /dev/kvm ]; then accel=(-accel kvm -accel tcg); fi
-
+# KVM where /dev/kvm opens, else TCG (software); ILVS_HIL_ACCEL=tcg forces TCG. Some hosts' KVM
+# (nested virtualization) breaks this guest early in the kernel's boot: seen here, "KVM internal
+# error ... emulation failure" with QEMU left paused, or a guest that never prints a line while
+# QEMU spins. Either way it would sit until the timeout: if the guest's first line ("HIL-VM:
+# vcan0 up", some 10 s under TCG) has not come within kvm_first_line_s, or KVM reports an
+# internal error, the guest is booted again under TCG, and the log says why.
+# The verdict is kept beside the log (kvm-failed), so the next guest of the same build goes
+# straight to TCG.
+kvm_first_line_s=60
 mkdir -p "$(dirname "$log")"
-: > "$log"
-# -cpu max: TCG's default CPU lacks SSE4/AVX, which host-built programs may use.
-# No monitor and stdin from /dev/null: QEMU never touches the caller's terminal and
-# behaves the same with no tty at all (CI). --foreground keeps QEMU in the caller's
-# process group, so a test runner that kills the group also ends the VM.
-timeout --foreground -k 5 "$tmo" qemu-system-x86_64 \
-  "${accel[@]}" -cpu max -smp "$smp" -m "$mem" \
-  -nodefaults -no-user-config -display none -monitor none -serial stdio -no-reboot \
-  -kernel "$kernel" -initrd "$initrd" \
-  -append "console=ttyS0 quiet panic=-1" \
-  </dev/null >"$log" 2>&1 &
-qpid=$!
-tail -s 0.1 -n +1 -f --pid="$qpid" "$log" &
-tpid=$!
-trap 'kill -TERM "$qpid" 2>/dev/null || true; wait "$qpid" || true; kill "$tpid" 2>/dev/null || true; exit 143' TERM INT HUP
-rc=0
-wait "$qpid" || rc=$?
-wait "$tpid" || true
-trap - TERM INT HUP
+kvm_marker="$(dirname "$log")/kvm-failed"
+use_kvm=0
+if [ "${ILVS_HIL_ACCEL:-}" != tcg ] && [ -r /dev/kvm ] && [ -w /dev/kvm ]; then use_kvm=1; fi
+if [ "$use_kvm" -eq 1 ] && [ -f "$kvm_marker" ]; then
+  echo "run_vm: TCG: KVM failed an earlier guest here ($(cat "$kvm_marker"))" >&2
+  use_kvm=0
+fi
+
+# boot ACCEL...: runs QEMU with these accelerators; sets rc (124: killed at the timeout) and,
+# under KVM, kvm_failed (why KVM was given up, empty if it was not).
+boot() {
+  : > "$log"
+  kvm_failed=""
+  # -cpu max: TCG's default CPU lacks SSE4/AVX, which host-built programs may use.
+  # No monitor and stdin from /dev/null: QEMU never touches the caller's terminal and
+  # behaves the same with no tty at all (CI). --foreground keeps QEMU in the caller's
+  # process group, so a test runner that kills the group also ends the VM.
+  timeout --foreground -k 5 "$tmo" qemu-system-x86_64 \
+    "$@" -cpu max -smp "$smp" -m "$mem" \
+    -nodefaults -no-user-config -display none -monitor none -serial stdio -no-reboot \
+    -kernel "$kernel" -initrd "$initrd" \
+    -append "console=ttyS0 quiet panic=-1" \
+    </dev/null >"$log" 2>&1 &
+  qpid=$!
+  tail -s 0.1 -n +1 -f --pid="$qpid" "$log" &
+  tpid=$!
+  trap 'kill -TERM "$qpid" 2>/dev/null || true; wait "$qpid" || true; kill "$tpid" 2>/dev/null || true; exit 143' TERM INT HUP
+  if [ "$use_kvm" -eq 1 ]; then
+    local started=$SECONDS
+    while kill -0 "$qpid" 2>/dev/null; do
+      if grep -aq '^KVM internal error' "$log"; then
+        kvm_failed="$(grep -a -m1 '^KVM internal error' "$log")"
+      elif ! grep -aq '^HIL-VM' "$log" && [ $((SECONDS - started)) -ge "$kvm_first_line_s" ]; then
+        kvm_failed="no line from the guest in ${kvm_first_line_s}s"
+      elif grep -aq '^HIL-VM' "$log"; then
+        break  # booted: KVM works for this guest
+      fi
+      if [ -n "$kvm_failed" ]; then
+        kill -TERM "$qpid" 2>/dev/null || true
+        break
+      fi
+      sleep 0.5
+    done
+  fi
+  rc=0
+  wait "$qpid" || rc=$?
+  wait "$tpid" || true
+  trap - TERM INT HUP
+}
+
+if [ "$use_kvm" -eq 1 ]; then
+  boot -accel kvm -accel tcg
+  if [ -n "$kvm_failed" ]; then
+    echo "run_vm: KVM failed this guest ($kvm_failed); booting it again under TCG" >&2
+    cp "$log" "$log.kvm-failed"
+    echo "$kvm_failed" > "$kvm_marker"
+    use_kvm=0
+    boot -accel tcg
+  fi
+else
+  boot -accel tcg
+fi
 
 if [ "$rc" -eq 124 ] || [ "$rc" -eq 137 ]; then
   echo "run_vm: ERROR: guest did not finish within ${tmo}s, QEMU killed (log: $log)" >&2
