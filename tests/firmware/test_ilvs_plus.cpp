@@ -69,6 +69,14 @@ FeatureVector offset(double du, double dv) {
   return s;
 }
 
+// The truth of a target that moves the features by du px along u in one step at offset(u, 1): its
+// ε̇ (ε = L̂⁺ e is linear in e).
+Twist epsilonRate(double u, double du, const PlusModel& m, const LawConfig& law) {
+  LawState scratch;
+  return (computeLaw(offset(u + du, 1), m.view, law, scratch, kDt, false, true).epsilon -
+          computeLaw(offset(u, 1), m.view, law, scratch, kDt, false, true).epsilon) / kDt;
+}
+
 TEST(IlvsPlus, TheTestModelIsValid) {
   const PlusModel m(1, 1);
   EXPECT_EQ(validateModel(m.view), ModelCheck::kOk) << toString(validateModel(m.view));
@@ -204,10 +212,7 @@ TEST(IlvsPlus, TheSlowFiltersMemoryLengthensAfterARestart) {
     ASSERT_TRUE(state.slow.p_dd.isApprox(expected.p_dd, Scalar(1e-3))) << "step " << k;
   }
   ASSERT_GT(restart, change);
-  // The truth: ε̇ of the target at 30 px/s, ε = L̂⁺ e linear in e.
-  LawState scratch;
-  const Twist truth = (computeLaw(offset(u - 0.06, 1), trusted.view, law, scratch, kDt, false, true).epsilon -
-                       computeLaw(offset(u, 1), trusted.view, law, scratch, kDt, false, true).epsilon) / kDt;
+  const Twist truth = epsilonRate(u, -0.06, trusted, law);  // the target at 30 px/s
   EXPECT_LT((state.slow.disturbance - truth).norm(), Scalar(0.25) * (fixed_state.slow.disturbance - truth).norm());
 }
 
@@ -241,9 +246,7 @@ TEST(IlvsPlus, TheLagTestRestartsASlowFilterThatLagsARamp) {
     }
   }
   EXPECT_GT(restarts_after_1s, 0);
-  LawState scratch;
-  const Scalar truth = (computeLaw(offset(u - rate_px_s * kDt, 1), m.view, law, scratch, kDt, false, true).epsilon(0) -
-                        computeLaw(offset(u, 1), m.view, law, scratch, kDt, false, true).epsilon(0)) / kDt;
+  const Scalar truth = epsilonRate(u, -rate_px_s * kDt, m, law)(0);
   EXPECT_LT(std::abs(state.slow.disturbance(0) - truth), Scalar(0.5) * std::abs(untested_state.slow.disturbance(0) - truth));
 }
 

@@ -66,12 +66,10 @@ boot() {
   if [ "$use_kvm" -eq 1 ]; then
     local started=$SECONDS
     while kill -0 "$qpid" 2>/dev/null; do
-      if grep -aq '^KVM internal error' "$log"; then
-        kvm_failed="$(grep -a -m1 '^KVM internal error' "$log")"
-      elif ! grep -aq '^HIL-VM' "$log" && [ $((SECONDS - started)) -ge "$kvm_first_line_s" ]; then
+      grep -aq '^HIL-VM' "$log" && break  # booted: KVM works for this guest
+      kvm_failed=$(grep -a -m1 '^KVM internal error' "$log" || true)
+      if [ -z "$kvm_failed" ] && [ $((SECONDS - started)) -ge "$kvm_first_line_s" ]; then
         kvm_failed="no line from the guest in ${kvm_first_line_s}s"
-      elif grep -aq '^HIL-VM' "$log"; then
-        break  # booted: KVM works for this guest
       fi
       if [ -n "$kvm_failed" ]; then
         kill -TERM "$qpid" 2>/dev/null || true
