@@ -15,7 +15,7 @@ set(ILVS_CORE_SOURCES ${ILVS_CORE_SOURCES} CACHE INTERNAL "firmware core sources
 set(ILVS_CORE_FLAGS -fno-exceptions -fno-rtti CACHE INTERNAL "firmware core compile flags")
 
 # The CAN protocol: one definition shared by the firmware and every host-side peer.
-add_library(ilvs_protocol STATIC src/protocol/can_protocol.cpp src/protocol/aes_cmac.cpp)
+add_library(ilvs_protocol STATIC src/protocol/can_protocol.cpp src/protocol/aes_cmac.cpp src/protocol/authentication.cpp)
 target_include_directories(ilvs_protocol PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(ilvs_protocol PUBLIC Eigen3::Eigen)
 target_compile_options(ilvs_protocol PRIVATE ${ILVS_CORE_FLAGS})
@@ -91,7 +91,7 @@ add_library(ilvs::port_replay ALIAS ilvs_port_replay)
 # Linux port: SocketCAN bus, candump logs and their replay, and the firmware as a process.
 if(CMAKE_SYSTEM_NAME STREQUAL "Linux")
   add_library(ilvs_port_linux STATIC port/socketcan/socketcan_bus.cpp port/linux/candump_log.cpp
-                                     port/linux/candump_replay.cpp)
+                                     port/linux/candump_replay.cpp port/linux/link_key.cpp)
   target_link_libraries(ilvs_port_linux PUBLIC ilvs::port)
   add_library(ilvs::port_linux ALIAS ilvs_port_linux)
   add_executable(ilvs-firmware apps/ilvs_firmware.cpp)

@@ -1,7 +1,11 @@
 // ilvs-firmware: the controller firmware as a Linux process on a SocketCAN interface.
 //
-//   ilvs-firmware --can vcan0 [--rate 500] [--mode gmr] [--sync] [--log FW.log] ...
+//   ilvs-firmware --can vcan0 --key LINK.key [--rate 500] [--mode gmr] [--sync] [--log FW.log] ...
 //   ilvs-firmware --replay FW.log [same controller options]     offline determinism check
+//
+// Authenticated by default (docs/protocol.md, "Message authentication"): --key FILE holds the link
+// key (port/linux/link_key.hpp); without it the firmware refuses to servo and says so in Status
+// (kMissingKey). --no-auth runs the unauthenticated protocol, for debugging.
 //
 // Free-running (default): a fixed-rate loop on CLOCK_MONOTONIC with absolute deadlines; each
 // period drains the socket, steps the core once and sends its frames. Missed deadlines are counted
@@ -36,6 +40,7 @@
 #include "port/linux/candump_log.hpp"
 #include "port/linux/candump_replay.hpp"
 #include "port/linux/fixed_rate_loop.hpp"
+#include "port/linux/link_key.hpp"
 #include "port/linux/linux_clock.hpp"
 #include "port/socketcan/socketcan_bus.hpp"
 
@@ -64,6 +69,10 @@ struct Options {
   double time_scale = 1.0;  // > 1: slow motion (emulated targets), see --help
   unsigned status_period = 50;
   bool quiet = false;
+  std::string key_path;      // the link key (authenticated mode)
+  bool no_auth = false;      // unauthenticated protocol
+  bool have_boot_seed = false;  // --boot-seed: replay an authenticated log with its run's seed
+  std::uint64_t boot_seed = 0;
 };
 
 
@@ -87,6 +96,10 @@ void usage(std::FILE* out) {
                "  --time-scale K       slow motion: each period lasts K times longer on the wall clock and the\n"
                "                       controller's clock runs K times slower (a simulation that cannot keep\n"
                "                       up with real time, e.g. under emulation; the peer uses the same K)\n"
+               "  --key FILE           the link key: 32 hex digits (authenticated mode, the default; without a key\n"
+               "                       the firmware refuses to servo: Status safe-stop / missing-key)\n"
+               "  --no-auth            unauthenticated protocol (debugging; the host must run without too)\n"
+               "  --boot-seed N        --replay of an authenticated log: the run's boot seed (its start line)\n"
                "  --quiet              only errors and the metrics line\n");
 }
 
@@ -97,7 +110,8 @@ bool parseNumber(const char* text, double& out) {
 }
 
 int parseOptions(int argc, char** argv, Options& o) {
-  enum { kRate = 1, kMode, kLambda, kKi, kSync, kLog, kStatus, kFifo, kLock, kDuration, kStopTimeout, kQuiet, kReplay, kCan, kHelp, kTimeScale };
+  enum { kRate = 1, kMode, kLambda, kKi, kSync, kLog, kStatus, kFifo, kLock, kDuration, kStopTimeout, kQuiet, kReplay, kCan, kHelp, kTimeScale,
+         kKey, kNoAuth, kBootSeed };
   const option long_options[] = {{"can", required_argument, nullptr, kCan},         {"replay", required_argument, nullptr, kReplay},
                                  {"rate", required_argument, nullptr, kRate},       {"mode", required_argument, nullptr, kMode},
                                  {"lambda", required_argument, nullptr, kLambda},   {"ki", required_argument, nullptr, kKi},
@@ -108,6 +122,8 @@ int parseOptions(int argc, char** argv, Options& o) {
                                  {"stop-timeout", required_argument, nullptr, kStopTimeout},
                                  {"time-scale", required_argument, nullptr, kTimeScale},
                                  {"quiet", no_argument, nullptr, kQuiet},           {"help", no_argument, nullptr, kHelp},
+                                 {"key", required_argument, nullptr, kKey},         {"no-auth", no_argument, nullptr, kNoAuth},
+                                 {"boot-seed", required_argument, nullptr, kBootSeed},
                                  {nullptr, 0, nullptr, 0}};
   int c;
   double value = 0;
@@ -158,11 +174,24 @@ int parseOptions(int argc, char** argv, Options& o) {
         if (!parseNumber(optarg, o.time_scale) || !(o.time_scale >= 1 && o.time_scale <= 100)) return bad("--time-scale must be 1..100", optarg);
         break;
       case kQuiet: o.quiet = true; break;
+      case kKey: o.key_path = optarg; break;
+      case kNoAuth: o.no_auth = true; break;
+      case kBootSeed: {
+        char* end = nullptr;
+        o.boot_seed = std::strtoull(optarg, &end, 0);
+        if (end == optarg || *end != '\0') return bad("--boot-seed must be a number", optarg);
+        o.have_boot_seed = true;
+        break;
+      }
       case kHelp: usage(stdout); return 0;
       default: usage(stderr); return 2;
     }
   }
   if (optind < argc) return bad("unexpected argument", argv[optind]);
+  if (o.no_auth && !o.key_path.empty()) {
+    std::fprintf(stderr, "ilvs-firmware: --key and --no-auth exclude each other\n");
+    return 2;
+  }
   if (o.interface.empty() == o.replay_path.empty()) {
     std::fprintf(stderr, "ilvs-firmware: give exactly one of --can IFACE and --replay LOG\n");
     usage(stderr);
@@ -179,13 +208,35 @@ ilvs::CanNodeConfig nodeConfig(const Options& o) {
   config.controller.integral_gain = static_cast<ilvs::Scalar>(o.integral_gain);
   config.status_period_steps = o.status_period;
   config.bus_synchronous = o.sync;
+  config.authenticated = !o.no_auth;
   return config;
+}
+
+// The link key of --key (nullptr without one); false with a message on a bad key file.
+bool loadKey(const Options& o, ilvs::LinkKey& key, const ilvs::LinkKey*& out) {
+  out = nullptr;
+  if (o.key_path.empty()) return true;
+  std::string error;
+  if (!port::readLinkKey(o.key_path, key, error)) {
+    std::fprintf(stderr, "ilvs-firmware: %s\n", error.c_str());
+    return false;
+  }
+  if (o.have_boot_seed) key.boot_seed = o.boot_seed;
+  out = &key;
+  return true;
 }
 
 int replay(const Options& o, const ilvs::ModelView& model) {
   try {
     const auto log = port::readCandumpLog(o.replay_path);
-    const port::ReplayReport r = port::replayIntoCore(log, model, nodeConfig(o));
+    ilvs::LinkKey storage;
+    const ilvs::LinkKey* key = nullptr;
+    if (!loadKey(o, storage, key)) return 1;
+    if (!o.no_auth && (key == nullptr || !o.have_boot_seed)) {
+      std::fprintf(stderr, "ilvs-firmware: an authenticated replay needs --key and --boot-seed (or --no-auth)\n");
+      return 2;
+    }
+    const port::ReplayReport r = port::replayIntoCore(log, model, nodeConfig(o), key);
     std::printf("ilvs-firmware: replay of %s: %zu steps, %zu frames in, %zu frames out compared, %zu foreign, %zu mismatches\n",
                 o.replay_path.c_str(), r.steps, r.frames_in, r.frames_out, r.foreign_frames, r.mismatches);
     if (r.mismatches != 0) std::printf("  first mismatch: %s\n", r.first_mismatch.c_str());
@@ -208,8 +259,15 @@ class FirmwareProcess {
  public:
   FirmwareProcess(const Options& o, const ilvs::ModelView& model) : o_(o), model_(model) {}
 
-  int run() {
-    const ilvs::ModelCheck check = node_.init(model_, nodeConfig(o_));
+  // `key`: the link key (nullptr: none); the node expands it, the caller may wipe it after.
+  int run(const ilvs::LinkKey* key) {
+    if (!o_.no_auth && key == nullptr) {
+      // Like a failed model check: the firmware stays up and says why over CAN (Status).
+      std::fprintf(stderr, "ilvs-firmware: authenticated mode and no --key FILE: servoing is refused (Status: safe-stop, "
+                           "missing-key); --no-auth runs the unauthenticated protocol\n");
+    }
+    boot_seed_ = key != nullptr ? key->boot_seed : 0;
+    const ilvs::ModelCheck check = node_.init(model_, nodeConfig(o_), key);
     if (check != ilvs::ModelCheck::kOk) {
       // A firmware that fails its model check stays up and reports the fault over CAN (Status).
       std::fprintf(stderr, "ilvs-firmware: model check failed (%s): servoing is refused\n", ilvs::toString(check));
@@ -238,11 +296,11 @@ class FirmwareProcess {
     latencies_us_.reserve(1u << 20);  // before the loop: no allocation inside it
     realtime_minus_monotonic_us_ = static_cast<std::int64_t>(port::realtimeNowUs() - port::monotonicNowUs());
     if (!o_.quiet) {
-      std::printf("ilvs-firmware: %s on %s, %g Hz%s, mode %s, lambda %g, model K = %d CRC-32 0x%08X\n",
+      std::printf("ilvs-firmware: %s on %s, %g Hz%s, mode %s, lambda %g, model K = %d CRC-32 0x%08X, %s\n",
                   o_.sync ? "bus-synchronous" : "free-running", o_.interface.c_str(), o_.rate_hz,
                   o_.time_scale > 1 ? (" (slow motion x" + std::to_string(o_.time_scale).substr(0, 4) + ")").c_str() : "",
                   ilvs::compensationModeName(o_.mode), o_.lambda > 0 ? o_.lambda : double(model_.geometry->lambda),
-                  model_.gmr.count, model_.crc32);
+                  model_.gmr.count, model_.crc32, authText().c_str());
       std::fflush(stdout);
     }
     if (o_.sync) {
@@ -256,6 +314,14 @@ class FirmwareProcess {
   }
 
  private:
+  std::string authText() const {
+    if (o_.no_auth) return "unauthenticated";
+    if (node_.missingKey()) return "authenticated, NO KEY";
+    char text[64];
+    std::snprintf(text, sizeof text, "authenticated, boot seed 0x%016llx", static_cast<unsigned long long>(boot_seed_));
+    return text;
+  }
+
   // The kernel's receive time of a frame, on the control clock.
   std::uint64_t toMonotonic(std::uint64_t realtime_us) const {
     return static_cast<std::uint64_t>(static_cast<std::int64_t>(realtime_us) - realtime_minus_monotonic_us_);
@@ -263,8 +329,12 @@ class FirmwareProcess {
 
   void takeIn(const can::CanFrame& frame, std::uint64_t kernel_us) {
     const std::uint64_t mono = kernel_us != 0 ? toMonotonic(kernel_us) : port::monotonicNowUs();
-    if (frame.id >= can::featureCornerId(0) && frame.id <= can::featureCornerId(3)) last_corner_kernel_us_ = kernel_us;
-    if (frame.id == can::kIdSync) last_sync_kernel_us_ = kernel_us;
+    // What makes a set or a Sync usable: its last corner or the Sync, authenticated their authenticator.
+    if (o_.no_auth ? (frame.id >= can::featureCornerId(0) && frame.id <= can::featureCornerId(3))
+                   : frame.id == can::kIdFeatureAuth) {
+      last_corner_kernel_us_ = kernel_us;
+    }
+    if (frame.id == (o_.no_auth ? can::kIdSync : can::kIdSyncAuth)) last_sync_kernel_us_ = kernel_us;
     // Free-running, the log's steps carry the controller's (slowed) clock: its frames in do too.
     log_.write(o_.sync ? mono : controllerTime(mono), frame);
   }
@@ -355,15 +425,15 @@ class FirmwareProcess {
         rx_[rx_count_++] = frame;
         takeIn(frame, kernel_us);
         // Frames up to and including a Sync make one step; a full buffer is handed over too.
-        if (frame.id == can::kIdSync || rx_count_ == kMaxRx) stepAndSend(0, 0);
+        if (node_.endsSyncBatch(frame) || rx_count_ == kMaxRx) stepAndSend(0, 0);
       }
     }
     sendZeroTwist();
   }
 
   void sendZeroTwist() {
-    can::CanFrame tx[2];
-    const std::size_t n = node_.encodeZeroTwist(tx, 2);
+    can::CanFrame tx[3];
+    const std::size_t n = node_.encodeZeroTwist(tx, 3);
     for (std::size_t i = 0; i < n; ++i) bus_.send(tx[i]);  // not a control step: not in the --log
   }
 
@@ -375,12 +445,12 @@ class FirmwareProcess {
     const ilvs::ControllerStatus& status = node_.outputs().status;
     std::printf(
         "ilvs-firmware: metrics steps=%u overruns=%u rx_frames=%llu rejected=%u wrong_dlc=%u bad_crc=%u bad_counter=%u "
-        "incomplete_set=%u mixed_set=%u stale_set=%u out_of_range=%u error_frames=%llu kernel_drops=%llu "
+        "incomplete_set=%u mixed_set=%u stale_set=%u out_of_range=%u unauthenticated=%u error_frames=%llu kernel_drops=%llu "
         "rx_ignored=%llu tx_frames=%llu tx_dropped=%llu latency_samples=%zu latency_p50_us=%llu latency_p99_us=%llu "
         "latency_max_us=%llu worst_step_us=%llu elapsed_ms=%.1f max_step_gap_ms=%.2f stop_ramp_ms=%.1f "
         "final_state=%s final_reason=%s\n",
         node_.steps(), overruns_, static_cast<unsigned long long>(s.rx_frames), r.total(), r.wrong_dlc, r.bad_crc,
-        r.bad_counter, r.incomplete_set, r.mixed_set, r.stale_set, r.out_of_range,
+        r.bad_counter, r.incomplete_set, r.mixed_set, r.stale_set, r.out_of_range, r.unauthenticated,
         static_cast<unsigned long long>(s.error_frames), static_cast<unsigned long long>(s.rx_kernel_drops),
         static_cast<unsigned long long>(s.rx_ignored), static_cast<unsigned long long>(s.tx_frames),
         static_cast<unsigned long long>(s.tx_dropped), sorted.size(),
@@ -411,6 +481,7 @@ class FirmwareProcess {
   std::uint64_t max_step_gap_us_ = 0;
   std::uint64_t stop_ramp_us_ = 0;
   std::uint32_t overruns_ = 0;
+  std::uint64_t boot_seed_ = 0;
 };
 
 }  // namespace
@@ -429,11 +500,14 @@ int main(int argc, char** argv) {
   sigaction(SIGINT, &action, nullptr);
   sigaction(SIGTERM, &action, nullptr);
 
+  ilvs::LinkKey key;
+  const ilvs::LinkKey* key_given = nullptr;
+  if (!loadKey(options, key, key_given)) return 1;
   std::string reason;
   if (!port::SocketCanBus::kernelHasSocketCan(reason)) {
     std::fprintf(stderr, "ilvs-firmware: %s\n", reason.c_str());
     return 1;
   }
   FirmwareProcess process(options, model);
-  return process.run();
+  return process.run(key_given);
 }

@@ -2,12 +2,19 @@
 
 namespace ilvs {
 
-ModelCheck CanNode::init(const ModelView& model, const CanNodeConfig& config) {
+ModelCheck CanNode::init(const ModelView& model, const CanNodeConfig& config, const LinkKey* key) {
   config_ = config;
   const ModelCheck check = controller_.init(model, config.controller);
   rx_ = model.geometry != nullptr ? can::ControllerRx(model.geometry->camera.width_px, model.geometry->camera.height_px)
                                   : can::ControllerRx();
   tx_ = can::E2eSender{};
+  auth_ = can::SessionAuth{};
+  missing_key_ = config.authenticated && key == nullptr;
+  announce_ = config.authenticated;
+  if (config.authenticated && key != nullptr) {
+    auth_.start(can::AuthRole::kFirmware, key->key, key->boot_seed);
+    rx_.authenticateWith(&auth_);
+  }
   outputs_ = ControllerOutputs{};
   steps_ = 0;
   pair_sequence_ = 0;
@@ -28,17 +35,59 @@ void CanNode::requestStop() {
 }
 
 std::size_t CanNode::encodeZeroTwist(can::CanFrame* tx, std::size_t tx_capacity) {
+  return encodeTwistPair(Twist::Zero().eval(), tx, tx_capacity);
+}
+
+std::size_t CanNode::encodeTwistPair(const Twist& twist, can::CanFrame* tx, std::size_t tx_capacity) {
+  // Authenticated: a twist the host cannot verify is not sent (no key, or the host's nonce unknown).
+  if (config_.authenticated && !auth_.canSend()) return 0;
   std::size_t sent = 0;
-  for (const can::CanFrame& frame : can::encodeTwist(Twist::Zero().eval(), pair_sequence_, tx_)) {
+  const std::array<can::CanFrame, 2> pair = can::encodeTwist(twist, pair_sequence_, tx_);
+  pair_sequence_ = static_cast<std::uint8_t>((pair_sequence_ + 1) % can::kTwistPairSequenceModulo);
+  for (const can::CanFrame& frame : pair) {
     if (sent < tx_capacity) tx[sent++] = frame;
   }
-  pair_sequence_ = static_cast<std::uint8_t>((pair_sequence_ + 1) % can::kTwistPairSequenceModulo);
+  if (config_.authenticated) {
+    std::int16_t raw[kTwistDim];
+    for (int i = 0; i < kTwistDim; ++i) {
+      const can::CanFrame& half = pair[static_cast<std::size_t>(i / 3)];
+      const int at = 2 + 2 * (i % 3);
+      raw[i] = static_cast<std::int16_t>(half.data[at] | (half.data[at + 1] << 8));
+    }
+    std::uint8_t fields[can::kMaxAuthFieldBytes];
+    can::CanFrame authenticator{};
+    if (can::encodeAuthenticator(can::AuthGroup::kTwistPair, fields, can::twistPairAuthFields(raw, fields), auth_, tx_,
+                                 authenticator) &&
+        sent < tx_capacity) {
+      tx[sent++] = authenticator;
+    }
+  }
   return sent;
 }
 
 std::size_t CanNode::step(std::uint64_t now_us, const can::CanFrame* rx, std::size_t rx_count, std::uint32_t overruns,
                           can::CanFrame* tx, std::size_t tx_capacity) {
   // Inputs gather across calls until a step consumes them (every call when free-running).
+  std::size_t sent = 0;
+  auto send = [&](const can::CanFrame& frame) {
+    if (sent < tx_capacity) tx[sent++] = frame;
+  };
+  const std::uint32_t period = config_.status_period_steps > 0 ? config_.status_period_steps : 1;
+  if (missing_key_) {
+    // Refuses to run: takes in nothing, commands nothing, says why.
+    if (steps_ % period == 0) {
+      ControllerStatus status{};
+      status.state = ControllerState::kSafeStop;
+      status.reason = StopReason::kMissingKey;
+      status.mode = config_.controller.mode;
+      status.overruns = overruns;
+      status.authenticated = true;
+      send(can::encodeStatus(status, tx_));
+      send(can::encodeRejectCounters(rx_.rejects(), tx_));
+    }
+    ++steps_;
+    return sent;
+  }
   bool sync = false;
   std::uint32_t sync_time_us = 0;
   can::RxEvent event;
@@ -55,9 +104,16 @@ std::size_t CanNode::step(std::uint64_t now_us, const can::CanFrame* rx, std::si
       sync = true;
       sync_time_us = event.sync_time_us;  // two in one batch: one step, at the later time
     }
+    if (event.announce_session) announce_ = true;
+  }
+  // The receive nonce: first, so that the host can sign what it sends next; in every call until
+  // the host's nonce is known.
+  if (announce_ || (config_.authenticated && !auth_.canSend())) {
+    send(can::encodeSession(can::kIdFirmwareSession, auth_.announcement(), tx_));
+    announce_ = false;
   }
   if (config_.bus_synchronous) {
-    if (!sync) return 0;
+    if (!sync) return sent;
     // 32-bit host time → the node's 64-bit clock by serial-number arithmetic: less than 2^31 µs
     // ahead of the last Sync (across the wrap) is that much later. A Sync behind it steps at the
     // last step's time (taking it as a wrap would jump the clock 2^32 µs ahead and make every
@@ -82,21 +138,20 @@ std::size_t CanNode::step(std::uint64_t now_us, const can::CanFrame* rx, std::si
   inputs.rejected_frames = rx_.rejects().total();
   last_step_had_features_ = inputs.features != nullptr;
   controller_.stepInto(now_us, inputs, outputs_);
+  outputs_.status.authenticated = config_.authenticated;
   last_step_us_ = now_us;
   // Features stale: a new stream (a restarted host counts from sequence 0) is taken at once
   // instead of after up to 128 sets of its own.
   if (outputs_.feature_age_us > config_.controller.feature_timeout_us) rx_.restartFeatureStream();
 
-  std::size_t sent = 0;
-  auto send = [&](const can::CanFrame& frame) {
-    if (sent < tx_capacity) tx[sent++] = frame;
-  };
-  for (const can::CanFrame& frame : can::encodeTwist(outputs_.velocity, pair_sequence_, tx_)) send(frame);
-  pair_sequence_ = static_cast<std::uint8_t>((pair_sequence_ + 1) % can::kTwistPairSequenceModulo);
-  const std::uint32_t period = config_.status_period_steps > 0 ? config_.status_period_steps : 1;
+  sent += encodeTwistPair(outputs_.velocity, tx + sent, tx_capacity > sent ? tx_capacity - sent : 0);
   if (steps_ % period == 0) {
     send(can::encodeStatus(outputs_.status, tx_));
     send(can::encodeRejectCounters(rx_.rejects(), tx_));
+    // Announced again with every Status: a host that starts later learns it within one period.
+    if (config_.authenticated && sent + 1 <= tx_capacity) {
+      send(can::encodeSession(can::kIdFirmwareSession, auth_.announcement(), tx_));
+    }
   }
   ++steps_;
   return sent;

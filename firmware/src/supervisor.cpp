@@ -64,6 +64,7 @@ const char* toString(StopReason reason) {
     case StopReason::kModelIntegrity: return "model-integrity";
     case StopReason::kModelUnavailable: return "model-unavailable";
     case StopReason::kBadConfig: return "bad-config";
+    case StopReason::kMissingKey: return "missing-key";
   }
   return "unknown";
 }

@@ -75,6 +75,10 @@ int main(int argc, char** argv) {
   app.add_option("--can", options.link.can_interface,
                  "run the firmware as ilvs-firmware processes on this SocketCAN interface (default: in-process, loopback bus)");
   app.add_option("--firmware", options.link.firmware_binary, "ilvs-firmware to start with --can")->check(CLI::ExistingFile);
+  app.add_option("--key", options.link.key_path, "with --can: the link key file (given to ilvs-firmware too)")
+      ->check(CLI::ExistingFile);
+  bool no_auth = false;
+  app.add_flag("--no-auth", no_auth, "the unauthenticated protocol (default: authenticated; in-process, a fresh key per run)");
   std::string record_plus_path, learner_path, model_path;
   app.add_option("--model", model_path, "run with this model file instead of the compiled-in tables")->check(CLI::ExistingFile);
   ilvs::sim::EnvelopeOptions plan;
@@ -121,8 +125,13 @@ int main(int argc, char** argv) {
       std::printf("wrote %s: %zu samples of %zu runs\n", record_plus_path.c_str(), samples.samples.size(), cases.size());
       return 0;
     }
+    options.link.authenticated = !no_auth;
+    if (no_auth && !options.link.key_path.empty()) throw std::runtime_error("--key and --no-auth exclude each other");
     if (!options.link.can_interface.empty()) {
       if (options.link.firmware_binary.empty()) throw std::runtime_error("--can needs --firmware PATH (ilvs-firmware)");
+      if (options.link.authenticated && options.link.key_path.empty()) {
+        throw std::runtime_error("--can runs authenticated: give the link key file (--key FILE), or --no-auth");
+      }
       std::string reason;
       if (!ilvs::port::SocketCanBus::kernelHasSocketCan(reason)) throw std::runtime_error("--can: " + reason);
       if (!options.logs_dir.empty()) options.link.output_dir = options.logs_dir;

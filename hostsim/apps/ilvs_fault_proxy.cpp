@@ -98,8 +98,13 @@ int main(int argc, char** argv) {
   // The foreign node and the flood aim at the receiver of the faulty direction.
   const bool to_firmware = direction != "to-host", to_host = direction != "to-firmware";
   sim::BusFaultConfig to_firmware_faults = faults, to_host_faults = faults;
-  to_firmware_faults.foreign_ids.assign(std::begin(can::kFirmwareRxIds), std::end(can::kFirmwareRxIds));
-  to_host_faults.foreign_ids.assign(std::begin(can::kHostRxIds), std::end(can::kHostRxIds));
+  // The foreign node aims at the data IDs (an unauthenticated receiver ignores the authentication ones).
+  for (std::uint32_t id : can::kFirmwareRxIds) {
+    if (!can::isAuthenticationFrame(id)) to_firmware_faults.foreign_ids.push_back(id);
+  }
+  for (std::uint32_t id : can::kHostRxIds) {
+    if (!can::isAuthenticationFrame(id)) to_host_faults.foreign_ids.push_back(id);
+  }
   sim::BusFaultInjector toward_firmware(seed, {}), toward_host(seed + 1, {});
 
   port::SocketCanBus host_bus, firmware_bus;

@@ -23,6 +23,7 @@
 #include "can_link.hpp"
 #include "compile.hpp"
 #include "ilvs_plus_replay.hpp"
+#include "port/linux/link_key.hpp"
 #include "port/socketcan/socketcan_bus.hpp"
 #include "run_log_compare.hpp"
 #include "model/default_model.hpp"
@@ -105,6 +106,11 @@ int main(int argc, char** argv) {
   run->add_flag("--sync", can_sync, "with --can: lockstep, the host's Sync frames pace the firmware (ilvs-firmware --sync)");
   run->add_flag("--loopback", loopback, "the firmware core in-process behind a loopback bus, lockstep (the frames of --can --sync)");
   run->add_option("--can-log", can_log_path, "with --can or --loopback: every frame the host sent and received (candump format)");
+  std::string key_path;
+  bool no_auth = false;
+  run->add_option("--key", key_path, "with --can: the link key file, the firmware's too (authenticated, the default)")
+      ->check(CLI::ExistingFile);
+  run->add_flag("--no-auth", no_auth, "with --can or --loopback: the unauthenticated protocol (debugging)");
   run->add_option("--link-timeout-ms", link_timeout_ms, "no twist for this long: the robot stops")
       ->check(CLI::PositiveNumber)->capture_default_str();
   double time_scale = 1;
@@ -212,6 +218,8 @@ int main(int argc, char** argv) {
     }
     if (run->parsed()) {
       if (!can_interface.empty() && loopback) throw ilvs::sim::ScenarioError("--can and --loopback exclude each other");
+      if (!key_path.empty() && no_auth) throw ilvs::sim::ScenarioError("--key and --no-auth exclude each other");
+      if (!key_path.empty() && can_interface.empty()) throw ilvs::sim::ScenarioError("--key needs --can (the loopback draws its own key)");
       ilvs::sim::ArmScene scene(sc, model, urdf_path);
       ilvs::sim::CanLinkConfig link_config;
       link_config.bus_synchronous = can_sync || loopback;
@@ -219,6 +227,22 @@ int main(int argc, char** argv) {
       link_config.log_path = can_log_path;
       link_config.log_interface = loopback ? "loopback" : can_interface;
       link_config.time_scale = time_scale;
+      // The loopback's two ends share a fresh random key; over SocketCAN both read the key file.
+      ilvs::LinkKey firmware_key;
+      if (!no_auth && loopback) {
+        link_config.key = ilvs::port::randomLinkKey();
+        firmware_key = *link_config.key;
+        firmware_key.boot_seed = ilvs::port::randomBootSeed();
+      } else if (!no_auth && !can_interface.empty()) {
+        if (key_path.empty()) {
+          throw ilvs::sim::ScenarioError("--can runs authenticated: give the link key file (--key FILE, the firmware's "
+                                         "--key), or --no-auth for the unauthenticated protocol");
+        }
+        ilvs::LinkKey key;
+        std::string error;
+        if (!ilvs::port::readLinkKey(key_path, key, error)) throw ilvs::sim::ScenarioError(error);
+        link_config.key = key;
+      }
       ilvs::port::SocketCanBus socket_can;
       std::unique_ptr<ilvs::sim::LoopbackFirmware> loopback_firmware;
       std::unique_ptr<ilvs::sim::CanLink> link;
@@ -232,7 +256,7 @@ int main(int argc, char** argv) {
             socket_can, [&socket_can](std::int64_t timeout_us) { return socket_can.waitReadable(timeout_us); },
             link_config);
       } else if (loopback) {
-        loopback_firmware = std::make_unique<ilvs::sim::LoopbackFirmware>(model, sc.controller);
+        loopback_firmware = std::make_unique<ilvs::sim::LoopbackFirmware>(model, sc.controller, no_auth ? nullptr : &firmware_key);
         auto* fw = loopback_firmware.get();
         link = std::make_unique<ilvs::sim::CanLink>(
             fw->hostEndpoint(), [fw](std::int64_t timeout_us) { return fw->pump(timeout_us); }, link_config);

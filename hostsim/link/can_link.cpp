@@ -6,6 +6,7 @@
 #include <stdexcept>
 
 #include "port/linux/candump_log.hpp"
+#include "port/linux/link_key.hpp"
 #include "port/linux/linux_clock.hpp"
 #include "port/loopback/loopback_bus.hpp"
 #include "port/replay/frame_replay.hpp"
@@ -27,6 +28,12 @@ CanLink::CanLink(port::CanBus& bus, std::function<bool(std::int64_t)> wait_reada
     std::string error;
     if (!log_->open(config.log_path, config.log_interface, error)) throw std::runtime_error("--can-log " + error);
   }
+  if (config_.key) {
+    auth_.start(can::AuthRole::kHost, config_.key->key, config_.key->boot_seed);
+    receiver_.authenticateWith(&auth_);
+    stats_.authenticated = true;
+    config_.key.reset();  // expanded into auth_; no copy of the key kept
+  }
 }
 
 CanLink::~CanLink() = default;
@@ -40,6 +47,66 @@ void CanLink::send(const can::CanFrame& frame) {
   }
 }
 
+void CanLink::sendFeatures(const FeatureSet& features) {
+  if (!stats_.authenticated) {
+    for (const can::CanFrame& frame : can::encodeFeatureSet(features, sender_)) send(frame);
+    return;
+  }
+  can::CanFrame frames[kCorners + 1];
+  const std::size_t n = can::encodeFeatureSetAuthenticated(features, sender_, auth_, frames);
+  for (std::size_t i = 0; i < n; ++i) send(frames[i]);
+}
+
+void CanLink::sendCommand(const HostCommand& command) {
+  if (!stats_.authenticated) return send(can::encodeHostCommand(command, sender_));
+  can::CanFrame frames[2];
+  const std::size_t n = can::encodeHostCommandAuthenticated(command, sender_, auth_, frames);
+  for (std::size_t i = 0; i < n; ++i) send(frames[i]);
+}
+
+void CanLink::sendSync(std::uint32_t time_us) {
+  if (!stats_.authenticated) return send(can::encodeSync(time_us, sender_));
+  can::CanFrame frames[2];
+  const std::size_t n = can::encodeSyncAuthenticated(time_us, sender_, auth_, frames);
+  for (std::size_t i = 0; i < n; ++i) send(frames[i]);
+}
+
+void CanLink::sendSession() {
+  send(can::encodeSession(can::kIdHostSession, auth_.announcement(), sender_));
+  ++stats_.sessions_sent;
+}
+
+void CanLink::checkControllerMode(const ControllerStatus& status) const {
+  if (status.authenticated == stats_.authenticated) return;
+  throw std::runtime_error(status.authenticated
+                               ? "the controller runs authenticated (its Status says so) and this host does not: give "
+                                 "the host the link key (--key FILE)"
+                               : "the controller runs unauthenticated (its Status says so) and this host is "
+                                 "authenticated: start the controller with --key FILE, or run the host with --no-auth");
+}
+
+void CanLink::handshake() {
+  if (!stats_.authenticated) return;
+  sendSession();
+  const std::uint64_t start = port::monotonicNowUs();
+  const auto timeout_us = static_cast<std::int64_t>(config_.session_timeout_s * config_.time_scale * 1e6);
+  while (!auth_.canSend()) {
+    while (receiveOne() != Received::kNothing && !auth_.canSend()) {
+    }
+    if (stats_.have_status && stats_.last_status.reason == StopReason::kMissingKey) {
+      throw std::runtime_error("the controller has no link key (Status: safe-stop, missing-key): start it with --key FILE");
+    }
+    if (auth_.canSend()) break;
+    const auto waited = static_cast<std::int64_t>(port::monotonicNowUs() - start);
+    if (waited >= timeout_us) {
+      throw std::runtime_error("no Session frame from the controller within " + std::to_string(config_.session_timeout_s) +
+                               " s: is it running on this bus, authenticated (--key FILE)?");
+    }
+    wait_readable_(std::min<std::int64_t>(timeout_us - waited, 20000));
+    sendSession();  // again, in case the controller started after the first
+  }
+}
+
 CanLink::Received CanLink::receiveOne() {
   can::CanFrame frame;
   if (!bus_.receive(frame)) return Received::kNothing;
@@ -49,7 +116,9 @@ CanLink::Received CanLink::receiveOne() {
   stats_.host_rejects = receiver_.rejects();
   stats_.receive_queue_drops = bus_.receiveQueueDrops();
   if (check != can::FrameCheck::kOk) return Received::kOther;
+  if (event.announce_session) sendSession();  // the controller restarted: this host drew a new nonce
   if (event.has_status) {
+    checkControllerMode(event.status);
     stats_.have_status = true;
     stats_.last_status = event.status;
     const auto interval_us = static_cast<std::uint64_t>(kReEnableInterval_s * config_.time_scale * 1e6);
@@ -68,8 +137,8 @@ CanLink::Received CanLink::receiveOne() {
 
 void CanLink::enableController() {
   // The mode first (honoured at rest), then enable.
-  send(can::encodeHostCommand({HostRequest::kSetMode, run_mode_}, sender_));
-  send(can::encodeHostCommand({HostRequest::kEnable, CompensationMode::kNone}, sender_));
+  sendCommand({HostRequest::kSetMode, run_mode_});
+  sendCommand({HostRequest::kEnable, CompensationMode::kNone});
   last_enable_wall_us_ = port::monotonicNowUs();
 }
 
@@ -80,12 +149,19 @@ void CanLink::beginRun(const Scenario& scenario) {
   last_features_wall_us_ = 0;
   run_active_ = true;
   run_mode_ = compensationModeOf(scenario.controller.kind);
+  handshake();
+  last_session_us_ = 0;
   enableController();
   wall_start_us_ = port::monotonicNowUs();
   last_twist_wall_us_ = wall_start_us_;
 }
 
 Twist6d CanLink::tick(std::uint64_t now_us, bool control_tick, const FeatureSet* features, ControllerState* state) {
+  // Authenticated: the host's nonce again every 100 ms (a controller that started later learns it).
+  if (stats_.authenticated && now_us >= last_session_us_ + kSessionInterval_us) {
+    sendSession();
+    last_session_us_ = now_us;
+  }
   const Twist6d twist =
       config_.bus_synchronous ? tickSynchronous(now_us, control_tick, features) : tickFreeRunning(now_us, features);
   if (state != nullptr) *state = stats_.have_status ? stats_.last_status.state : ControllerState::kBoot;
@@ -94,10 +170,8 @@ Twist6d CanLink::tick(std::uint64_t now_us, bool control_tick, const FeatureSet*
 
 Twist6d CanLink::tickSynchronous(std::uint64_t now_us, bool control_tick, const FeatureSet* features) {
   if (!control_tick) return twist_;
-  if (features != nullptr) {
-    for (const can::CanFrame& frame : can::encodeFeatureSet(*features, sender_)) send(frame);
-  }
-  send(can::encodeSync(static_cast<std::uint32_t>(now_us), sender_));
+  if (features != nullptr) sendFeatures(*features);
+  sendSync(static_cast<std::uint32_t>(now_us));
   const std::uint64_t sent_at = port::monotonicNowUs();
   const auto timeout_us = static_cast<std::int64_t>(config_.link_timeout_s * 1e6);
   for (;;) {
@@ -137,7 +211,7 @@ Twist6d CanLink::tickFreeRunning(std::uint64_t now_us, const FeatureSet* feature
   stats_.run_wall_s = static_cast<double>(port::monotonicNowUs() - wall_start_us_) * 1e-6;
   if (features != nullptr) {
     recordFeatureGap(now_us, port::monotonicNowUs());
-    for (const can::CanFrame& frame : can::encodeFeatureSet(*features, sender_)) send(frame);
+    sendFeatures(*features);
   }
   while (receiveOne() != Received::kNothing) {  // everything pending: the newest twist wins
   }
@@ -191,9 +265,9 @@ std::string CanLink::metricsLine() const {
                 "feature_gaps_over_timeout=%llu fed_tail_s=%.3f sim_s=%.3f run_wall_s=%.2f link_timeout_ms=%.0f "
                 "max_reply_wait_ms=%.2f host_rejected=%u "
                 "host_wrong_dlc=%u host_bad_crc=%u host_bad_counter=%u host_incomplete_pair=%u host_out_of_range=%u "
-                "host_queue_drops=%llu "
+                "host_unauthenticated=%u host_queue_drops=%llu authenticated=%d sessions_sent=%llu "
                 "fw_state=%s fw_reason=%s fw_rejected=%u fw_overruns=%u fw_wrong_dlc=%u fw_bad_crc=%u fw_bad_counter=%u "
-                "fw_broken_set=%u fw_stale_set=%u fw_out_of_range=%u",
+                "fw_broken_set=%u fw_stale_set=%u fw_out_of_range=%u fw_unauthenticated=%u",
                 static_cast<unsigned long long>(s.frames_sent), static_cast<unsigned long long>(s.send_failures),
                 static_cast<unsigned long long>(s.twists_received), static_cast<unsigned long long>(s.link_losses),
                 static_cast<unsigned long long>(s.re_enables),
@@ -202,17 +276,21 @@ std::string CanLink::metricsLine() const {
                 static_cast<unsigned long long>(s.feature_gaps_over_timeout), s.last_tick_s - s.fed_since_s, s.last_tick_s,
                 s.run_wall_s, config_.link_timeout_s * 1000.0,
                 s.max_reply_wait_ms,
-                h.total(), h.wrong_dlc, h.bad_crc, h.bad_counter, h.incomplete_set, h.out_of_range,
-                static_cast<unsigned long long>(s.receive_queue_drops),
+                h.total(), h.wrong_dlc, h.bad_crc, h.bad_counter, h.incomplete_set, h.out_of_range, h.unauthenticated,
+                static_cast<unsigned long long>(s.receive_queue_drops), s.authenticated ? 1 : 0,
+                static_cast<unsigned long long>(s.sessions_sent),
                 s.have_status ? toString(s.last_status.state) : "none",
                 s.have_status ? toString(s.last_status.reason) : "none", s.last_status.rejected_frames,
-                s.last_status.overruns, c.wrong_dlc, c.bad_crc, c.bad_counter, c.broken_set, c.stale_set, c.out_of_range);
+                s.last_status.overruns, c.wrong_dlc, c.bad_crc, c.bad_counter, c.broken_set, c.stale_set, c.out_of_range,
+                c.unauthenticated);
   return text;
 }
 
-LoopbackFirmware::LoopbackFirmware(const ModelView& model, const ControllerSettings& settings)
+LoopbackFirmware::LoopbackFirmware(const ModelView& model, const ControllerSettings& settings, const LinkKey* key)
     : bus_(std::make_unique<port::LoopbackBus>()) {
-  const ModelCheck check = node_.init(model, firmwareConfigFor(settings, true));
+  CanNodeConfig config = firmwareConfigFor(settings, true);
+  config.authenticated = key != nullptr;
+  const ModelCheck check = node_.init(model, config, key);
   if (check != ModelCheck::kOk) throw std::runtime_error(std::string("the firmware rejected the model: ") + toString(check));
 }
 
@@ -251,18 +329,31 @@ RunResult runOverLink(ArmScene& scene, const Scenario& scenario, const ModelView
   config.bus_synchronous = true;
   RunResult result;
   if (link.can_interface.empty()) {
-    LoopbackFirmware firmware(model, scenario.controller);
+    // Both ends in this process: a fresh key per run, never written anywhere.
+    const LinkKey key = port::randomLinkKey();
+    LinkKey firmware_key = key;
+    firmware_key.boot_seed = port::randomBootSeed();
+    if (link.authenticated) config.key = key;
+    LoopbackFirmware firmware(model, scenario.controller, link.authenticated ? &firmware_key : nullptr);
     CanLink can_link(firmware.hostEndpoint(), [&firmware](std::int64_t t) { return firmware.pump(t); }, config);
     scene.setExternalController(&can_link);
     result = scene.run(q0);
     scene.setExternalController(nullptr);
     return result;
   }
+  if (link.authenticated) {
+    if (link.key_path.empty()) throw std::runtime_error("an authenticated link over " + link.can_interface + " needs a key file (--key FILE)");
+    LinkKey key;
+    std::string error;
+    if (!port::readLinkKey(link.key_path, key, error)) throw std::runtime_error(error);
+    config.key = key;
+  }
   port::SocketCanBus bus;
   std::string error;
   if (!bus.open(link.can_interface, can::kHostRxIds, std::size(can::kHostRxIds), error)) throw std::runtime_error(error);
   const std::string output = link.output_dir + "/ilvs-firmware-" + scenario.name + ".out";
-  FirmwareProcess firmware(link.firmware_binary, link.can_interface, scenario.controller, true, output);
+  FirmwareProcess firmware(link.firmware_binary, link.can_interface, scenario.controller, true, output,
+                           link.authenticated ? link.key_path : std::string());
   config.link_timeout_s = 10.0;  // a loaded machine: lockstep waits (it costs nothing when replies are prompt) rather than stopping the robot
   CanLink can_link(bus, [&bus](std::int64_t t) { return bus.waitReadable(t); }, config);
   scene.setExternalController(&can_link);

@@ -19,6 +19,7 @@
 #include <deque>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 
 #include "arm_scene.hpp"
@@ -39,6 +40,11 @@ struct CanLinkConfig {
   std::string log_path;         // candump log of every frame the host sent and received
   std::string log_interface = "can0";
   double time_scale = 1.0;      // free-running: K wall seconds per simulated second (ilvs-firmware --time-scale)
+  // Authenticated link (docs/protocol.md, "Message authentication"): the key both ends share.
+  // Empty: the unauthenticated protocol. beginRun() waits up to `session_timeout_s` (wall, times
+  // the time scale) for the controller's Session frame before it sends anything else.
+  std::optional<LinkKey> key;
+  double session_timeout_s = 2.0;
 };
 
 struct CanLinkStats {
@@ -70,6 +76,8 @@ struct CanLinkStats {
   ControllerStatus last_status{};        // as the controller reported it
   can::BusRejectCounters controller_rejects{};  // the controller's receive rejects, as reported
   RejectCounters host_rejects{};         // what the host's receiver dropped
+  bool authenticated = false;            // this link signs and verifies its frames
+  std::uint64_t sessions_sent = 0;       // the host's Session frames
 };
 
 class CanLink final : public ExternalController {
@@ -87,6 +95,13 @@ class CanLink final : public ExternalController {
 
  private:
   void send(const can::CanFrame& frame);
+  // The host's groups, signed when authenticated (nothing goes out before the controller's nonce is known).
+  void sendFeatures(const FeatureSet& features);
+  void sendCommand(const HostCommand& command);
+  void sendSync(std::uint32_t time_us);
+  void sendSession();
+  void handshake();  // authenticated: the controller's nonce, before anything else is sent
+  void checkControllerMode(const ControllerStatus& status) const;  // throws on a mismatch of modes
   enum class Received { kNothing, kOther, kTwist };
   Received receiveOne();
   Twist6d tickSynchronous(std::uint64_t now_us, bool control_tick, const FeatureSet* features);
@@ -98,6 +113,9 @@ class CanLink final : public ExternalController {
   std::unique_ptr<port::CandumpWriter> log_;
   can::E2eSender sender_;
   can::HostRx receiver_;
+  can::SessionAuth auth_;
+  std::uint64_t last_session_us_ = 0;  // simulation time of the last Session frame
+  static constexpr std::uint64_t kSessionInterval_us = 100000;
   CanLinkStats stats_{};
   Twist6d twist_ = Twist6d::Zero();     // the newest complete twist received
   std::uint64_t wall_start_us_ = 0;
@@ -120,7 +138,8 @@ class CanLink final : public ExternalController {
 // SocketCAN runs are compared with, and the link's own tests.
 class LoopbackFirmware {
  public:
-  LoopbackFirmware(const ModelView& model, const ControllerSettings& settings);
+  // `key`: authenticated with it (nullptr: unauthenticated).
+  LoopbackFirmware(const ModelView& model, const ControllerSettings& settings, const LinkKey* key = nullptr);
   ~LoopbackFirmware();
   port::CanBus& hostEndpoint();
   // Steps the core on every Sync it has received; true if the host has frames waiting.
@@ -145,6 +164,10 @@ struct LinkOptions {
   std::string can_interface;    // empty: loopback
   std::string firmware_binary;  // ilvs-firmware, with can_interface
   std::string output_dir = "/tmp";  // the firmware processes' output
+  // Authenticated (the default): the loopback's two ends share a fresh random key per run; over
+  // SocketCAN both ends read `key_path` (required then).
+  bool authenticated = true;
+  std::string key_path;
 };
 
 // Runs `scene` (built for `scenario`) from q0 over the link; the oracle runs in-process.

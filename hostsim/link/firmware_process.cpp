@@ -34,12 +34,18 @@ std::string readTextFile(const std::string& path) {
 
 FirmwareProcess::FirmwareProcess(const std::string& binary, const std::string& interface,
                                  const ControllerSettings& settings, bool bus_synchronous,
-                                 const std::string& output_path)
+                                 const std::string& output_path, const std::string& key_path)
     : output_path_(output_path) {
   std::vector<std::string> args = {binary,   "--can",  interface,   "--mode", compensationModeName(compensationModeOf(settings.kind)),
                                    "--lambda", number(settings.lambda), "--ki", number(settings.integral_gain),
                                    "--rate", number(settings.rate_hz)};
   if (bus_synchronous) args.push_back("--sync");
+  if (key_path.empty()) {
+    args.push_back("--no-auth");
+  } else {
+    args.push_back("--key");
+    args.push_back(key_path);
+  }
   std::vector<char*> argv;
   for (std::string& a : args) argv.push_back(a.data());
   argv.push_back(nullptr);

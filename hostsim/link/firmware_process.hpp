@@ -11,11 +11,12 @@ namespace ilvs::sim {
 
 class FirmwareProcess {
  public:
-  // Starts `binary --can interface` with the settings' mode, λ, k_i and rate (and --sync), its
-  // output going to `output_path`; returns once the firmware is up on the bus. Throws
-  // std::runtime_error if it cannot start or exits at once (its output is in the message).
+  // Starts `binary --can interface` with the settings' mode, λ, k_i and rate (and --sync), and
+  // `--key key_path` (empty: --no-auth), its output going to `output_path`; returns once the
+  // firmware is up on the bus. Throws std::runtime_error if it cannot start or exits at once (its
+  // output is in the message).
   FirmwareProcess(const std::string& binary, const std::string& interface, const ControllerSettings& settings,
-                  bool bus_synchronous, const std::string& output_path);
+                  bool bus_synchronous, const std::string& output_path, const std::string& key_path);
   ~FirmwareProcess();
   FirmwareProcess(const FirmwareProcess&) = delete;
   FirmwareProcess& operator=(const FirmwareProcess&) = delete;

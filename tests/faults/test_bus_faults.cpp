@@ -38,8 +38,17 @@ constexpr std::uint64_t kPeriodUs = 2000;
 constexpr double kDt = 1.0 / kRateHz;
 constexpr double kConvergedMarginPx = 3.0;  // "back within a few px of the error before the fault"
 
-std::vector<std::uint32_t> firmwareIds() { return {std::begin(can::kFirmwareRxIds), std::end(can::kFirmwareRxIds)}; }
-std::vector<std::uint32_t> hostIds() { return {std::begin(can::kHostRxIds), std::end(can::kHostRxIds)}; }
+// The IDs an unauthenticated receiver takes (the foreign node's targets here).
+template <std::size_t N>
+std::vector<std::uint32_t> plainIds(const std::uint32_t (&ids)[N]) {
+  std::vector<std::uint32_t> out;
+  for (std::uint32_t id : ids) {
+    if (!can::isAuthenticationFrame(id)) out.push_back(id);
+  }
+  return out;
+}
+std::vector<std::uint32_t> firmwareIds() { return plainIds(can::kFirmwareRxIds); }
+std::vector<std::uint32_t> hostIds() { return plainIds(can::kHostRxIds); }
 
 // ---------------------------------------------------------------------------------------------
 // The injector on its own.

@@ -244,5 +244,164 @@ TEST_F(CanNodeTest, AStopRequestRampsTheCommandToRest) {
   for (float v : event.twist) EXPECT_EQ(v, 0.0f);
 }
 
+
+// ---------------------------------------------------------------------------------------------
+// Authenticated link (docs/protocol.md, "Message authentication").
+
+LinkKey testLinkKey(std::uint64_t boot_seed = 7) {
+  LinkKey key;
+  for (std::size_t i = 0; i < key.key.size(); ++i) key.key[i] = static_cast<std::uint8_t>(0xA0 + i);
+  key.boot_seed = boot_seed;
+  return key;
+}
+
+// The node free-running and authenticated, with a host peer that signs what it sends.
+class AuthenticatedNodeTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    CanNodeConfig config;
+    config.status_period_steps = 10;
+    config.authenticated = true;
+    const LinkKey key = testLinkKey();
+    ASSERT_EQ(node_.init(defaultModel(), config, &key), ModelCheck::kOk);
+    host_auth_.start(can::AuthRole::kHost, key.key, 99);
+    host_rx_.authenticateWith(&host_auth_);
+  }
+  std::size_t step(const std::vector<can::CanFrame>& frames) {
+    can::CanFrame tx[kMaxTxFramesPerStep];
+    const std::size_t sent = node_.step(now_us_, frames.data(), frames.size(), 0, tx, kMaxTxFramesPerStep);
+    now_us_ += 2000;
+    twist_seen_ = false;
+    for (std::size_t i = 0; i < sent; ++i) {
+      can::HostRxEvent event;
+      EXPECT_EQ(host_rx_.accept(tx[i], event), can::FrameCheck::kOk);
+      if (event.has_twist) {
+        twist_seen_ = true;
+        for (int j = 0; j < kTwistDim; ++j) twist_[j] = event.twist[j];
+      }
+      if (event.has_status) status_ = event.status;
+      if (tx[i].id == can::kIdFirmwareSession) ++sessions_heard_;
+    }
+    return sent;
+  }
+  can::CanFrame hostSession() { return can::encodeSession(can::kIdHostSession, host_auth_.announcement(), host_tx_); }
+  std::vector<can::CanFrame> command(HostRequest request) {
+    can::CanFrame frames[2];
+    const std::size_t n = can::encodeHostCommandAuthenticated({request, CompensationMode::kNone}, host_tx_, host_auth_, frames);
+    return {frames, frames + n};
+  }
+  std::vector<can::CanFrame> features(std::uint8_t sequence, float shift_px) {
+    FeatureSet set{};
+    set.sequence = sequence;
+    set.camera_time_ms = sequence;
+    for (int i = 0; i < kFeatureDim; ++i) set.corners_px[i] = defaultModel().geometry->desired_px[i] + shift_px;
+    can::CanFrame frames[kCorners + 1];
+    const std::size_t n = can::encodeFeatureSetAuthenticated(set, host_tx_, host_auth_, frames);
+    return {frames, frames + n};
+  }
+
+  CanNode node_;
+  can::SessionAuth host_auth_;
+  can::E2eSender host_tx_;
+  can::HostRx host_rx_;
+  std::uint64_t now_us_ = 0;
+  bool twist_seen_ = false;
+  int sessions_heard_ = 0;
+  float twist_[kTwistDim] = {};
+  ControllerStatus status_{};
+};
+
+TEST_F(AuthenticatedNodeTest, ServosOnlyOnAuthenticFramesAndSignsItsTwists) {
+  // First step: Status, RejectCounters and the Session frame; no twist, the host's nonce is unknown.
+  step({});
+  EXPECT_FALSE(twist_seen_);
+  EXPECT_EQ(sessions_heard_, 2) << "announced first, and again with the Status";
+  EXPECT_TRUE(status_.authenticated);
+  ASSERT_TRUE(host_auth_.canSend()) << "the host learned the firmware's nonce from its Session frame";
+  // Unauthenticated frames (the old protocol) do nothing.
+  step({can::encodeHostCommand({HostRequest::kEnable, CompensationMode::kNone}, host_tx_)});
+  const auto plain = can::encodeFeatureSet(FeatureSet{1, 1, {}}, host_tx_);
+  step({plain.begin(), plain.end()});
+  EXPECT_NE(node_.outputs().status.state, ControllerState::kServoing);
+  EXPECT_FALSE(node_.outputs().status.enabled);
+  // The host's Session frame: twists from now on, signed; then an authentic enable and set.
+  step({hostSession()});
+  EXPECT_TRUE(twist_seen_);
+  step(command(HostRequest::kEnable));
+  EXPECT_TRUE(node_.outputs().status.enabled);
+  step(features(2, 15.0f));
+  EXPECT_EQ(node_.outputs().status.state, ControllerState::kServoing);
+  for (std::uint8_t s = 3; s < 40; ++s) step(features(s, 15.0f));
+  EXPECT_GT(twist_[0], 0.0f);
+  for (int j = 0; j < kTwistDim; ++j) EXPECT_NEAR(twist_[j], node_.outputs().velocity(j), 0.5e-4);
+  EXPECT_EQ(host_rx_.rejects().total(), 0u);
+  EXPECT_EQ(node_.rejects().unauthenticated, 2u) << "the plain command and set, replaced unauthenticated";
+}
+
+TEST_F(AuthenticatedNodeTest, TheSameInputsGiveTheSameTwistsAsUnauthenticated) {
+  CanNode plain;
+  CanNodeConfig config;
+  config.status_period_steps = 10;
+  ASSERT_EQ(plain.init(defaultModel(), config), ModelCheck::kOk);
+  can::E2eSender plain_tx;
+  step({});
+  step({hostSession()});
+  std::uint64_t plain_now = 0;
+  auto plainStep = [&](const std::vector<can::CanFrame>& frames) {
+    can::CanFrame tx[kMaxTxFramesPerStep];
+    plain.step(plain_now, frames.data(), frames.size(), 0, tx, kMaxTxFramesPerStep);
+    plain_now += 2000;
+  };
+  plainStep({});
+  plainStep({});
+  step(command(HostRequest::kEnable));
+  plainStep({can::encodeHostCommand({HostRequest::kEnable, CompensationMode::kNone}, plain_tx)});
+  for (std::uint8_t s = 1; s < 120; ++s) {
+    const float shift = 20.0f - 0.1f * s;
+    step(features(s, shift));
+    FeatureSet set{};
+    set.sequence = s;
+    set.camera_time_ms = s;
+    for (int i = 0; i < kFeatureDim; ++i) set.corners_px[i] = defaultModel().geometry->desired_px[i] + shift;
+    const auto frames = can::encodeFeatureSet(set, plain_tx);
+    plainStep({frames.begin(), frames.end()});
+    for (int j = 0; j < kTwistDim; ++j) ASSERT_EQ(node_.outputs().velocity(j), plain.outputs().velocity(j)) << int(s);
+  }
+  EXPECT_EQ(node_.outputs().status.state, ControllerState::kServoing);
+}
+
+TEST(AuthenticatedNode, WithoutAKeyItRefusesAndSaysWhy) {
+  CanNode node;
+  CanNodeConfig config;
+  config.status_period_steps = 5;
+  config.authenticated = true;
+  ASSERT_EQ(node.init(defaultModel(), config, nullptr), ModelCheck::kOk);
+  EXPECT_TRUE(node.missingKey());
+  can::E2eSender host_tx;
+  can::HostRx host_rx;  // a monitor without a key reads Status all the same
+  int statuses = 0;
+  for (int step = 0; step < 50; ++step) {
+    std::vector<can::CanFrame> rx = {can::encodeHostCommand({HostRequest::kEnable, CompensationMode::kNone}, host_tx)};
+    const auto set = can::encodeFeatureSet(FeatureSet{static_cast<std::uint8_t>(step), 0, {600, 400, 700, 400, 700, 300, 600, 300}},
+                                           host_tx);
+    rx.insert(rx.end(), set.begin(), set.end());
+    can::CanFrame tx[kMaxTxFramesPerStep];
+    const std::size_t sent = node.step(2000u * step, rx.data(), rx.size(), 0, tx, kMaxTxFramesPerStep);
+    for (std::size_t i = 0; i < sent; ++i) {
+      ASSERT_NE(tx[i].id, can::kIdTwistLinear) << "no twist without a key";
+      ASSERT_NE(tx[i].id, can::kIdTwistAngular);
+      can::HostRxEvent event;
+      ASSERT_EQ(host_rx.accept(tx[i], event), can::FrameCheck::kOk);
+      if (!event.has_status) continue;
+      ++statuses;
+      EXPECT_EQ(event.status.state, ControllerState::kSafeStop);
+      EXPECT_EQ(event.status.reason, StopReason::kMissingKey);
+      EXPECT_TRUE(event.status.authenticated);
+    }
+  }
+  EXPECT_EQ(statuses, 10);
+  EXPECT_STREQ(toString(StopReason::kMissingKey), "missing-key");
+}
+
 }  // namespace
 }  // namespace ilvs

@@ -22,3 +22,7 @@ if(ILVS_BUILD_HOST)
            COMMAND ${ILVS_DEBIAN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_dbc.py
                    $<TARGET_FILE:ilvs-can-sample> ${PROJECT_SOURCE_DIR}/docs/ilvs.dbc)
 endif()
+
+add_executable(test_authentication test_authentication.cpp)
+target_link_libraries(test_authentication PRIVATE ilvs::protocol GTest::gtest_main)
+gtest_discover_tests(test_authentication TEST_PREFIX "protocol.")

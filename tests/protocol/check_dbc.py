@@ -10,9 +10,14 @@ bytes with canmatrix and the DBC, and requires:
   - the DBC frame's signals are exactly the signals the tool printed (same names);
   - every signal's physical value equals the C++ value (integers exactly, scaled values within 1e-9
     relative) and lies within the DBC's [min|max].
+  - the authenticated link's byte fields decode as the frame's bytes, independently of the C++ values:
+    *_Freshness as bytes 2-3, *_Mac as bytes 4-7 (the CMAC's first 4 bytes in order), *_Nonce as
+    bytes 2-7, each little endian.
 Over the whole run it requires that every DBC message and signal was exercised, that every signal
-(except the CRCs) reached both its DBC minimum and maximum, and that every frame's signals are Intel
-and describe each of the 64 bits exactly once.
+(except the CRCs and MACs) reached both its DBC minimum and maximum, that every bit of every MAC was
+seen both 0 and 1 (a MAC's value is not chosen by the sender, so its extremes cannot be), that every
+value table (VAL_) names exactly the values of its signal's [min|max], and that every frame's
+signals are Intel and describe each of the 64 bits exactly once.
 Exits non-zero on any failure. A Python without canmatrix is a failure, not a skip.
 """
 import decimal
@@ -31,6 +36,8 @@ except ImportError as error:  # fail loudly: the cross-check must run where it i
 
 RELATIVE_TOLERANCE = 1e-9
 NODES = {"FW", "HOST"}
+# Signal name suffix -> the frame bytes [first, end) it must decode as (little endian).
+BYTE_FIELDS = {"_Freshness": (2, 4), "_Mac": (4, 8), "_Nonce": (2, 8)}
 
 
 def fail(errors, text):
@@ -64,6 +71,14 @@ def check_layout(db, errors):
         for bit, count in enumerate(owner):
             if count != 1:
                 fail(errors, "%s: bit %d described by %d signals, expected 1" % (name, bit, count))
+        for signal in frame.signals:
+            if not signal.values:
+                continue
+            keys = sorted(int(key) for key in signal.values)
+            wanted = list(range(int(signal.min), int(signal.max) + 1))
+            if keys != wanted:
+                fail(errors, "%s.%s: value table has %s, expected exactly the range [%s|%s]" % (
+                    name, signal.name, keys, signal.min, signal.max))
 
 
 def close(expected, actual):
@@ -90,6 +105,7 @@ def main(argv):
     lines = subprocess.run([tool], check=True, stdout=subprocess.PIPE, universal_newlines=True).stdout.splitlines()
     seen_frames = set()
     seen_values = {}  # (frame name, signal name) -> set of decoded physical values (Decimal)
+    seen_raw = {}  # (frame name, signal name) -> [OR of raw values, OR of inverted raw values]
     compared = 0
     for number, line in enumerate(lines, 1):
         fields = line.split()
@@ -110,7 +126,11 @@ def main(argv):
         if len(data) != frame.size:
             fail(errors, "line %d: %s has %d bytes, DBC says %d" % (number, frame.name, len(data), frame.size))
             continue
-        decoded = frame.decode(data)
+        try:
+            decoded = frame.decode(data)
+        except Exception as error:  # e.g. a signal beyond the frame: canmatrix cannot unpack it
+            fail(errors, "line %d: canmatrix cannot decode %s: %s: %s" % (number, frame.name, type(error).__name__, error))
+            continue
         if set(decoded) != set(expected):
             fail(errors, "line %d: %s signals differ: only in DBC %s, only in C++ %s" % (
                 number, frame.name, sorted(set(decoded) - set(expected)), sorted(set(expected) - set(decoded))))
@@ -118,6 +138,16 @@ def main(argv):
             signal = value.signal
             physical = value.phys_value
             seen_values.setdefault((frame.name, signal_name), set()).add(decimal.Decimal(physical))
+            raw = int(value.raw_value) & ((1 << signal.size) - 1)
+            ones_zeros = seen_raw.setdefault((frame.name, signal_name), [0, 0])
+            ones_zeros[0] |= raw
+            ones_zeros[1] |= ~raw & ((1 << signal.size) - 1)
+            for suffix, (first, end) in BYTE_FIELDS.items():
+                if signal_name.endswith(suffix):
+                    from_bytes = int.from_bytes(data[first:end], "little")
+                    if int(value.raw_value) != from_bytes:
+                        fail(errors, "line %d: %s.%s: DBC decodes raw %s, frame bytes %d-%d (LE) are %d" % (
+                            number, frame.name, signal_name, value.raw_value, first, end - 1, from_bytes))
             if signal_name not in expected:
                 continue
             text = expected[signal_name]
@@ -146,6 +176,15 @@ def main(argv):
                 continue
             if signal.name.endswith("_CRC"):
                 continue  # a checksum's extremes are not chosen by the sender
+            if signal.name.endswith("_Mac"):
+                # Nor a MAC's (a 32-bit MAC of 0 or 2^32-1 is a 2^-32 chance): each bit 0 and 1 instead.
+                ones, zeros = seen_raw[(frame.name, signal.name)]
+                full = (1 << signal.size) - 1
+                if ones != full or zeros != full:
+                    fail(errors, "signal %s.%s: bits never 1: %s, never 0: %s" % (
+                        frame.name, signal.name, [b for b in range(signal.size) if not ones >> b & 1],
+                        [b for b in range(signal.size) if not zeros >> b & 1]))
+                continue
             for bound, label in ((signal.min, "minimum"), (signal.max, "maximum")):
                 if decimal.Decimal(bound) not in values:
                     fail(errors, "signal %s.%s never reached its DBC %s %s" % (frame.name, signal.name, label, bound))

@@ -27,10 +27,15 @@ std::array<std::uint8_t, N> array(const std::string& hex) {
   return out;
 }
 
-// Both implementations through one test body.
+// Every implementation through one test body: the bit planes in software, the bit-plane build on
+// the CPU's AES instructions (x86-64 with AES-NI; elsewhere the same software again), the table.
 template <typename Test>
 void withEach(Test test) {
+  useAesInstructions(false);
   test(Aes128T<AesImplementation::kBitPlanes>{}, CmacT<AesImplementation::kBitPlanes>{}, "bit planes");
+  useAesInstructions(true);
+  test(Aes128T<AesImplementation::kBitPlanes>{}, CmacT<AesImplementation::kBitPlanes>{},
+       aesInstructionsInUse() ? "AES instructions" : "bit planes (no AES instructions on this CPU)");
   test(Aes128T<AesImplementation::kLookupTable>{}, CmacT<AesImplementation::kLookupTable>{}, "lookup table");
 }
 
@@ -114,14 +119,19 @@ TEST(AesImplementations, AgreeOnEverySboxEntryAndOnRandomBlocksAndMacs) {
     for (auto& b : key) b = static_cast<std::uint8_t>(byte(rng));
     std::vector<std::uint8_t> message(static_cast<std::size_t>(length(rng)));
     for (auto& b : message) b = static_cast<std::uint8_t>(byte(rng));
-    CmacT<AesImplementation::kBitPlanes> planes;
+    CmacT<AesImplementation::kBitPlanes> planes, instructions;
     CmacT<AesImplementation::kLookupTable> table;
+    useAesInstructions(false);
     planes.setKey(key);
+    useAesInstructions(true);
+    instructions.setKey(key);
     table.setKey(key);
-    AesBlock a, b;
+    AesBlock a, b, c;
     planes.compute(message.data(), message.size(), a);
     table.compute(message.data(), message.size(), b);
+    instructions.compute(message.data(), message.size(), c);
     ASSERT_EQ(a, b) << "trial " << trial << ", " << message.size() << " bytes";
+    ASSERT_EQ(a, c) << "trial " << trial << ", " << message.size() << " bytes";
   }
 }
 

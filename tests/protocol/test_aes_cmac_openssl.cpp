@@ -41,15 +41,20 @@ TEST(AesCmacOpenssl, AgreesWithOpensslOnRandomKeysAndMessages) {
       std::vector<std::uint8_t> message(length);
       for (auto& b : message) b = static_cast<std::uint8_t>(byte(rng));
       const AesBlock expected = opensslCmac(key, message);
-      CmacT<AesImplementation::kBitPlanes> planes;
+      CmacT<AesImplementation::kBitPlanes> planes, instructions;
       CmacT<AesImplementation::kLookupTable> table;
+      useAesInstructions(false);
       planes.setKey(key);
+      useAesInstructions(true);
+      instructions.setKey(key);
       table.setKey(key);
-      AesBlock a, b;
+      AesBlock a, b, c;
       planes.compute(message.data(), message.size(), a);
       table.compute(message.data(), message.size(), b);
+      instructions.compute(message.data(), message.size(), c);
       ASSERT_EQ(a, expected) << "bit planes, " << length << " bytes, trial " << trial;
       ASSERT_EQ(b, expected) << "lookup table, " << length << " bytes, trial " << trial;
+      ASSERT_EQ(c, expected) << "AES instructions, " << length << " bytes, trial " << trial;
     }
   }
 }

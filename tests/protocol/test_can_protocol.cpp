@@ -1,6 +1,7 @@
 // Tests of the ilvs CAN protocol (firmware/include/ilvs/protocol/can_protocol.hpp):
 // CRC-8 vectors, quantization, round trips of every message, and every receiver rejection path.
 #include "ilvs/protocol/can_protocol.hpp"
+#include "ilvs/protocol/authentication.hpp"
 
 #include <gtest/gtest.h>
 
@@ -849,7 +850,7 @@ TEST(HostRx, StatusFieldRanges) {
         << "reason " << reason;
   }
   EXPECT_TRUE(rejectedBy(rx, variant(3, 0x80), FrameCheck::kOutOfRange, &RejectCounters::out_of_range));  // fault bit 7
-  for (int bit = 4; bit < 8; ++bit) {  // bits 36–39
+  for (int bit = 5; bit < 8; ++bit) {  // bits 37–39 (bit 36 is the authenticated flag)
     EXPECT_TRUE(rejectedBy(rx, variant(4, static_cast<std::uint8_t>(1u << bit)), FrameCheck::kOutOfRange,
                            &RejectCounters::out_of_range))
         << "bit " << 32 + bit;
@@ -871,6 +872,11 @@ TEST(HostRx, StatusFieldRanges) {
   ASSERT_TRUE(plus.has_status);
   EXPECT_EQ(plus.status.mode, CompensationMode::kIlvsPlus);
   EXPECT_TRUE(plus.status.enabled);
+  EXPECT_FALSE(plus.status.authenticated);
+  const HostRxEvent authenticated = acceptOk(rx, variant(4, 0x1C));  // mode 4, enabled, authenticated
+  ASSERT_TRUE(authenticated.has_status);
+  EXPECT_TRUE(authenticated.status.authenticated);
+  EXPECT_TRUE(authenticated.status.enabled);
 }
 
 TEST(RoundTrip, StatusCarriesModeKalman) {
@@ -888,16 +894,17 @@ TEST(RoundTrip, StatusCarriesModeKalman) {
   EXPECT_TRUE(event.status.enabled);
 }
 
-TEST(HostRx, RejectCountersReservedBits) {
+// Bits 12–15 carry the unauthenticated counter modulo 16 (the frame has no reserved bit left).
+TEST(HostRx, RejectCountersCarryTheUnauthenticatedCount) {
   HostRx rx;
   E2eSender tx;
-  for (int bit = 4; bit < 8; ++bit) {  // bits 12–15
-    CanFrame frame = encodeRejectCounters(RejectCounters{}, tx);
-    frame.data[1] = static_cast<std::uint8_t>(frame.data[1] | (1u << bit));
-    protect(frame, counterOf(frame));
-    EXPECT_TRUE(rejectedBy(rx, frame, FrameCheck::kOutOfRange, &RejectCounters::out_of_range)) << bit;
+  for (std::uint32_t count : {0u, 1u, 9u, 15u, 16u, 21u}) {
+    RejectCounters counters{};
+    counters.unauthenticated = count;
+    const HostRxEvent event = acceptOk(rx, encodeRejectCounters(counters, tx));
+    ASSERT_TRUE(event.has_controller_rejects);
+    EXPECT_EQ(event.controller_rejects.unauthenticated, count % 16) << count;
   }
-  EXPECT_TRUE(acceptOk(rx, encodeRejectCounters(RejectCounters{}, tx)).has_controller_rejects);
 }
 
 TEST(HostRx, EncoderMasksFieldsToTheirWidth) {
@@ -973,16 +980,25 @@ TEST(HostRx, IgnoresSyncFramesAsNotItsOwn) {
 
 namespace {
 
-// The bus filters (kFirmwareRxIds, kHostRxIds) are exactly what each receiver takes as its own.
+// The bus filters (kFirmwareRxIds, kHostRxIds) are exactly what each authenticated receiver takes
+// as its own; an unauthenticated one takes the same minus the authentication frames.
 TEST(ReceiveIds, FiltersMatchWhatEachReceiverAccepts) {
+  SessionAuth fw_auth, host_auth;
+  fw_auth.start(AuthRole::kFirmware, crypto::AesKey{}, 1);
+  host_auth.start(AuthRole::kHost, crypto::AesKey{}, 2);
   for (std::uint32_t id = 0; id <= 0x7FF; ++id) {
-    ControllerRx fw;
-    HostRx host;
+    ControllerRx fw, fw_authenticated;
+    HostRx host, host_authenticated;
+    fw_authenticated.authenticateWith(&fw_auth);
+    host_authenticated.authenticateWith(&host_auth);
     const CanFrame frame{id, 8, {}};
     RxEvent fw_event;
     HostRxEvent host_event;
-    EXPECT_EQ(fw.accept(frame, fw_event) != FrameCheck::kNotOurs, receivedByFirmware(id)) << std::hex << id;
-    EXPECT_EQ(host.accept(frame, host_event) != FrameCheck::kNotOurs, receivedByHost(id)) << std::hex << id;
+    const bool plain = !isAuthenticationFrame(id);
+    EXPECT_EQ(fw.accept(frame, fw_event) != FrameCheck::kNotOurs, receivedByFirmware(id) && plain) << std::hex << id;
+    EXPECT_EQ(host.accept(frame, host_event) != FrameCheck::kNotOurs, receivedByHost(id) && plain) << std::hex << id;
+    EXPECT_EQ(fw_authenticated.accept(frame, fw_event) != FrameCheck::kNotOurs, receivedByFirmware(id)) << std::hex << id;
+    EXPECT_EQ(host_authenticated.accept(frame, host_event) != FrameCheck::kNotOurs, receivedByHost(id)) << std::hex << id;
     EXPECT_FALSE(receivedByFirmware(id) && receivedByHost(id)) << "one direction per ID";
     EXPECT_EQ(messageIndex(id) >= 0, receivedByFirmware(id) || receivedByHost(id)) << std::hex << id;
   }

@@ -110,8 +110,9 @@ enum class StopReason : std::uint8_t {
   kModelIntegrity = 6,    // model tables failed their CRC or shape check at init (latched)
   kModelUnavailable = 7,  // GMR mode selected but no GMR tables are compiled in
   kBadConfig = 8,         // controller configuration rejected at init (latched)
+  kMissingKey = 9,        // authenticated mode without a key: the node refuses to run (latched)
 };
-inline constexpr std::uint8_t kStopReasonCount = 9;
+inline constexpr std::uint8_t kStopReasonCount = 10;
 
 // Fault bits reported in the status frame: which conditions are active now.
 namespace fault_bits {
@@ -133,9 +134,12 @@ struct RejectCounters {
   std::uint32_t mixed_set = 0;       // corners of one sequence with different timestamps, or a corner twice
   std::uint32_t stale_set = 0;       // a complete set whose sequence is not newer than the last one
   std::uint32_t out_of_range = 0;    // a field outside its documented range (incl. reserved bits)
+  std::uint32_t unauthenticated = 0; // authenticated mode: a MAC or freshness that fails, an authenticator
+                                     // with nothing to authenticate, data replaced before its authenticator
 
   std::uint32_t total() const {
-    return wrong_dlc + bad_crc + bad_counter + incomplete_set + mixed_set + stale_set + out_of_range;
+    return wrong_dlc + bad_crc + bad_counter + incomplete_set + mixed_set + stale_set + out_of_range +
+           unauthenticated;
   }
 };
 
@@ -148,6 +152,7 @@ struct ControllerStatus {
   std::uint8_t fault_bits;
   std::uint32_t rejected_frames;  // RejectCounters::total()
   std::uint32_t overruns;
+  bool authenticated = false;  // the link runs authenticated (docs/protocol.md, "Message authentication")
 };
 
 }  // namespace ilvs

@@ -49,10 +49,11 @@ std::vector<CandumpEntry> readCandumpLog(const std::string& path) {
   return entries;
 }
 
-ReplayReport replayIntoCore(const std::vector<CandumpEntry>& log, const ModelView& model, const CanNodeConfig& config) {
+ReplayReport replayIntoCore(const std::vector<CandumpEntry>& log, const ModelView& model, const CanNodeConfig& config,
+                            const LinkKey* key) {
   ReplayReport report;
   CanNode node;
-  report.model_check = node.init(model, config);
+  report.model_check = node.init(model, config, key);
   std::vector<can::CanFrame> pending;
   std::deque<can::CanFrame> expected;  // what the replayed step sent, still to be matched
   auto mismatch = [&](const std::string& what) {
@@ -70,7 +71,8 @@ ReplayReport replayIntoCore(const std::vector<CandumpEntry>& log, const ModelVie
       continue;
     }
     ++report.frames_out;
-    if (frame.id == can::kIdTwistLinear) {
+    // A new step: the previous one's frames all matched, or a twist pair where the replay sent none.
+    if (expected.empty() || (frame.id == can::kIdTwistLinear && expected.front().id != can::kIdTwistLinear)) {
       for (const can::CanFrame& left : expected) mismatch("step " + std::to_string(report.steps) + ": the replay also sent " + hexOf(left));
       expected.clear();
       can::CanFrame tx[kMaxTxFramesPerStep];

@@ -33,6 +33,10 @@ struct ReplayReport {
 // Reads a candump log; throws std::runtime_error naming the line of the first malformed one.
 std::vector<CandumpEntry> readCandumpLog(const std::string& path);
 
-ReplayReport replayIntoCore(const std::vector<CandumpEntry>& log, const ModelView& model, const CanNodeConfig& config);
+// Each step begins at the first frame the firmware logged after its previous step's frames were all
+// matched (every step sends at least one frame: a twist pair, or, authenticated, until the host's
+// nonce is known, a Session frame). An authenticated log needs the run's key and boot seed.
+ReplayReport replayIntoCore(const std::vector<CandumpEntry>& log, const ModelView& model, const CanNodeConfig& config,
+                            const LinkKey* key = nullptr);
 
 }  // namespace ilvs::port

@@ -1,8 +1,33 @@
 #include "ilvs/protocol/aes_cmac.hpp"
 
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
+
 namespace ilvs::crypto {
 
 namespace {
+
+#if defined(__x86_64__)
+bool g_instructions_allowed = true;
+
+bool cpuHasAes() {
+  static const bool has = __builtin_cpu_supports("aes") != 0;
+  return has;
+}
+
+// AES-NI: the 11 round keys as the expanded key's bytes in FIPS 197 order.
+__attribute__((target("aes,sse2"))) void instructionsEncrypt(const std::uint32_t* round_keys, const AesBlock& in,
+                                                               AesBlock& out) {
+  const auto key = [round_keys](int round) {
+    return _mm_loadu_si128(reinterpret_cast<const __m128i*>(round_keys + 4 * round));
+  };
+  __m128i state = _mm_xor_si128(_mm_loadu_si128(reinterpret_cast<const __m128i*>(in.data())), key(0));
+  for (int round = 1; round < 10; ++round) state = _mm_aesenc_si128(state, key(round));
+  state = _mm_aesenclast_si128(state, key(10));
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(out.data()), state);
+}
+#endif
 
 // ---- GF(2⁸) with the AES polynomial x⁸ + x⁴ + x³ + x + 1 (FIPS 197 §4) --------------------------
 
@@ -232,6 +257,22 @@ std::array<std::uint8_t, 176> expandKey(const AesKey& key, SubByte sub) {
 
 }  // namespace
 
+void useAesInstructions(bool allowed) {
+#if defined(__x86_64__)
+  g_instructions_allowed = allowed;
+#else
+  (void)allowed;
+#endif
+}
+
+bool aesInstructionsInUse() {
+#if defined(__x86_64__)
+  return g_instructions_allowed && cpuHasAes();
+#else
+  return false;
+#endif
+}
+
 std::uint8_t aesSubByte(std::uint8_t x, AesImplementation implementation) {
   return implementation == AesImplementation::kLookupTable ? tableSubByte(x) : planesSubByte(x);
 }
@@ -243,7 +284,11 @@ void Aes128T<kImplementation>::setKey(const AesKey& key) {
     for (std::size_t i = 0; i < 44; ++i) round_keys_[i] = loadColumn(&bytes[4 * i]);
   } else {
     std::array<std::uint8_t, 176> bytes = expandKey(key, planesSubByte);
-    for (std::size_t round = 0; round < 11; ++round) {
+    instructions_ = aesInstructionsInUse();
+    for (std::size_t round = 0; instructions_ && round < 11; ++round) {
+      for (std::size_t c = 0; c < 4; ++c) round_keys_[4 * round + c] = loadColumn(&bytes[16 * round + 4 * c]);
+    }
+    for (std::size_t round = 0; !instructions_ && round < 11; ++round) {
       const Planes p = toPlanes(&bytes[16 * round]);
       for (std::size_t b = 0; b < 8; ++b) round_keys_[8 * round + b] = p[b];
     }
@@ -258,6 +303,9 @@ void Aes128T<kImplementation>::encrypt(const AesBlock& in, AesBlock& out) const 
   if constexpr (kImplementation == AesImplementation::kLookupTable) {
     tableEncrypt(round_keys_.data(), in, out);
   } else {
+#if defined(__x86_64__)
+    if (instructions_) return instructionsEncrypt(round_keys_.data(), in, out);
+#endif
     planesEncrypt(round_keys_.data(), in, out);
   }
 }

@@ -3,6 +3,8 @@
 
 #include <cassert>
 
+#include "ilvs/protocol/authentication.hpp"
+
 namespace ilvs::can {
 namespace {
 
@@ -106,12 +108,13 @@ FrameCheck decodeStatus(const CanFrame& frame, ControllerStatus& out) {
   valid = valid && (reason < kStopReasonCount);        // byte 2: StopReason 0..8
   valid = valid && ((faults & ~kFaultBitsMask) == 0);  // byte 3: fault bits 0–6, bit 7 reserved 0
   valid = valid && (mode < kCompensationModeCount);    // bits 32–34: CompensationMode 0..4, 5..7 rejected
-  valid = valid && ((frame.data[4] & 0xF0u) == 0);     // bits 36–39: reserved, 0
+  valid = valid && ((frame.data[4] & 0xE0u) == 0);     // bits 37–39: reserved, 0
   out.state = static_cast<ControllerState>(state);
   out.reason = static_cast<StopReason>(reason);
   out.fault_bits = faults;
   out.mode = static_cast<CompensationMode>(mode);
   out.enabled = (frame.data[4] & 0x08u) != 0;  // bit 35
+  out.authenticated = (frame.data[4] & 0x10u) != 0;  // bit 36
   out.rejected_frames = getU16(frame, 5);      // bytes 5–6, wraps
   out.overruns = frame.data[7];                // byte 7, wraps
   return valid ? FrameCheck::kOk : FrameCheck::kOutOfRange;
@@ -124,19 +127,41 @@ FrameCheck decodeRejectCounters(const CanFrame& frame, BusRejectCounters& out) {
   out.broken_set = frame.data[5];
   out.stale_set = frame.data[6];
   out.out_of_range = frame.data[7];
-  const bool valid = (highNibble(frame) == 0);  // bits 12–15: reserved, 0
-  return valid ? FrameCheck::kOk : FrameCheck::kOutOfRange;
+  out.unauthenticated = highNibble(frame);  // bits 12–15, modulo 16
+  return FrameCheck::kOk;
+}
+
+// Authenticator frames: bits 12–15 reserved 0; bytes 2–7 are read by SessionAuth::verify.
+FrameCheck decodeAuthenticator(const CanFrame& frame) {
+  return highNibble(frame) == 0 ? FrameCheck::kOk : FrameCheck::kOutOfRange;
+}
+
+FrameCheck decodeSession(const CanFrame& frame, SessionAnnouncement& out) {
+  out.boot = (frame.data[1] & 0x10u) != 0;  // bit 12
+  out.nonce = 0;
+  for (int i = 0; i < 6; ++i) out.nonce |= static_cast<std::uint64_t>(frame.data[2 + i]) << (8 * i);  // bytes 2–7
+  return (frame.data[1] & 0xE0u) == 0 ? FrameCheck::kOk : FrameCheck::kOutOfRange;  // bits 13–15: reserved, 0
+}
+
+bool isCornerId(std::uint32_t id) { return id >= kIdFeatureCorner0 && id < featureCornerId(kCorners); }
+
+// Authenticated mode: the messages whose freshness replaces the alive counter.
+bool isAuthenticatedData(std::uint32_t id) {
+  return id == kIdSync || id == kIdHostCommand || isCornerId(id) || id == kIdTwistLinear || id == kIdTwistAngular ||
+         id == kIdSyncAuth || id == kIdHostCommandAuth || id == kIdFeatureAuth || id == kIdTwistAuth;
 }
 
 // ---- Steps 2–4 of the receive order, shared by both receivers. ----
 
 // DLC, CRC and alive counter. A jumped counter resynchronises `state` here; an accepted one is
-// committed by the caller only once the fields are valid too.
-FrameCheck checkE2e(const CanFrame& frame, CounterState& state) {
+// committed by the caller only once the fields are valid too. Without `judge_counter` (the
+// authenticated messages of an authenticated link) only the never-sent value 15 is rejected.
+FrameCheck checkE2e(const CanFrame& frame, CounterState& state, bool judge_counter = true) {
   // 2. Every ilvs message is exactly 8 bytes.
   if (frame.dlc != kDlc) return FrameCheck::kWrongDlc;
   // 3. CRC over data ID and bytes 1..7: a corrupted frame, or one sent under another ID.
   if (frame.data[0] != crcOf(frame)) return FrameCheck::kBadCrc;
+  if (!judge_counter) return counterOf(frame) < kCounterModulo ? FrameCheck::kOk : FrameCheck::kOutOfRange;
   // 4. Alive counter, judged only on frames whose CRC is good.
   switch (checkCounter(state, counterOf(frame))) {
     case CounterVerdict::kAccept:
@@ -218,7 +243,7 @@ CanFrame encodeStatus(const ControllerStatus& status, E2eSender& tx) {
   frame.data[2] = static_cast<std::uint8_t>(status.reason);
   frame.data[3] = static_cast<std::uint8_t>(status.fault_bits & kFaultBitsMask);
   frame.data[4] = static_cast<std::uint8_t>((static_cast<std::uint8_t>(status.mode) & 0x07u) |
-                                            (status.enabled ? 0x08u : 0x00u));
+                                            (status.enabled ? 0x08u : 0x00u) | (status.authenticated ? 0x10u : 0x00u));
   putU16(frame, 5, static_cast<std::uint16_t>(status.rejected_frames & 0xFFFFu));
   frame.data[7] = static_cast<std::uint8_t>(status.overruns & 0xFFu);
   protect(frame, tx.next(frame.id));
@@ -227,6 +252,7 @@ CanFrame encodeStatus(const ControllerStatus& status, E2eSender& tx) {
 
 CanFrame encodeRejectCounters(const RejectCounters& counters, E2eSender& tx) {
   CanFrame frame = emptyFrame(kIdRejectCounters);
+  frame.data[1] = static_cast<std::uint8_t>((counters.unauthenticated & 0x0Fu) << 4);
   frame.data[2] = static_cast<std::uint8_t>(counters.wrong_dlc & 0xFFu);
   frame.data[3] = static_cast<std::uint8_t>(counters.bad_crc & 0xFFu);
   frame.data[4] = static_cast<std::uint8_t>(counters.bad_counter & 0xFFu);
@@ -252,6 +278,58 @@ CanFrame encodeSync(std::uint32_t host_time_us, E2eSender& tx) {
   return frame;
 }
 
+CanFrame encodeSession(std::uint32_t id, const SessionAnnouncement& announcement, E2eSender& tx) {
+  CanFrame frame = emptyFrame(id);
+  frame.data[1] = announcement.boot ? 0x10u : 0x00u;
+  for (int i = 0; i < 6; ++i) frame.data[2 + i] = static_cast<std::uint8_t>(announcement.nonce >> (8 * i));
+  protect(frame, tx.next(frame.id));
+  return frame;
+}
+
+bool encodeAuthenticator(AuthGroup group, const std::uint8_t* fields, std::size_t length, SessionAuth& auth,
+                         E2eSender& tx, CanFrame& out) {
+  CanFrame frame = emptyFrame(authenticatorIdOf(group));
+  if (!auth.sign(group, fields, length, frame)) return false;
+  protect(frame, tx.next(frame.id));
+  out = frame;
+  return true;
+}
+
+std::size_t encodeFeatureSetAuthenticated(const FeatureSet& set, E2eSender& tx, SessionAuth& auth,
+                                          CanFrame (&out)[kCorners + 1]) {
+  if (!auth.canSend()) return 0;
+  const std::array<CanFrame, kCorners> corners = encodeFeatureSet(set, tx);
+  std::uint16_t raw_px[kFeatureDim];
+  for (int i = 0; i < kCorners; ++i) {
+    out[i] = corners[static_cast<std::size_t>(i)];
+    raw_px[2 * i] = getU16(out[i], 4);
+    raw_px[2 * i + 1] = getU16(out[i], 6);
+  }
+  const auto time_ms = static_cast<std::uint16_t>(highNibble(out[0]) | (out[0].data[2] << 4));
+  std::uint8_t fields[kMaxAuthFieldBytes];
+  const std::size_t length = featureSetAuthFields(out[0].data[3], time_ms, raw_px, fields);
+  return encodeAuthenticator(AuthGroup::kFeatureSet, fields, length, auth, tx, out[kCorners]) ? kCorners + 1 : 0;
+}
+
+std::size_t encodeHostCommandAuthenticated(const HostCommand& command, E2eSender& tx, SessionAuth& auth,
+                                           CanFrame (&out)[2]) {
+  if (!auth.canSend()) return 0;
+  out[0] = encodeHostCommand(command, tx);
+  HostCommand as_sent{};
+  if (decodeHostCommand(out[0], as_sent) != FrameCheck::kOk) return 0;  // a mode no receiver takes
+  std::uint8_t fields[kMaxAuthFieldBytes];
+  return encodeAuthenticator(AuthGroup::kHostCommand, fields, hostCommandAuthFields(as_sent, fields), auth, tx, out[1])
+             ? 2
+             : 0;
+}
+
+std::size_t encodeSyncAuthenticated(std::uint32_t host_time_us, E2eSender& tx, SessionAuth& auth, CanFrame (&out)[2]) {
+  if (!auth.canSend()) return 0;
+  out[0] = encodeSync(host_time_us, tx);
+  std::uint8_t fields[kMaxAuthFieldBytes];
+  return encodeAuthenticator(AuthGroup::kSync, fields, syncAuthFields(host_time_us, fields), auth, tx, out[1]) ? 2 : 0;
+}
+
 // ---------------------------------------------------------------------------------------------
 // Firmware-side receiver
 
@@ -263,39 +341,107 @@ FrameCheck ControllerRx::accept(const CanFrame& frame, RxEvent& out) {
   out.has_features = false;
   out.has_command = false;
   out.has_sync = false;
+  out.announce_session = false;
+  const bool authenticated = auth_ != nullptr;
   const bool is_sync = frame.id == kIdSync;
   const bool is_command = frame.id == kIdHostCommand;
-  const bool is_corner = frame.id >= kIdFeatureCorner0 && frame.id < featureCornerId(kCorners);
+  const bool is_corner = isCornerId(frame.id);
+  const bool is_auth = authenticated && (frame.id == kIdSyncAuth || frame.id == kIdHostCommandAuth ||
+                                         frame.id == kIdFeatureAuth);
+  const bool is_session = authenticated && frame.id == kIdHostSession;
   // 1. Not one of ours: other traffic on the bus is normal, ignore it and count nothing.
   const int index = messageIndex(frame.id);
-  if ((!is_sync && !is_command && !is_corner) || index < 0) return FrameCheck::kNotOurs;
+  if ((!is_sync && !is_command && !is_corner && !is_auth && !is_session) || index < 0) return FrameCheck::kNotOurs;
   CounterState& counter = counters_[index];
   // 2.–4. DLC, CRC, alive counter.
-  FrameCheck check = checkE2e(frame, counter);
+  FrameCheck check = checkE2e(frame, counter, !(authenticated && isAuthenticatedData(frame.id)));
   // 5. Field ranges and reserved bits.
   HostCommand command{};
   Corner corner{};
   std::uint32_t sync_time_us = 0;
+  SessionAnnouncement session{};
   if (check == FrameCheck::kOk) {
     check = is_sync      ? decodeSync(frame, sync_time_us)
             : is_command ? decodeHostCommand(frame, command)
+            : is_auth    ? decodeAuthenticator(frame)
+            : is_session ? decodeSession(frame, session)
                          : decodeCorner(frame, u_limit_raw_, v_limit_raw_, corner);
   }
   if (check != FrameCheck::kOk) return countReject(check, rejects_);
   // The frame is accepted as a frame: only now does its counter move.
   commitCounter(counter, counterOf(frame));
-  // 6. Content rules.
-  if (is_sync) {
-    out.has_sync = true;
-    out.sync_time_us = sync_time_us;
+  // 6. Content rules. Authenticated: a group's data waits for its authenticator (a newer one
+  // replaces it, counted), and only an authentic authenticator releases it.
+  if (is_session) {
+    out.announce_session = auth_->onPeerAnnouncement(session);
+  } else if (is_auth) {
+    acceptAuthenticator(frame, out);
+  } else if (is_sync) {
+    if (authenticated) {
+      if (held_sync_valid_ && !held_sync_counted_) ++rejects_.unauthenticated;
+      held_sync_valid_ = true;
+      held_sync_counted_ = false;
+      held_sync_us_ = sync_time_us;
+    } else {
+      out.has_sync = true;
+      out.sync_time_us = sync_time_us;
+    }
   } else if (is_command) {
-    out.has_command = true;
-    out.command = command;
+    if (authenticated) {
+      if (held_command_valid_ && !held_command_counted_) ++rejects_.unauthenticated;
+      held_command_valid_ = true;
+      held_command_counted_ = false;
+      held_command_ = command;
+    } else {
+      out.has_command = true;
+      out.command = command;
+    }
   } else {
     assembleCorner(static_cast<int>(frame.id - kIdFeatureCorner0), corner.sequence, corner.camera_time_ms,
                    corner.u_raw, corner.v_raw, out);
   }
   return FrameCheck::kOk;
+}
+
+void ControllerRx::acceptAuthenticator(const CanFrame& frame, RxEvent& out) {
+  std::uint8_t fields[kMaxAuthFieldBytes];
+  std::size_t length = 0;
+  AuthGroup group = AuthGroup::kFeatureSet;
+  bool held = false;
+  bool* counted = &held_set_counted_;
+  if (frame.id == kIdFeatureAuth) {
+    held = held_set_valid_;
+    if (held) length = featureSetAuthFields(held_set_.sequence, held_set_.camera_time_ms, held_set_.raw_px, fields);
+  } else if (frame.id == kIdHostCommandAuth) {
+    group = AuthGroup::kHostCommand;
+    held = held_command_valid_;
+    counted = &held_command_counted_;
+    if (held) length = hostCommandAuthFields(held_command_, fields);
+  } else {
+    group = AuthGroup::kSync;
+    held = held_sync_valid_;
+    counted = &held_sync_counted_;
+    if (held) length = syncAuthFields(held_sync_us_, fields);
+  }
+  // Nothing to authenticate, or a MAC that fails: counted; what is held stays (its own
+  // authenticator may still come), counted already.
+  if (!held || auth_->verify(group, fields, length, frame) != AuthVerdict::kAuthentic) {
+    if (!held || !*counted) ++rejects_.unauthenticated;
+    if (held) *counted = true;
+    return;
+  }
+  if (group == AuthGroup::kFeatureSet) {
+    held_set_valid_ = false;
+    emitSet(held_set_, out);
+  } else if (group == AuthGroup::kHostCommand) {
+    held_command_valid_ = false;
+    out.has_command = true;
+    out.command = held_command_;
+  } else {
+    held_sync_valid_ = false;
+    out.has_sync = true;
+    out.sync_time_us = held_sync_us_;
+  }
 }
 
 void ControllerRx::assembleCorner(int corner, std::uint8_t sequence, std::uint16_t camera_time_ms,
@@ -329,9 +475,21 @@ void ControllerRx::assembleCorner(int corner, std::uint8_t sequence, std::uint16
   pending_.raw_px[2 * corner + 1] = v_raw;
   if (pending_.mask != kAllCorners) return;
 
-  // Complete. It leaves nothing pending, and is emitted only if newer than the last emitted set.
+  // Complete. It leaves nothing pending; authenticated, it waits for its authenticator.
   const PendingSet set = pending_;
   pending_ = PendingSet{};
+  if (auth_ != nullptr) {
+    if (held_set_valid_ && !held_set_counted_) ++rejects_.unauthenticated;
+    held_set_valid_ = true;
+    held_set_counted_ = false;
+    held_set_ = set;
+    return;
+  }
+  emitSet(set, out);
+}
+
+// A complete (and, authenticated, authentic) set is emitted only if newer than the last emitted one.
+void ControllerRx::emitSet(const PendingSet& set, RxEvent& out) {
   const std::uint8_t delta = static_cast<std::uint8_t>(set.sequence - last_emitted_sequence_);
   const bool newer = !emitted_any_ || (delta >= 1 && delta <= kSequenceNewerWindow);
   if (!newer) {
@@ -351,28 +509,51 @@ void ControllerRx::assembleCorner(int corner, std::uint8_t sequence, std::uint16
 
 FrameCheck HostRx::accept(const CanFrame& frame, HostRxEvent& out) {
   out = HostRxEvent{};
+  const bool authenticated = auth_ != nullptr;
   const bool is_twist = frame.id == kIdTwistLinear || frame.id == kIdTwistAngular;
   const bool is_status = frame.id == kIdStatus;
   const bool is_rejects = frame.id == kIdRejectCounters;
+  const bool is_auth = authenticated && frame.id == kIdTwistAuth;
+  const bool is_session = authenticated && frame.id == kIdFirmwareSession;
   // 1. Not one of ours: other traffic on the bus is normal, ignore it and count nothing.
-  if (!is_twist && !is_status && !is_rejects) return FrameCheck::kNotOurs;
-  CounterState& counter = counters_[messageIndex(frame.id)];
+  const int index = messageIndex(frame.id);
+  if ((!is_twist && !is_status && !is_rejects && !is_auth && !is_session) || index < 0) return FrameCheck::kNotOurs;
+  CounterState& counter = counters_[index];
   // 2.–4. DLC, CRC, alive counter.
-  FrameCheck check = checkE2e(frame, counter);
+  FrameCheck check = checkE2e(frame, counter, !(authenticated && isAuthenticatedData(frame.id)));
   // 5. Field ranges and reserved bits.
   TwistHalf half{};
   ControllerStatus status{};
   BusRejectCounters controller_rejects{};
+  SessionAnnouncement session{};
   if (check == FrameCheck::kOk) {
-    check = is_twist    ? decodeTwistHalf(frame, half)
-            : is_status ? decodeStatus(frame, status)
-                        : decodeRejectCounters(frame, controller_rejects);
+    check = is_twist     ? decodeTwistHalf(frame, half)
+            : is_status  ? decodeStatus(frame, status)
+            : is_auth    ? decodeAuthenticator(frame)
+            : is_session ? decodeSession(frame, session)
+                         : decodeRejectCounters(frame, controller_rejects);
   }
   if (check != FrameCheck::kOk) return countReject(check, rejects_);
   // The frame is accepted as a frame: only now does its counter move.
   commitCounter(counter, counterOf(frame));
   // 6. Content rules.
-  if (is_status) {
+  if (is_session) {
+    out.has_session = true;
+    out.announce_session = auth_->onPeerAnnouncement(session);
+  } else if (is_auth) {
+    std::uint8_t fields[kMaxAuthFieldBytes];
+    const std::size_t length = held_pair_valid_ ? twistPairAuthFields(held_raw_, fields) : 0;
+    if (!held_pair_valid_ || auth_->verify(AuthGroup::kTwistPair, fields, length, frame) != AuthVerdict::kAuthentic) {
+      // Counted once; what is held stays: its own authenticator may still come.
+      if (!held_pair_valid_ || !held_pair_counted_) ++rejects_.unauthenticated;
+      if (held_pair_valid_) held_pair_counted_ = true;
+    } else {
+      held_pair_valid_ = false;
+      out.has_twist = true;
+      out.twist_pair_sequence = held_sequence_;
+      for (int i = 0; i < kTwistDim; ++i) out.twist[i] = twistFromRaw(held_raw_[i]);
+    }
+  } else if (is_status) {
     out.has_status = true;
     out.status = status;
   } else if (is_rejects) {
@@ -393,7 +574,14 @@ FrameCheck HostRx::accept(const CanFrame& frame, HostRxEvent& out) {
     pending_sequence_ = half.pair_sequence;
     pending_halves_ = static_cast<std::uint8_t>(pending_halves_ | bit);
     for (int k = 0; k < 3; ++k) pending_raw_[first + k] = half.raw[k];
-    if (pending_halves_ == (kLinearHalf | kAngularHalf)) {
+    if (pending_halves_ == (kLinearHalf | kAngularHalf) && authenticated) {
+      pending_halves_ = 0;  // authenticated: the pair waits for its authenticator
+      if (held_pair_valid_ && !held_pair_counted_) ++rejects_.unauthenticated;
+      held_pair_valid_ = true;
+      held_pair_counted_ = false;
+      held_sequence_ = pending_sequence_;
+      for (int i = 0; i < kTwistDim; ++i) held_raw_[i] = pending_raw_[i];
+    } else if (pending_halves_ == (kLinearHalf | kAngularHalf)) {
       pending_halves_ = 0;
       out.has_twist = true;
       out.twist_pair_sequence = pending_sequence_;

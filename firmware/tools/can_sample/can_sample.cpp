@@ -9,12 +9,23 @@
 // The spread covers 0, each field's extremes, clamping beyond them, every enum value, every corner
 // and pseudo-random values from a fixed seed. Counters: each ID is sent more than 15 times, so
 // every alive counter wraps 14 → 0.
+//
+// The authenticated link's frames come from a real host/firmware pair of SessionAuth (fixed key
+// and boot seeds): the Session frames they announce, and authenticators of each group signed by
+// encodeAuthenticator and checked by the peer's SessionAuth::verify (a sample the peer would
+// reject stops the tool). Their expected freshness is the tool's own count of signatures per
+// group, their expected MAC the first 4 bytes of AES-CMAC computed here from the key derivation
+// (authentication.hpp), read as a little-endian u32 (byte 4 of the frame its low byte). Freshness
+// runs past 65535 (signatures between the printed ones are made and not sent), so its 16 bits wrap.
 #include <cinttypes>
 #include <cstdio>
+#include <cstdlib>
 #include <map>
 #include <random>
 #include <string>
 
+#include "ilvs/protocol/aes_cmac.hpp"
+#include "ilvs/protocol/authentication.hpp"
 #include "ilvs/protocol/can_protocol.hpp"
 
 namespace {
@@ -62,6 +73,10 @@ struct Random {
   std::mt19937 engine{20240611u};
   double uniform(double lo, double hi) { return lo + (hi - lo) * (engine() / 4294967296.0); }
   std::uint32_t below(std::uint32_t n) { return engine() % n; }
+  std::uint64_t bits48() {
+    const std::uint64_t high = engine();  // two statements: the order of the draws is fixed
+    return ((high << 32) | engine()) & kNonceMask;
+  }
 };
 
 void hostCommands(E2eSender& tx, Printer& out) {
@@ -147,12 +162,13 @@ void statuses(E2eSender& tx, Printer& out, Random& random) {
                                      "FaultOverrun"};
   const std::uint32_t rejected[] = {0, 1, 65535, 65536, 65541, 0xFFFFFFFFu};
   const std::uint32_t overruns[] = {0, 1, 255, 256, 259, 0xFFFFFFFFu};
-  for (int i = 0; i < 24; ++i) {
+  for (int i = 0; i < 26; ++i) {
     ControllerStatus status{};
     status.state = static_cast<ControllerState>(i % kControllerStateCount);
     status.reason = static_cast<StopReason>(i % kStopReasonCount);
     status.mode = static_cast<CompensationMode>(i % kCompensationModeCount);
     status.enabled = (i % 2) == 1;
+    status.authenticated = (i % 4) == 1 || (i % 4) == 2;  // with and without enabled; i = 9: StopReason 9
     // One fault bit at a time, then none, all, and pseudo-random sets (bit 7 is never sent).
     status.fault_bits = i < 7 ? static_cast<std::uint8_t>(1u << i)
                         : i == 7 ? 0x00
@@ -160,6 +176,11 @@ void statuses(E2eSender& tx, Printer& out, Random& random) {
                                  : static_cast<std::uint8_t>(random.below(256));
     status.rejected_frames = i < 6 ? rejected[i] : random.below(70000);
     status.overruns = i < 6 ? overruns[i] : random.below(300);
+    if (i >= 24) {  // an authenticated node without its key: latched in SafeStop, MissingKey
+      status.state = ControllerState::kSafeStop;
+      status.reason = StopReason::kMissingKey;
+      status.authenticated = true;
+    }
     const CanFrame frame = encodeStatus(status, tx);
     out.begin(frame, "Status");
     out.integer("State", static_cast<int>(status.state));
@@ -169,6 +190,7 @@ void statuses(E2eSender& tx, Printer& out, Random& random) {
     out.integer("FaultReserved", 0);
     out.integer("Mode", static_cast<int>(status.mode));
     out.integer("Enabled", status.enabled ? 1 : 0);
+    out.integer("Authenticated", status.authenticated ? 1 : 0);
     out.integer("Reserved", 0);
     out.integer("RejectedFrames", status.rejected_frames % 65536u);
     out.integer("Overruns", status.overruns % 256u);
@@ -181,14 +203,14 @@ void rejectCounters(E2eSender& tx, Printer& out, Random& random) {
     RejectCounters counters{};
     std::uint32_t* const fields[] = {&counters.wrong_dlc,  &counters.bad_crc,   &counters.bad_counter,
                                      &counters.incomplete_set, &counters.mixed_set, &counters.stale_set,
-                                     &counters.out_of_range};
-    // 0, 255, wraps at 256 and beyond, then pseudo-random counts.
+                                     &counters.out_of_range,   &counters.unauthenticated};
+    // 0, 255, wraps at 256 and beyond, then pseudo-random counts (unauthenticated: 0, 15, 0, 8, 1, wraps at 16).
     const std::uint32_t edges[] = {0, 255, 256, 1000, 1};
     for (std::uint32_t* field : fields) *field = i < 5 ? edges[i] : random.below(600);
     if (i < 5) counters.mixed_set = 0;  // so that broken_set also reaches 0 and 255 exactly
     const CanFrame frame = encodeRejectCounters(counters, tx);
     out.begin(frame, "RejectCounters");
-    out.integer("Reserved", 0);
+    out.integer("Unauthenticated", counters.unauthenticated % 16u);
     out.integer("WrongDlc", counters.wrong_dlc % 256u);
     out.integer("BadCrc", counters.bad_crc % 256u);
     out.integer("BadCounter", counters.bad_counter % 256u);
@@ -196,6 +218,174 @@ void rejectCounters(E2eSender& tx, Printer& out, Random& random) {
     out.integer("StaleSet", counters.stale_set % 256u);
     out.integer("OutOfRange", counters.out_of_range % 256u);
     out.end();
+  }
+}
+
+// ---- The authenticated link (authentication.hpp) ----
+
+// A fixed key (RFC 4493's example key) and fixed boot seeds: the samples are the same everywhere.
+constexpr crypto::AesKey kSampleKey = {0x2b, 0x7e, 0x15, 0x16, 0x28, 0xae, 0xd2, 0xa6,
+                                       0xab, 0xf7, 0x15, 0x88, 0x09, 0xcf, 0x4f, 0x3c};
+
+[[noreturn]] void die(const char* what) {
+  std::fprintf(stderr, "ilvs-can-sample: %s\n", what);
+  std::exit(1);
+}
+
+void printSession(const CanFrame& frame, const SessionAnnouncement& announcement, Printer& out) {
+  out.begin(frame, frame.id == kIdHostSession ? "HostSession" : "FirmwareSession");
+  out.integer("Boot", announcement.boot ? 1 : 0);
+  out.integer("Reserved", 0);
+  out.integer("Nonce", static_cast<long long>(announcement.nonce & kNonceMask));  // 48 bits on the bus
+  out.end();
+}
+
+// Session frames of both sides with chosen announcements: 0, single bytes, the 32- and 48-bit
+// edges, bits above 48 (not sent), then random nonces; boot flag alternating.
+void sessions(E2eSender& tx, Printer& out, Random& random) {
+  const std::uint64_t edges[] = {0,
+                                 1,
+                                 0xFF,
+                                 0x100,
+                                 0xFFFFFFFFu,
+                                 std::uint64_t{1} << 32,
+                                 0x7FFFFFFFFFFFu,
+                                 0x800000000000u,
+                                 kNonceMask,
+                                 kNonceMask + 1,  // bit 48: sent as 0
+                                 0xFEDCBA9876543210u};
+  constexpr int kEdges = sizeof edges / sizeof edges[0];
+  for (const std::uint32_t id : {kIdHostSession, kIdFirmwareSession}) {
+    for (int i = 0; i < 16; ++i) {
+      const SessionAnnouncement announcement{i < kEdges ? edges[i] : random.bits48(), (i % 2) == 0};
+      printSession(encodeSession(id, announcement, tx), announcement, out);
+    }
+  }
+}
+
+const char* authenticatorName(AuthGroup group) {
+  switch (group) {
+    case AuthGroup::kFeatureSet: return "FeatureAuth";
+    case AuthGroup::kHostCommand: return "HostCommandAuth";
+    case AuthGroup::kSync: return "SyncAuth";
+    case AuthGroup::kTwistPair: return "TwistAuth";
+  }
+  return "?";
+}
+
+// The fields one group's MAC covers, from random group data (each draw sequenced on its own line:
+// the output must not depend on the compiler's order of evaluating arguments).
+std::size_t groupFields(AuthGroup group, Random& random, std::uint8_t (&fields)[kMaxAuthFieldBytes]) {
+  switch (group) {
+    case AuthGroup::kFeatureSet: {
+      const auto sequence = static_cast<std::uint8_t>(random.below(256));
+      const auto camera_time_ms = static_cast<std::uint16_t>(random.below(kCameraTimeModulo_ms));
+      std::uint16_t raw_px[kFeatureDim];
+      for (std::uint16_t& raw : raw_px) raw = static_cast<std::uint16_t>(random.below(65536));
+      return featureSetAuthFields(sequence, camera_time_ms, raw_px, fields);
+    }
+    case AuthGroup::kHostCommand: {
+      const auto request = static_cast<HostRequest>(random.below(kHostRequestCount));
+      const auto mode = static_cast<CompensationMode>(random.below(kCompensationModeCount));
+      return hostCommandAuthFields(HostCommand{request, mode}, fields);
+    }
+    case AuthGroup::kSync:
+      return syncAuthFields(static_cast<std::uint32_t>(random.engine()), fields);
+    case AuthGroup::kTwistPair: {
+      std::int16_t raw[kTwistDim];
+      for (std::int16_t& value : raw) value = static_cast<std::int16_t>(static_cast<int>(random.below(65535)) - kTwistRawMax);
+      return twistPairAuthFields(raw, fields);
+    }
+  }
+  return 0;
+}
+
+// The MAC the link should carry, from the key derivation itself (not from SessionAuth):
+// K_g = CMAC(K, 0x01 ‖ authenticator data ID (LE 16) ‖ receiver's nonce (LE 48)), MAC = the first
+// 4 bytes of CMAC(K_g, fields ‖ freshness (LE 32)), as the frame's bytes 4..7 read little-endian.
+std::uint32_t expectedMac(AuthGroup group, std::uint64_t receiver_nonce, const std::uint8_t* fields, std::size_t length,
+                          std::uint32_t freshness) {
+  crypto::Cmac master;
+  master.setKey(kSampleKey);
+  const std::uint16_t data_id = dataIdOf(authenticatorIdOf(group));
+  std::uint8_t key_input[9] = {0x01, static_cast<std::uint8_t>(data_id & 0xFFu), static_cast<std::uint8_t>(data_id >> 8)};
+  for (int i = 0; i < 6; ++i) key_input[3 + i] = static_cast<std::uint8_t>(receiver_nonce >> (8 * i));
+  crypto::AesBlock derived;
+  master.compute(key_input, sizeof key_input, derived);
+  crypto::AesKey group_key;
+  for (std::size_t i = 0; i < group_key.size(); ++i) group_key[i] = derived[i];
+  crypto::Cmac keyed;
+  keyed.setKey(group_key);
+  std::uint8_t input[kMaxAuthFieldBytes + 4];
+  for (std::size_t i = 0; i < length; ++i) input[i] = fields[i];
+  for (int i = 0; i < 4; ++i) input[length + static_cast<std::size_t>(i)] = static_cast<std::uint8_t>(freshness >> (8 * i));
+  crypto::AesBlock mac;
+  keyed.compute(input, length + 4, mac);
+  return static_cast<std::uint32_t>(mac[0]) | (static_cast<std::uint32_t>(mac[1]) << 8) |
+         (static_cast<std::uint32_t>(mac[2]) << 16) | (static_cast<std::uint32_t>(mac[3]) << 24);
+}
+
+struct AuthLink {
+  SessionAuth host;
+  SessionAuth fw;
+  std::uint32_t freshness[kAuthGroupCount] = {};  // per group, the last signature's: the tool's own count
+  SessionAuth& sender(AuthGroup group) { return sentBy(AuthRole::kFirmware, group) ? fw : host; }
+  SessionAuth& receiver(AuthGroup group) { return sentBy(AuthRole::kFirmware, group) ? host : fw; }
+};
+
+// `from` announces its receive nonce in a Session frame and `to` takes it; true if `to` redrew.
+bool announce(SessionAuth& from, std::uint32_t id, SessionAuth& to, E2eSender& tx, Printer& out) {
+  const SessionAnnouncement announcement = from.announcement();
+  printSession(encodeSession(id, announcement, tx), announcement, out);
+  return to.onPeerAnnouncement(announcement);
+}
+
+// One authenticator of `group` at `freshness`: the sender signs (and does not send) up to the one
+// before, then encodeAuthenticator signs it; the receiver must find it authentic.
+void authenticator(AuthLink& link, AuthGroup group, std::uint32_t freshness, E2eSender& tx, Printer& out,
+                   Random& random) {
+  std::uint8_t fields[kMaxAuthFieldBytes];
+  const std::size_t length = groupFields(group, random, fields);
+  std::uint32_t& count = link.freshness[static_cast<int>(group)];
+  if (freshness <= count || freshness - count > 0xFFFFu) die("a printed freshness must be 1..65535 above the last");
+  CanFrame unsent{};
+  for (; count + 1 < freshness; ++count) {
+    if (!link.sender(group).sign(group, fields, length, unsent)) die("SessionAuth::sign refused");
+  }
+  CanFrame frame{};
+  if (!encodeAuthenticator(group, fields, length, link.sender(group), tx, frame)) die("encodeAuthenticator refused");
+  ++count;
+  if (link.receiver(group).verify(group, fields, length, frame) != AuthVerdict::kAuthentic) {
+    die("the receiving SessionAuth rejects a sample authenticator");
+  }
+  out.begin(frame, authenticatorName(group));
+  out.integer("Reserved", 0);
+  out.integer("Freshness", count & 0xFFFFu);
+  out.integer("Mac", expectedMac(group, link.receiver(group).announcement().nonce, fields, length, count));
+  out.end();
+}
+
+void authenticatedLink(E2eSender& tx, Printer& out, Random& random) {
+  AuthLink link;
+  link.host.start(AuthRole::kHost, kSampleKey, 0x0123456789ABCDEFu);
+  link.fw.start(AuthRole::kFirmware, kSampleKey, 42);
+  // The boot nonces (boot flag 1), each taken by the peer: both sides can sign.
+  announce(link.fw, kIdFirmwareSession, link.host, tx, out);
+  announce(link.host, kIdHostSession, link.fw, tx, out);
+  // Freshness 1..8, byte carries, the 16-bit field's edges and its wrap (0x10000 is sent as 0).
+  const std::uint32_t schedule[] = {1,      2,      3,      4,      5,       6,       7,       8,      0xFF,
+                                    0x100,  0x101,  0x7FFF, 0x8000, 0xFFFE,  0xFFFF,  0x10000, 0x10001, 0x10002};
+  for (const std::uint32_t freshness : schedule) {
+    for (int g = 0; g < kAuthGroupCount; ++g) authenticator(link, static_cast<AuthGroup>(g), freshness, tx, out, random);
+  }
+  // The host restarts: its new boot nonce makes the firmware, which accepted frames under its own,
+  // redraw (announced with boot flag 0); both directions re-key and count from 1 again.
+  link.host.start(AuthRole::kHost, kSampleKey, 0xFEDCBA9876543210u);
+  if (!announce(link.host, kIdHostSession, link.fw, tx, out)) die("the firmware did not redraw for the host's restart");
+  announce(link.fw, kIdFirmwareSession, link.host, tx, out);
+  for (std::uint32_t& count : link.freshness) count = 0;
+  for (std::uint32_t freshness = 1; freshness <= 6; ++freshness) {
+    for (int g = 0; g < kAuthGroupCount; ++g) authenticator(link, static_cast<AuthGroup>(g), freshness, tx, out, random);
   }
 }
 
@@ -211,5 +401,7 @@ int main() {
   featureSets(tx, out, random);
   statuses(tx, out, random);
   rejectCounters(tx, out, random);
+  sessions(tx, out, random);
+  authenticatedLink(tx, out, random);
   return 0;
 }

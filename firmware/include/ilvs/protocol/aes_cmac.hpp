@@ -11,6 +11,9 @@
 //    (the "T-table" form), several times fewer instructions, for cores that read the table from
 //    memory without a data cache (tightly coupled memory, or any memory with the cache off), where
 //    a lookup takes the same time whatever its index. docs/protocol.md says which targets use which.
+// On x86-64 the bit-plane build hands each block to the CPU's AES instructions (AES-NI: constant
+// time by design, and some 50 times faster) when the CPU has them; useAesInstructions(false) pins
+// the bit planes (the tests run both).
 // Both are tested against FIPS 197 and RFC 4493 and against each other; CMAC against OpenSSL's.
 #pragma once
 
@@ -41,8 +44,10 @@ class Aes128T {
   void encrypt(const AesBlock& in, AesBlock& out) const;
 
  private:
-  // The 11 round keys: as 44 little-endian column words (lookup table) or as 11 × 8 bit planes.
+  // The 11 round keys: as 44 little-endian column words (lookup table, AES instructions) or as
+  // 11 × 8 bit planes.
   std::array<std::uint32_t, kImplementation == AesImplementation::kLookupTable ? 44 : 88> round_keys_{};
+  bool instructions_ = false;  // bit planes: this key runs on the CPU's AES instructions
 };
 
 // AES-CMAC (RFC 4493): a 16-byte MAC of a message of any length under one key.
@@ -63,6 +68,11 @@ class CmacT {
 // The target's implementation; the other one is only linked where a test names it.
 using Aes128 = Aes128T<kDefaultAesImplementation>;
 using Cmac = CmacT<kDefaultAesImplementation>;
+
+// x86-64, bit planes: whether keys set from now on use the CPU's AES instructions where it has them
+// (default: yes). Elsewhere a no-op. aesInstructionsInUse(): they are allowed and present.
+void useAesInstructions(bool allowed);
+bool aesInstructionsInUse();
 
 // The S-box of either implementation for one byte (tests: the two agree on all 256).
 std::uint8_t aesSubByte(std::uint8_t x, AesImplementation implementation);

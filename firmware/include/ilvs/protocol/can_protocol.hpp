@@ -24,6 +24,8 @@
 
 namespace ilvs::can {
 
+class SessionAuth;  // authentication.hpp: the keys and freshness of an authenticated link
+
 // ---------------------------------------------------------------------------------------------
 // Frame and identifiers
 
@@ -36,14 +38,21 @@ struct CanFrame {
   std::uint8_t data[8];
 };
 
-// Lower ID = higher priority on the bus.
+// Lower ID = higher priority on the bus. Each authenticator follows the frames it covers (one ID
+// above them): a transmit queue sorted by ID never sends it first.
 inline constexpr std::uint32_t kIdSync = 0x060;             // host → fw, bus-synchronous mode only
+inline constexpr std::uint32_t kIdSyncAuth = 0x061;         // host → fw, authenticates the Sync before it
 inline constexpr std::uint32_t kIdHostCommand = 0x080;      // host → fw
+inline constexpr std::uint32_t kIdHostCommandAuth = 0x081;  // host → fw, authenticates the HostCommand before it
+inline constexpr std::uint32_t kIdHostSession = 0x088;      // host → fw, the host's receive nonce
 inline constexpr std::uint32_t kIdTwistLinear = 0x0C0;      // fw → host
 inline constexpr std::uint32_t kIdTwistAngular = 0x0C1;     // fw → host
+inline constexpr std::uint32_t kIdTwistAuth = 0x0C2;        // fw → host, authenticates the twist pair before it
 inline constexpr std::uint32_t kIdFeatureCorner0 = 0x101;   // host → fw, corner i at 0x101 + i
+inline constexpr std::uint32_t kIdFeatureAuth = 0x105;      // host → fw, authenticates the feature set before it
 inline constexpr std::uint32_t kIdStatus = 0x200;           // fw → host
 inline constexpr std::uint32_t kIdRejectCounters = 0x201;   // fw → host
+inline constexpr std::uint32_t kIdFirmwareSession = 0x202;  // fw → host, the firmware's receive nonce
 
 constexpr std::uint32_t featureCornerId(int corner) {
   return kIdFeatureCorner0 + static_cast<std::uint32_t>(corner);
@@ -51,8 +60,10 @@ constexpr std::uint32_t featureCornerId(int corner) {
 
 // The IDs each side receives: the firmware's bus filter, the host's, and the direction of a logged frame.
 inline constexpr std::uint32_t kFirmwareRxIds[] = {kIdSync, kIdHostCommand, featureCornerId(0), featureCornerId(1),
-                                                   featureCornerId(2), featureCornerId(3)};
-inline constexpr std::uint32_t kHostRxIds[] = {kIdTwistLinear, kIdTwistAngular, kIdStatus, kIdRejectCounters};
+                                                   featureCornerId(2), featureCornerId(3), kIdSyncAuth,
+                                                   kIdHostCommandAuth, kIdFeatureAuth, kIdHostSession};
+inline constexpr std::uint32_t kHostRxIds[] = {kIdTwistLinear, kIdTwistAngular, kIdStatus, kIdRejectCounters,
+                                               kIdTwistAuth, kIdFirmwareSession};
 constexpr bool receivedByFirmware(std::uint32_t id) {
   for (std::uint32_t ours : kFirmwareRxIds) {
     if (id == ours) return true;
@@ -65,9 +76,14 @@ constexpr bool receivedByHost(std::uint32_t id) {
   }
   return false;
 }
+// The frames only an authenticated link sends (an unauthenticated receiver ignores them, uncounted).
+constexpr bool isAuthenticationFrame(std::uint32_t id) {
+  return id == kIdSyncAuth || id == kIdHostCommandAuth || id == kIdHostSession || id == kIdTwistAuth ||
+         id == kIdFeatureAuth || id == kIdFirmwareSession;
+}
 
 // Dense index of each ilvs message (per-ID state lives in arrays of kMessageCount).
-inline constexpr int kMessageCount = 10;
+inline constexpr int kMessageCount = 16;
 constexpr int messageIndex(std::uint32_t id) {
   switch (id) {
     case kIdSync: return 9;
@@ -80,6 +96,12 @@ constexpr int messageIndex(std::uint32_t id) {
     case kIdFeatureCorner0 + 3: return 6;
     case kIdStatus: return 7;
     case kIdRejectCounters: return 8;
+    case kIdSyncAuth: return 10;
+    case kIdHostCommandAuth: return 11;
+    case kIdHostSession: return 12;
+    case kIdTwistAuth: return 13;
+    case kIdFeatureAuth: return 14;
+    case kIdFirmwareSession: return 15;
     default: return -1;
   }
 }
@@ -206,10 +228,11 @@ std::array<CanFrame, 2> encodeTwist(const TwistT<T>& twist, std::uint8_t pair_se
   return encodeTwist(values, pair_sequence, tx);
 }
 
-// rejected_frames is sent modulo 2^16, overruns modulo 2^8, fault bits masked with kFaultBitsMask.
+// rejected_frames is sent modulo 2^16, overruns modulo 2^8, fault bits masked with kFaultBitsMask;
+// bit 36 says whether the link runs authenticated.
 CanFrame encodeStatus(const ControllerStatus& status, E2eSender& tx);
 
-// Each counter is sent modulo 2^8; broken_set = incomplete_set + mixed_set.
+// Each counter is sent modulo 2^8 (unauthenticated modulo 2^4, bits 12–15); broken_set = incomplete_set + mixed_set.
 CanFrame encodeRejectCounters(const RejectCounters& counters, E2eSender& tx);
 
 CanFrame encodeHostCommand(const HostCommand& command, E2eSender& tx);
@@ -220,6 +243,12 @@ CanFrame encodeSync(std::uint32_t host_time_us, E2eSender& tx);
 // ---------------------------------------------------------------------------------------------
 // Receivers. Check order for every frame (docs/protocol.md, "Receiver rules"):
 // ID ours → DLC == 8 → CRC → alive counter → field ranges and reserved bits → content rules.
+//
+// Authenticated mode (authenticateWith(auth)): the authenticator and Session frames are ours too;
+// the data of each authenticated group is held, not used, until its authenticator verifies (a
+// content rule: a failed or missing one counts `unauthenticated`). The alive counter of the
+// authenticated messages is not judged there: their freshness does its work, and a frame that
+// nobody authenticated must not be able to move a counter and push the genuine frame out.
 
 enum class FrameCheck : std::uint8_t {
   kOk,          // frame accepted (set/pair rules may still have dropped its content, see counters)
@@ -241,6 +270,7 @@ struct RxEvent {
   HostCommand command{};
   bool has_sync = false;
   std::uint32_t sync_time_us = 0;  // the host's step time, modulo 2^32
+  bool announce_session = false;   // authenticated: the host's restart made this node draw a new nonce
 };
 
 // Firmware-side receiver: Sync, HostCommand and FeatureCorner0..3.
@@ -255,6 +285,10 @@ class ControllerRx {
   FrameCheck accept(const CanFrame& frame, RxEvent& out);
 
   const RejectCounters& rejects() const { return rejects_; }
+
+  // Authenticated mode from now on, with `auth` (the node's; it outlives the receiver's use of it).
+  // nullptr: unauthenticated.
+  void authenticateWith(SessionAuth* auth) { auth_ = auth; }
 
   // The next complete set is emitted whatever its sequence, as the first one is. The node calls
   // it once its features are stale: the stream they belonged to has ended (a restarted host
@@ -275,6 +309,19 @@ class ControllerRx {
 
   void assembleCorner(int corner, std::uint8_t sequence, std::uint16_t camera_time_ms,
                       std::uint16_t u_raw, std::uint16_t v_raw, RxEvent& out);
+  void emitSet(const PendingSet& set, RxEvent& out);  // the stale-set rule, then out.features
+  void acceptAuthenticator(const CanFrame& frame, RxEvent& out);
+
+  // Authenticated mode: the newest data of each group, waiting for its authenticator. Each held
+  // item is counted once if it never verifies: at a failed authenticator (`*_counted`), or when
+  // newer data replaces it.
+  SessionAuth* auth_ = nullptr;
+  bool held_set_valid_ = false, held_set_counted_ = false;
+  PendingSet held_set_{};
+  bool held_command_valid_ = false, held_command_counted_ = false;
+  HostCommand held_command_{};
+  bool held_sync_valid_ = false, held_sync_counted_ = false;
+  std::uint32_t held_sync_us_ = 0;
 
   std::uint32_t u_limit_raw_;  // image width in 1/32 px
   std::uint32_t v_limit_raw_;
@@ -294,6 +341,7 @@ struct BusRejectCounters {
   std::uint8_t broken_set = 0;  // incomplete_set + mixed_set
   std::uint8_t stale_set = 0;
   std::uint8_t out_of_range = 0;
+  std::uint8_t unauthenticated = 0;  // modulo 2^4
 };
 
 // What one frame produced on the host side.
@@ -305,6 +353,8 @@ struct HostRxEvent {
   ControllerStatus status{};  // rejected_frames modulo 2^16, overruns modulo 2^8, as on the bus
   bool has_controller_rejects = false;
   BusRejectCounters controller_rejects{};
+  bool has_session = false;        // authenticated: a firmware Session frame arrived
+  bool announce_session = false;   // authenticated: the firmware's restart made this node draw a new nonce
 };
 
 // Host-side receiver: TwistLinear/TwistAngular, Status, RejectCounters.
@@ -315,8 +365,14 @@ class HostRx {
  public:
   FrameCheck accept(const CanFrame& frame, HostRxEvent& out);
   const RejectCounters& rejects() const { return rejects_; }
+  // As ControllerRx::authenticateWith.
+  void authenticateWith(SessionAuth* auth) { auth_ = auth; }
 
  private:
+  SessionAuth* auth_ = nullptr;
+  bool held_pair_valid_ = false, held_pair_counted_ = false;
+  std::int16_t held_raw_[kTwistDim] = {};
+  std::uint8_t held_sequence_ = 0;
   CounterState counters_[kMessageCount] = {};
   std::uint8_t pending_halves_ = 0;  // bit 0 linear, bit 1 angular
   std::uint8_t pending_sequence_ = 0;
