@@ -25,7 +25,10 @@ bool configValid(const ControllerConfig& c) {
 }
 }  // namespace
 
-ModelCheck Controller::init(const ModelView& model, const ControllerConfig& config) {
+// Cold and not inlined: it runs once at start-up, off the control path, and is optimized for size
+// (the model's validation and CRC over every table value, the configuration checks: at -O3 their
+// unrolled loops took some 11 KB of the Cortex-M7 image's 64 KiB of flash: docs/cross_targets.md).
+__attribute__((cold, noinline)) ModelCheck Controller::init(const ModelView& model, const ControllerConfig& config) {
   model_ = model;
   config_ = config;
   const ModelCheck check = validateModel(model);

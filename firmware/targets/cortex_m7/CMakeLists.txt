@@ -14,9 +14,11 @@ set(ILVS_M7_LINKER_SCRIPT ${CMAKE_CURRENT_SOURCE_DIR}/mps2_an500.ld)
 set(ILVS_M7_CORE ilvs::core ilvs::default_model)
 set(ILVS_M7_REPLAY ilvs::port_replay)
 
-# Startup and semihosting: objects, so the vector table is always linked.
+# Startup and semihosting: objects, so the vector table is always linked. The semihosting
+# reporters are instrumentation, never timed: optimized for size (as control_main.cpp's harness).
 add_library(ilvs_m7_startup OBJECT startup.c semihosting.c)
 target_include_directories(ilvs_m7_startup PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+set_source_files_properties(semihosting.c PROPERTIES COMPILE_OPTIONS -Os)
 
 # ilvs_m7_image(<name> <source> STACK <bytes> HEAP <bytes> [LINK_OPTIONS ...])
 function(ilvs_m7_image name source)

@@ -1,6 +1,6 @@
 /* Arm MPS2 AN500 (Cortex-M7) as QEMU's mps2-an500 models it: 4 MiB at 0x0 (code, read-only data,
- * the .data image), 4 MiB at 0x20000000. RAM from its start: stack (so an overflow faults below
- * RAM instead of corrupting data), .data, .bss, .measure, heap.
+ * the .data image, the link key slot), 4 MiB at 0x20000000. RAM from its start: stack (so an
+ * overflow faults below RAM instead of corrupting data), .data, .bss, .measure, heap.
  * Sizes: --defsym=__stack_size=N, --defsym=__heap_size=N (0 in the control image). */
 MEMORY
 {
@@ -88,6 +88,21 @@ SECTIONS
     __data_end = .;
   } > RAM AT > FLASH
   __data_load = LOADADDR(.data);
+
+  /* The link key slot, after everything else in flash and in a section of its own, so that
+   * provisioning writes these 32 bytes and nothing else (on a part with erasable flash it would
+   * take an erase sector of its own): the AES-128 key (16), the boot seed (8, LE), the marker
+   * "ILK1" (4), the CRC-32 of the 28 bytes before it (4, LE). Erased (0xFF) as built;
+   * provision_key.py writes it into a copy of the ELF (objcopy --update-section). Read by
+   * control_main.cpp (readKeySlot): erased or invalid means no key. */
+  .ilvs_key_slot : ALIGN(32)
+  {
+    __ilvs_key_slot_start = .;
+    LONG(0xFFFFFFFF) LONG(0xFFFFFFFF) LONG(0xFFFFFFFF) LONG(0xFFFFFFFF)
+    LONG(0xFFFFFFFF) LONG(0xFFFFFFFF) LONG(0xFFFFFFFF) LONG(0xFFFFFFFF)
+    __ilvs_key_slot_end = .;
+  } > FLASH
+  ASSERT(__ilvs_key_slot_end - __ilvs_key_slot_start == 32, "the key slot is 32 bytes")
 
   /* .bss and .measure (timing buffers of the control image) are zeroed together at reset. */
   .bss (NOLOAD) : ALIGN(4)

@@ -2,6 +2,10 @@
 """Where the instructions of one CanNode::step go, per source line, on the Cortex-M7 image.
 
     profile_step.py build/cortex-m7/bin/ilvs-m7-control.elf [--run all-active] [--top 30]
+    profile_step.py build/cortex-m7/bin/ilvs-m7-control.elf --provision --run auth-all-active-free-running
+
+The authenticated runs need a key in the image's key slot: --provision profiles a copy provisioned
+with a random test key (provision_key.py), as report.sh times it.
 
 Runs the control image in qemu-system-arm with one instruction per translation block and logs
 every executed block (-singlestep -d exec,nochain), so each logged PC is one guest instruction.
@@ -19,7 +23,13 @@ import subprocess
 import sys
 import tempfile
 
-RUNS = {"default": 1, "cycled": 2, "all-active": 3, "ilvs-plus": 4, "ilvs-plus-all-active": 5}  # order of the replays in control_main.cpp
+# The order of the replays in control_main.cpp: each is one call of a harness function below.
+RUNS = {"default": 1, "cycled": 2, "all-active": 3, "ilvs-plus": 4, "ilvs-plus-all-active": 5,
+        "ilvs-plus-on-paper-run": 6, "missing-key": 7, "auth-default-lockstep": 8, "auth-all-active-lockstep": 9,
+        "all-active-free-running": 10, "auth-all-active-free-running": 11, "rekey": 12}
+# The harness functions that call CanNode::step (a step ends when the PC is back in one of them).
+CALLERS = ("(anonymous namespace)::runReplay", "(anonymous namespace)::runHostReplay",
+           "(anonymous namespace)::checkMissingKey", "(anonymous namespace)::timeRekey")
 
 
 def symbols(elf):
@@ -34,23 +44,22 @@ def symbols(elf):
     return table
 
 
-def find(table, prefix):
-    for start, size, name in table:
-        if name.startswith(prefix):
-            return start, start + size
-    sys.exit(f"profile_step: no symbol {prefix!r} in the image")
-
-
 def trace_steps(elf, trace_path, run_index):
     """Per step of the chosen replay: a Counter of PCs."""
     table = symbols(elf)
     # runReplay may be there twice (a clone of it specialized for the GMR runs): count both.
+    # (Their lambdas, "...::runHostReplay(...)::{lambda...}", are not callers.)
     replays = [(start, start + size) for start, size, name in table
-               if name.startswith("(anonymous namespace)::runReplay")]
+               if name.startswith(tuple(c + "(" for c in CALLERS)) and "{lambda" not in name]
     if not replays:
         sys.exit("profile_step: no runReplay in the image")
     entries = {start for start, _ in replays}
-    step_entry = find(table, "ilvs::CanNode::step")[0]
+    # The step: control_main.cpp's timedStep (every step's one call site), or CanNode::step where
+    # not inlined into it (in any clone).
+    step_entries = {start for start, size, name in table
+                    if name.startswith(("ilvs::CanNode::step(", "(anonymous namespace)::timedStep("))}
+    if not step_entries:
+        sys.exit("profile_step: no symbol 'ilvs::CanNode::step' in the image")
     pc_field = re.compile(r"\[[0-9a-f]+/([0-9a-f]+)/")
     run = 0
     steps = []
@@ -65,7 +74,7 @@ def trace_steps(elf, trace_path, run_index):
                 run += 1
             if run != run_index:
                 continue
-            if pc == step_entry:
+            if pc in step_entries and current is None:
                 current = collections.Counter()
             if current is not None:
                 if any(start <= pc < end for start, end in replays):
@@ -126,25 +135,45 @@ def main():
     parser.add_argument("elf")
     parser.add_argument("--run", choices=sorted(RUNS), default="all-active", help="which replay's steps")
     parser.add_argument("--top", type=int, default=30, help="lines listed per step")
+    parser.add_argument("--provision", action="store_true", help="run a copy with a random test key in its key slot")
+    parser.add_argument("--skip", type=int, default=0,
+                        help="leave the run's first N calls out of the worst step (e.g. its start, with the host's commands)")
+    parser.add_argument("--trace", help="keep QEMU's trace in this file, or read it from there if it exists")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as scratch:
-        trace_path = os.path.join(scratch, "exec.log")
-        qemu = ["qemu-system-arm", "-M", "mps2-an500", "-nographic", "-monitor", "none", "-semihosting-config",
-                "enable=on,target=native", "-singlestep", "-d", "exec,nochain", "-D", trace_path, "-kernel", args.elf]
-        subprocess.run(qemu, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
-        steps = trace_steps(args.elf, trace_path, RUNS[args.run])
+        trace_path = args.trace or os.path.join(scratch, "exec.log")
+        if args.trace and os.path.exists(args.trace):
+            steps = trace_steps(args.elf, trace_path, RUNS[args.run])
+        else:
+            steps = run_and_trace(args, scratch, trace_path)
     if not steps:
         sys.exit("profile_step: no CanNode::step seen (is this ilvs-m7-control.elf?)")
     counts = sorted(sum(s.values()) for s in steps)
     print(f"# CanNode::step, {args.run} run: {len(steps)} calls, min {counts[0]}, median {counts[len(counts) // 2]}, "
           f"max {counts[-1]} instructions")
     ordered = sorted(range(len(steps)), key=lambda i: sum(steps[i].values()))
+    largest = ", ".join(f"call {i}: {sum(steps[i].values())}" for i in ordered[::-1][:6])
+    print(f"largest: {largest}")
     median_step = steps[ordered[len(ordered) // 2]]
-    worst_step = steps[ordered[-1]]
+    worst_index = ([i for i in ordered if i >= args.skip] or ordered)[-1]
+    worst_step = steps[worst_index]
     where = source_lines(args.elf, set(median_step) | set(worst_step))
     report(f"median step (call {ordered[len(ordered) // 2]})", median_step, where, args.top)
-    report(f"worst step (call {ordered[-1]})", worst_step, where, args.top)
+    report(f"worst step (call {worst_index}{f', calls from {args.skip} on' if args.skip else ''})", worst_step, where,
+           args.top)
 
+
+def run_and_trace(args, scratch, trace_path):
+    """Runs the image (a provisioned copy with --provision) under QEMU's trace; the chosen run's steps."""
+    image = args.elf
+    if args.provision:
+        image = os.path.join(scratch, "provisioned.elf")
+        subprocess.run([sys.executable, os.path.join(os.path.dirname(os.path.abspath(__file__)), "provision_key.py"),
+                        args.elf, image], check=True, stdout=subprocess.DEVNULL)
+    qemu = ["qemu-system-arm", "-M", "mps2-an500", "-nographic", "-monitor", "none", "-semihosting-config",
+            "enable=on,target=native", "-singlestep", "-d", "exec,nochain", "-D", trace_path, "-kernel", image]
+    subprocess.run(qemu, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
+    return trace_steps(args.elf, trace_path, RUNS[args.run])
 
 if __name__ == "__main__":
     main()
