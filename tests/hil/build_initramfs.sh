@@ -126,6 +126,9 @@ echo "${modules[*]}" > "$stage/hil/modules/order"
 echo "$bitrate" > "$stage/hil/can-bitrate"
 cp "$guest" "$stage/guest.sh"
 cp "$(dirname "$0")/bus_rate.sh" "$stage/hil/bus-rate.sh"
+# The link key the guest's firmware and simulation share (authenticated frames): drawn fresh for
+# each image, readable by root alone, never printed.
+( umask 077; od -An -tx1 -N16 /dev/urandom | tr -d ' \n' > "$stage/hil/link.key" )
 
 cat > "$stage/init" <<'EOF'
 #!/bin/sh

@@ -200,7 +200,7 @@ def judge_all(j, quick_rows):
     if j.present("latency", "latency_firmware", "latency_run"):
         s = "latency"
         losses_checks(j, s, "latency_firmware", "latency_run", "firmware")
-        sets = (g("latency_run", "frames_sent") or 0) / 4
+        sets = (g("latency_run", "frames_sent") or 0) / 5  # 4 corners + the authenticator
         j.timing(s, "latency_firmware", "latency_samples", lambda v: v >= sets / 2,
                  ">= half the sets sent (%.0f)" % sets, "the benchmark timed the feature sets it was sent",
                  (True, "two sets are timed as one only if they complete within one 2 ms period"))
@@ -239,7 +239,8 @@ def judge_all(j, quick_rows):
                 "== the frames of a wrong length injected (%s), none lost" % injected,
                 "every wrong-length frame rejected and counted, exactly")
         j.exact(s, "faults_firmware", "bad_crc", lambda v: v > 0, "> 0", "corrupted and foreign frames fail the CRC")
-        j.exact(s, "faults_firmware", "bad_counter", lambda v: v > 0, "> 0", "replays fail the alive counter")
+        j.exact(s, "faults_firmware", "unauthenticated", lambda v: v > 0, "> 0",
+                "replayed frames and the foreign node's valid-CRC ones fail authentication (counted, never used)")
         j.exact(s, "faults_run", "host_rejected", lambda v: v > 0, "> 0", "the host rejects corrupted twist frames too")
         j.exact(s, "firmware_restart", "re_enables", lambda v: v >= 1, ">= 1", "the host enabled the restarted firmware")
         j.exact(s, "firmware_restart_second", "steps", lambda v: v > 0, "> 0", "the restarted firmware ran")
@@ -263,14 +264,15 @@ def judge_all(j, quick_rows):
 
 def bus_rates(j):
     """Frames per second per ID heard on can2 in stage 8b, each over its sender's own time: the
-    simulation's simulated seconds, the firmware's elapsed time (its own clock, slow motion included)."""
+    simulation's simulated seconds, the firmware's time since its first twist (its own clock, slow
+    motion included; authenticated, it sends twists once it knows the host's nonce)."""
     frames = j.results.get("sja_bus_frames", {})
     sim_s = j.get("sja_free_run", "sim_s")
-    elapsed_ms = j.get("sja_free_firmware", "elapsed_ms")
+    twisting_ms = j.get("sja_free_firmware", "twisting_ms")
     rates = {}
     for key, count in frames.items():
-        host_sent = key in ("id_101", "id_102", "id_103", "id_104")
-        seconds = sim_s if host_sent else (elapsed_ms / 1000.0 if elapsed_ms else None)
+        host_sent = key in ("id_061", "id_080", "id_081", "id_088", "id_101", "id_102", "id_103", "id_104", "id_105")
+        seconds = sim_s if host_sent else (twisting_ms / 1000.0 if twisting_ms else None)
         if seconds:
             rates[key] = float(count) / seconds
     return rates
@@ -299,7 +301,7 @@ def judge_controllers(j):
     j.timing(s, "sja_free_run", "steady_px", lambda v: v < 1.0, "< 1 px", "converged and tracking over the controllers", end)
     j.timing(s, "sja_free_run", "final_state", lambda v: v == "servoing", "== servoing", "still servoing at the end", end, str)
     losses_checks(j, s, "sja_latency_firmware", "sja_latency_run", "firmware")
-    sets = (g("sja_latency_run", "frames_sent") or 0) / 4
+    sets = (g("sja_latency_run", "frames_sent") or 0) / 5
     j.timing(s, "sja_latency_firmware", "latency_samples", lambda v: v >= sets / 2, ">= half the sets sent (%.0f)" % sets,
              "the benchmark timed the feature sets it was sent",
              (True, "two sets are timed as one only if they complete within one 2 ms period"))
@@ -307,9 +309,11 @@ def judge_controllers(j):
     # simulation's simulated seconds, the firmware's elapsed seconds in its slowed clock),
     # each stream within 10 % of its default rate (docs/protocol.md, "Bus load").
     rates = bus_rates(j)
+    # (FirmwareSession is not judged by rate: until the host's nonce is known it goes out every period.)
     for message, key, rate in (("TwistLinear", "id_0C0", 500), ("TwistAngular", "id_0C1", 500),
-                               ("FeatureCorner0", "id_101", 30), ("FeatureCorner3", "id_104", 30),
-                               ("Status", "id_200", 10), ("RejectCounters", "id_201", 10)):
+                               ("TwistAuth", "id_0C2", 500), ("FeatureCorner0", "id_101", 30),
+                               ("FeatureCorner3", "id_104", 30), ("FeatureAuth", "id_105", 30),
+                               ("HostSession", "id_088", 10), ("Status", "id_200", 10), ("RejectCounters", "id_201", 10)):
         value = rates.get(key)
         ok = value is not None and 0.9 * rate <= value <= 1.1 * rate
         j.add(s, EXACT, "ok" if ok else "FAIL", "sja_bus_frames.%s within 10 %% of %d frames/s" % (key, rate),

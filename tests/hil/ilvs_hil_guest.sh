@@ -8,7 +8,9 @@ S=/hil/scenarios/similar_start.toml
 U=/hil/panda.urdf
 T=/tmp
 SIM="ilvs-sim --urdf $U"
-FW_ARGS="--mode gmr --lambda 2 --ki 1 --rate 500"
+# Authenticated frames, as by default: both ends read the image's link key (build_initramfs.sh).
+KEY=/hil/link.key
+FW_ARGS="--mode gmr --lambda 2 --ki 1 --rate 500 --key $KEY"
 K=4
 ip=/usr/sbin/ip  # busybox sh runs its own applets before PATH: iproute2 by its path
 
@@ -26,6 +28,8 @@ start_firmware() {
   done
 }
 metrics() { grep "$2" "$1" | tail -n1 | sed "s/.*$2 //"; }
+# The boot seed an ilvs-firmware run printed (an authenticated replay of its log needs it).
+seed_of() { sed -n 's/.*boot seed \(0x[0-9a-f]*\).*/\1/p' "$1" | head -n1; }
 # From ilvs-sim run's output: the error in the last 2 s, and the controller's final state.
 steady_of() { sed -n 's/.*steady-state image error (last 2 s): \([0-9.]*\) px.*/\1/p' "$1"; }
 state_of() { sed -n 's/.*final state: \([a-z-]*\).*/\1/p' "$1"; }
@@ -78,14 +82,14 @@ echo "HIL: 2/8 lockstep: ilvs-firmware --sync over vcan0 against the core in-pro
 $SIM run $S --source ideal --loopback --log $T/loopback.csv > $T/loopback.out 2>&1
 echo "HIL-RESULT loopback rc=$? $(metrics $T/loopback.out 'link metrics')"
 start_firmware $T/fw_sync.out vcan0 --sync $FW_ARGS --log $T/fw_sync.log || exit 1
-$SIM run $S --source ideal --can vcan0 --sync --link-timeout-ms 10000 --log $T/vcan_sync.csv > $T/vcan_sync.out 2>&1
+$SIM run $S --source ideal --can vcan0 --key $KEY --sync --link-timeout-ms 10000 --log $T/vcan_sync.csv > $T/vcan_sync.out 2>&1
 sim_rc=$?
 kill -TERM $fw; wait $fw
 echo "HIL-RESULT sync_run rc=$sim_rc fw_rc=$? $(metrics $T/vcan_sync.out 'link metrics')"
 echo "HIL-RESULT sync_firmware $(metrics $T/fw_sync.out 'metrics')"
 cmp=$(ilvs-sim compare $T/loopback.csv $T/vcan_sync.csv 2>&1)
 echo "HIL-RESULT sync_compare rc=$? $(echo "$cmp" | sed -n 's/.*twist max |diff| \([^ ]*\).* \([0-9]*\) steps differ.*/max_twist_diff=\1 steps_differ=\2/p') $(echo "$cmp" | sed -n 's/compare: \([0-9]*\) common steps.*/steps=\1/p')"
-rep=$(ilvs-firmware --replay $T/fw_sync.log --sync $FW_ARGS 2>&1)
+rep=$(ilvs-firmware --replay $T/fw_sync.log --sync $FW_ARGS --boot-seed "$(seed_of $T/fw_sync.out)" 2>&1)
 echo "HIL-RESULT sync_replay rc=$? $(echo "$rep" | sed -n 's/.*: \([0-9]*\) steps, .* \([0-9]*\) mismatches/steps=\1 mismatches=\2/p')"
 
 elapsed
@@ -102,7 +106,7 @@ free_stage() {
   gen1=$!
   cangen vcan0 -I 050 -L 8 -D r -g 10 > /dev/null 2>&1 &
   gen2=$!
-  $SIM run $S --source ideal --can vcan0 --time-scale $KS --log $T/vcan_free.csv > $T/vcan_free.out 2>&1
+  $SIM run $S --source ideal --can vcan0 --key $KEY --time-scale $KS --log $T/vcan_free.csv > $T/vcan_free.out 2>&1
   sim_rc=$?
   kill $gen1 $gen2
   kill -TERM $fw; wait $fw
@@ -114,9 +118,9 @@ free_stage() {
   echo "HIL-RESULT free_run rc=$sim_rc fw_rc=$fw_rc steady_px=${steady:-none} final_state=${state:-none} $(metrics $T/vcan_free.out 'link metrics')"
   echo "HIL-RESULT free_firmware $(metrics $T/fw_free.out 'metrics')"
   foreign=$(grep -c -E ' (3A5|050)#' $T/bus.log)
-  ours=$(grep -c -E ' (060|080|0C0|0C1|101|102|103|104|200|201)#' $T/bus.log)
+  ours=$(grep -c -E ' (060|061|080|081|088|0C0|0C1|0C2|101|102|103|104|105|200|201|202)#' $T/bus.log)
   echo "HIL-RESULT bus foreign_frames=$foreign ilvs_frames=$ours"
-  rep=$(ilvs-firmware --replay $T/fw_free.log $FW_ARGS 2>&1)
+  rep=$(ilvs-firmware --replay $T/fw_free.log $FW_ARGS --boot-seed "$(seed_of $T/fw_free.out)" 2>&1)
   echo "HIL-RESULT free_replay rc=$? $(echo "$rep" | sed -n 's/.*: \([0-9]*\) steps, .* \([0-9]*\) mismatches/steps=\1 mismatches=\2/p')"
   echo "$rep" | grep "first mismatch"
 }
@@ -125,7 +129,7 @@ paced free_run free_stage $K $T/vcan_free.out
 elapsed
 echo "HIL: 4/8 latency benchmark: 500 Hz in real time (SCHED_FIFO), feature set complete -> twist frames sent"
 start_firmware $T/fw_latency.out vcan0 $FW_ARGS --fifo 80 --mlockall || exit 1
-$SIM run $S --source ideal --can vcan0 --duration 6 > $T/vcan_latency.out 2>&1
+$SIM run $S --source ideal --can vcan0 --key $KEY --duration 6 > $T/vcan_latency.out 2>&1
 kill -TERM $fw; wait $fw
 echo "HIL-RESULT latency_run $(metrics $T/vcan_latency.out 'link metrics')"
 echo "HIL-RESULT latency_firmware $(metrics $T/fw_latency.out 'metrics')"
@@ -134,7 +138,7 @@ elapsed
 echo "HIL: 5/8 communication loss: the firmware is killed mid-run, the robot stops"
 start_firmware $T/fw_kill.out vcan0 $FW_ARGS || exit 1
 ( sleep 4; kill -KILL $fw ) &
-$SIM run $S --source ideal --can vcan0 --duration 6 --log $T/vcan_kill.csv > $T/vcan_kill.out 2>&1
+$SIM run $S --source ideal --can vcan0 --key $KEY --duration 6 --log $T/vcan_kill.csv > $T/vcan_kill.out 2>&1
 sim_rc=$?
 wait $fw 2>/dev/null
 # The commanded twist in the last second (well after the loss): all zero?
@@ -143,7 +147,7 @@ echo "HIL-RESULT loss rc=$sim_rc moving_steps_after_loss=$moving_after $(metrics
 
 elapsed
 echo "HIL: 6/8 the main job's experiments with ilvs-firmware processes over vcan0 (reduced: experiment 1)"
-ilvs-experiments --quick --scenarios /hil/scenarios --urdf $U --can vcan0 --firmware /usr/bin/ilvs-firmware > $T/quick_vcan.md 2>&1
+ilvs-experiments --quick --scenarios /hil/scenarios --urdf $U --can vcan0 --key $KEY --firmware /usr/bin/ilvs-firmware > $T/quick_vcan.md 2>&1
 rc_vcan=$?
 [ $rc_vcan -eq 0 ] || tail -n 5 $T/quick_vcan.md
 grep -E '^\| (plain VS|ILVS)' $T/quick_vcan.md | sed 's/^/HIL-ROW /'
@@ -187,7 +191,7 @@ faults_stage() {
     > $T/proxy.out 2>&1 &
   proxy=$!
   sleep 0.5
-  $SIM run $S --source ideal --can vcan0 --time-scale $KS --duration 8 --log $T/vcan_faults.csv > $T/vcan_faults.out 2>&1
+  $SIM run $S --source ideal --can vcan0 --key $KEY --time-scale $KS --duration 8 --log $T/vcan_faults.csv > $T/vcan_faults.out 2>&1
   sim_rc=$?
   kill -TERM $proxy; wait $proxy
   kill -TERM $fw; wait $fw
@@ -201,7 +205,7 @@ firmware_restart_stage() {
   start_firmware $T/fw_restart1.out vcan0 $FW_ARGS --time-scale $KS || exit 1
   ( sleep $((2 * KS)); kill -KILL $fw; ilvs-firmware --can vcan0 $FW_ARGS --time-scale $KS > $T/fw_restart2.out 2>&1 & echo $! > $T/fw_restart2.pid ) &
   restarter=$!
-  $SIM run $S --source ideal --can vcan0 --time-scale $KS --duration 6 --log $T/vcan_fw_restart.csv > $T/vcan_fw_restart.out 2>&1
+  $SIM run $S --source ideal --can vcan0 --key $KEY --time-scale $KS --duration 6 --log $T/vcan_fw_restart.csv > $T/vcan_fw_restart.out 2>&1
   sim_rc=$?
   wait $restarter
   kill -TERM "$(cat $T/fw_restart2.pid)"; sleep 0.5
@@ -212,9 +216,9 @@ paced firmware_restart firmware_restart_stage $K $T/vcan_fw_restart.out
 # 7c. The host stops 2 s into a run; a new host (fresh counters and sequence numbers) runs on.
 host_restart_stage() {
   start_firmware $T/fw_hostrestart.out vcan0 $FW_ARGS --time-scale $KS || exit 1
-  $SIM run $S --source ideal --can vcan0 --time-scale $KS --duration 2 > $T/vcan_host1.out 2>&1
+  $SIM run $S --source ideal --can vcan0 --key $KEY --time-scale $KS --duration 2 > $T/vcan_host1.out 2>&1
   rc1=$?
-  $SIM run $S --source ideal --can vcan0 --time-scale $KS --duration 6 --log $T/vcan_host2.csv > $T/vcan_host2.out 2>&1
+  $SIM run $S --source ideal --can vcan0 --key $KEY --time-scale $KS --duration 6 --log $T/vcan_host2.csv > $T/vcan_host2.out 2>&1
   rc2=$?
   kill -TERM $fw; wait $fw
   echo "HIL-RESULT host_restart rc=$rc1 rc_second=$rc2 steady_px=$(steady_of $T/vcan_host2.out) final_state=$(state_of $T/vcan_host2.out) $(run_check $T/vcan_host2.csv) $(metrics $T/vcan_host2.out 'link metrics')"
@@ -231,16 +235,27 @@ set_bitrate() {
   done
 }
 bitrate_of() { $ip -details link show "$1" | sed -n 's/.*bitrate \([0-9]*\).*/\1/p' | head -n1; }
-# 8a. Lockstep at 1 Mbit/s: the commands of the loopback run, command for command.
+# QEMU's CAN bus delivers a frame in no time: a sender's burst (a signed feature set is 5 frames)
+# reaches the other SJA1000s at once, and one whose 64-byte receive FIFO the emulated guest has not
+# drained in time overruns (the driver reports a controller error frame; seen in this stage, at the
+# slow motion of a loaded VM, before the senders were paced). A real bus carries at most its
+# bit rate's frames: every sender gets that rate (/hil/bus-rate.sh), FRAMES_PER_S, or its default.
+pace() { for d in can0 can1 can2; do sh /hil/bus-rate.sh $d ${1:-} || { echo "HIL-ERROR: pacing $d"; return 1; }; done; }
+# 8a. Lockstep at 1 Mbit/s: the commands of the loopback run, command for command. Exact equality
+# allows no lost frame, and at the bus's own 7407 frames/s (and at 2000) the loaded emulated guest
+# still let its receive FIFO overrun now and then: the senders go at 500 frames/s, the bus in slow
+# motion (a lockstep step waits for its reply whatever the pace).
 set_bitrate 1000000 || exit 1
+pace 500 || exit 1
 start_firmware $T/fw_sja_sync.out can0 --sync $FW_ARGS --log $T/fw_sja_sync.log || exit 1
-$SIM run $S --source ideal --can can1 --sync --link-timeout-ms 10000 --log $T/sja_sync.csv > $T/sja_sync.out 2>&1
+$SIM run $S --source ideal --can can1 --key $KEY --sync --link-timeout-ms 10000 --log $T/sja_sync.csv > $T/sja_sync.out 2>&1
 sim_rc=$?
 kill -TERM $fw; wait $fw
 echo "HIL-RESULT sja_sync_run rc=$sim_rc fw_rc=$? bitrate=$(bitrate_of can0) $(metrics $T/sja_sync.out 'link metrics')"
 cmp=$(ilvs-sim compare $T/loopback.csv $T/sja_sync.csv 2>&1)
 echo "HIL-RESULT sja_sync_compare rc=$? $(echo "$cmp" | sed -n 's/.*twist max |diff| \([^ ]*\).* \([0-9]*\) steps differ.*/max_twist_diff=\1 steps_differ=\2/p') $(echo "$cmp" | sed -n 's/compare: \([0-9]*\) common steps.*/steps=\1/p')"
 set_bitrate 500000 || exit 1
+pace || exit 1
 # 8b. Free-running in slow motion at 500 kbit/s, as stage 3 (without the foreign traffic), a
 # listener on can2 counting each message's frames: the bus load at the default rates (check_hil.py
 # divides by each sender's own time: the simulation cannot run its 30 Hz camera in real time here).
@@ -248,7 +263,7 @@ sja_free_stage() {
   candump -L can2 > $T/sja_bus.log &
   dump=$!
   start_firmware $T/fw_sja_free.out can0 $FW_ARGS --time-scale $KS --fifo 80 --mlockall || exit 1
-  $SIM run $S --source ideal --can can1 --time-scale $KS --log $T/sja_free.csv > $T/sja_free.out 2>&1
+  $SIM run $S --source ideal --can can1 --key $KEY --time-scale $KS --log $T/sja_free.csv > $T/sja_free.out 2>&1
   sim_rc=$?
   kill -TERM $fw; wait $fw
   fw_rc=$?
@@ -261,27 +276,27 @@ sja_free_stage() {
 paced sja_free_run sja_free_stage $K $T/sja_free.out
 # 8c. The latency benchmark of stage 4 on the controllers.
 start_firmware $T/fw_sja_latency.out can0 $FW_ARGS --fifo 80 --mlockall || exit 1
-$SIM run $S --source ideal --can can1 --duration 6 > $T/sja_latency.out 2>&1
+$SIM run $S --source ideal --can can1 --key $KEY --duration 6 > $T/sja_latency.out 2>&1
 kill -TERM $fw; wait $fw
 echo "HIL-RESULT sja_latency_run $(metrics $T/sja_latency.out 'link metrics')"
 echo "HIL-RESULT sja_latency_firmware $(metrics $T/fw_sja_latency.out 'metrics')"
 # 8d. Communication loss on the controllers: the firmware killed mid-run, the robot commanded to zero.
 start_firmware $T/fw_sja_kill.out can0 $FW_ARGS || exit 1
 ( sleep 4; kill -KILL $fw ) &
-$SIM run $S --source ideal --can can1 --duration 6 --log $T/sja_kill.csv > $T/sja_kill.out 2>&1
+$SIM run $S --source ideal --can can1 --key $KEY --duration 6 --log $T/sja_kill.csv > $T/sja_kill.out 2>&1
 sim_rc=$?
 wait $fw 2>/dev/null
 moving_after=$(awk -F, '!/^#/ && $1+0 >= 5.0 && NR > 4 { for (i = 21; i <= 26; i++) if ($i != 0) { n++; break } } END { print n + 0 }' $T/sja_kill.csv)
 echo "HIL-RESULT sja_loss rc=$sim_rc moving_steps_after_loss=$moving_after $(metrics $T/sja_kill.out 'link metrics')"
 # 8e. A full transmit queue, which vcan never shows: from 2 s to 4 s of a 6 s real-time run, can0
 # may send only 300 frames/s (/hil/bus-rate.sh: the bus taken by other nodes; QEMU's bus itself
-# takes frames in no time), fewer than the firmware's 1020. Its queue fills: the firmware must keep
+# takes frames in no time), fewer than the firmware's 1530 (a signed twist pair every period). Its queue fills: the firmware must keep
 # its period, never block, and count the sends refused. (A flood from another sender alone did
 # not do it every time: the firmware's sends sometimes found room.)
 start_firmware $T/fw_sja_flood.out can0 $FW_ARGS --fifo 80 --mlockall || exit 1
-( sleep 2; sh /hil/bus-rate.sh can0 300; sleep 2; sh /hil/bus-rate.sh can0 off ) &
+( sleep 2; sh /hil/bus-rate.sh can0 300; sleep 2; sh /hil/bus-rate.sh can0 ) &
 flooder=$!
-$SIM run $S --source ideal --can can1 --duration 6 --log $T/sja_flood.csv > $T/sja_flood.out 2>&1
+$SIM run $S --source ideal --can can1 --key $KEY --duration 6 --log $T/sja_flood.csv > $T/sja_flood.out 2>&1
 sim_rc=$?
 wait $flooder
 kill -TERM $fw; wait $fw
