@@ -354,6 +354,7 @@ class FirmwareProcess {
     const std::size_t sent = node_.step(now_us, rx_, rx_count_, overruns, tx, ilvs::kMaxTxFramesPerStep);
     rx_count_ = 0;
     for (std::size_t i = 0; i < sent; ++i) {
+      if (tx[i].id == can::kIdTwistLinear && first_twist_us_ == 0) first_twist_us_ = o_.sync ? port::monotonicNowUs() : now_us;
       bus_.send(tx[i]);
       log_.write(o_.sync ? port::monotonicNowUs() : now_us, tx[i]);  // free-running: the step's time
     }
@@ -447,7 +448,7 @@ class FirmwareProcess {
         "ilvs-firmware: metrics steps=%u overruns=%u rx_frames=%llu rejected=%u wrong_dlc=%u bad_crc=%u bad_counter=%u "
         "incomplete_set=%u mixed_set=%u stale_set=%u out_of_range=%u unauthenticated=%u error_frames=%llu kernel_drops=%llu "
         "rx_ignored=%llu tx_frames=%llu tx_dropped=%llu latency_samples=%zu latency_p50_us=%llu latency_p99_us=%llu "
-        "latency_max_us=%llu worst_step_us=%llu elapsed_ms=%.1f max_step_gap_ms=%.2f stop_ramp_ms=%.1f "
+        "latency_max_us=%llu worst_step_us=%llu elapsed_ms=%.1f twisting_ms=%.1f max_step_gap_ms=%.2f stop_ramp_ms=%.1f "
         "final_state=%s final_reason=%s\n",
         node_.steps(), overruns_, static_cast<unsigned long long>(s.rx_frames), r.total(), r.wrong_dlc, r.bad_crc,
         r.bad_counter, r.incomplete_set, r.mixed_set, r.stale_set, r.out_of_range, r.unauthenticated,
@@ -457,6 +458,7 @@ class FirmwareProcess {
         static_cast<unsigned long long>(percentile(sorted, 50)), static_cast<unsigned long long>(percentile(sorted, 99)),
         static_cast<unsigned long long>(sorted.empty() ? 0 : sorted.back()),
         static_cast<unsigned long long>(worst_step_us_), (last_step_us_ - first_step_us_) / 1000.0,
+        first_twist_us_ != 0 && last_step_us_ > first_twist_us_ ? (last_step_us_ - first_twist_us_) / 1000.0 : 0.0,
         max_step_gap_us_ / 1000.0, stop_ramp_us_ / 1000.0, ilvs::toString(status.state),
         ilvs::toString(status.reason));
     std::fflush(stdout);
@@ -482,6 +484,7 @@ class FirmwareProcess {
   std::uint64_t stop_ramp_us_ = 0;
   std::uint32_t overruns_ = 0;
   std::uint64_t boot_seed_ = 0;
+  std::uint64_t first_twist_us_ = 0;  // the first step that sent a twist (authenticated: once the host's nonce is known)
 };
 
 }  // namespace

@@ -21,6 +21,7 @@ ModelCheck CanNode::init(const ModelView& model, const CanNodeConfig& config, co
   last_step_us_ = 0;
   last_step_had_features_ = false;
   pending_ = ControllerInputs{};
+  rx_event_ = can::RxEvent{};
   synced_ = false;
   last_sync_us_ = 0;
   return check;
@@ -34,69 +35,77 @@ void CanNode::requestStop() {
   }
 }
 
+// Inlined into the step (and into encodeZeroTwist, outside any step).
+__attribute__((always_inline)) inline std::size_t CanNode::encodeTwistPair(const Twist& twist, can::CanFrame* tx,
+                                                                          std::size_t tx_capacity) {
+  // Authenticated: a twist the host cannot verify is not sent (no key, or the host's nonce unknown).
+  if (config_.authenticated && !auth_.canSend()) return 0;
+  // Encoded straight into the transmit buffer when both frames fit (no copy); else into a spare
+  // pair, of which what fits is sent.
+  can::CanFrame spare[2];
+  can::CanFrame* pair = tx_capacity >= 2 ? tx : spare;
+  can::encodeTwist(twist, pair_sequence_, tx_, pair);
+  pair_sequence_ = static_cast<std::uint8_t>((pair_sequence_ + 1) % can::kTwistPairSequenceModulo);
+  std::size_t sent = 2;
+  if (pair == spare) {
+    sent = 0;
+    for (const can::CanFrame& frame : spare) {
+      if (sent < tx_capacity) tx[sent++] = frame;
+    }
+  }
+  if (config_.authenticated) {
+    // The MAC input from the two frames as encoded (their bytes 2–7 are the fields), in place.
+    can::MacInput input;
+    can::twistPairAuthFields(pair[0], pair[1], input);
+    can::CanFrame unsent;  // signed all the same (freshness and counter advance), as the pair
+    can::CanFrame& slot = sent < tx_capacity ? tx[sent] : unsent;
+    if (can::encodeAuthenticator(can::AuthGroup::kTwistPair, input, auth_, tx_, slot) && sent < tx_capacity) ++sent;
+  }
+  return sent;
+}
+
 std::size_t CanNode::encodeZeroTwist(can::CanFrame* tx, std::size_t tx_capacity) {
   return encodeTwistPair(Twist::Zero().eval(), tx, tx_capacity);
 }
 
-std::size_t CanNode::encodeTwistPair(const Twist& twist, can::CanFrame* tx, std::size_t tx_capacity) {
-  // Authenticated: a twist the host cannot verify is not sent (no key, or the host's nonce unknown).
-  if (config_.authenticated && !auth_.canSend()) return 0;
+// Without a key the node refuses to run: takes in nothing, commands nothing, says why. Cold: no
+// working node runs it.
+__attribute__((cold, noinline)) std::size_t CanNode::refuseStep(std::uint32_t overruns, can::CanFrame* tx,
+                                                                std::size_t tx_capacity) {
   std::size_t sent = 0;
-  const std::array<can::CanFrame, 2> pair = can::encodeTwist(twist, pair_sequence_, tx_);
-  pair_sequence_ = static_cast<std::uint8_t>((pair_sequence_ + 1) % can::kTwistPairSequenceModulo);
-  for (const can::CanFrame& frame : pair) {
-    if (sent < tx_capacity) tx[sent++] = frame;
+  const std::uint32_t period = config_.status_period_steps > 0 ? config_.status_period_steps : 1;
+  if (steps_ % period == 0) {
+    ControllerStatus status{};
+    status.state = ControllerState::kSafeStop;
+    status.reason = StopReason::kMissingKey;
+    status.mode = config_.controller.mode;
+    status.overruns = overruns;
+    status.authenticated = true;
+    const can::CanFrame status_frame = can::encodeStatus(status, tx_);
+    const can::CanFrame rejects_frame = can::encodeRejectCounters(rx_.rejects(), tx_);
+    if (sent < tx_capacity) tx[sent++] = status_frame;
+    if (sent < tx_capacity) tx[sent++] = rejects_frame;
   }
-  if (config_.authenticated) {
-    std::int16_t raw[kTwistDim];
-    for (int i = 0; i < kTwistDim; ++i) {
-      const can::CanFrame& half = pair[static_cast<std::size_t>(i / 3)];
-      const int at = 2 + 2 * (i % 3);
-      raw[i] = static_cast<std::int16_t>(half.data[at] | (half.data[at + 1] << 8));
-    }
-    std::uint8_t fields[can::kMaxAuthFieldBytes];
-    can::CanFrame authenticator{};
-    if (can::encodeAuthenticator(can::AuthGroup::kTwistPair, fields, can::twistPairAuthFields(raw, fields), auth_, tx_,
-                                 authenticator) &&
-        sent < tx_capacity) {
-      tx[sent++] = authenticator;
-    }
-  }
+  ++steps_;
   return sent;
 }
 
 std::size_t CanNode::step(std::uint64_t now_us, const can::CanFrame* rx, std::size_t rx_count, std::uint32_t overruns,
                           can::CanFrame* tx, std::size_t tx_capacity) {
+  if (missing_key_) return refuseStep(overruns, tx, tx_capacity);
   // Inputs gather across calls until a step consumes them (every call when free-running).
   std::size_t sent = 0;
   auto send = [&](const can::CanFrame& frame) {
     if (sent < tx_capacity) tx[sent++] = frame;
   };
-  const std::uint32_t period = config_.status_period_steps > 0 ? config_.status_period_steps : 1;
-  if (missing_key_) {
-    // Refuses to run: takes in nothing, commands nothing, says why.
-    if (steps_ % period == 0) {
-      ControllerStatus status{};
-      status.state = ControllerState::kSafeStop;
-      status.reason = StopReason::kMissingKey;
-      status.mode = config_.controller.mode;
-      status.overruns = overruns;
-      status.authenticated = true;
-      send(can::encodeStatus(status, tx_));
-      send(can::encodeRejectCounters(rx_.rejects(), tx_));
-    }
-    ++steps_;
-    return sent;
-  }
   bool sync = false;
   std::uint32_t sync_time_us = 0;
-  can::RxEvent event;
+  can::RxEvent& event = rx_event_;
   for (std::size_t i = 0; i < rx_count; ++i) {
     if (rx_.accept(rx[i], event) != can::FrameCheck::kOk) continue;  // dropped and counted by rx_
-    if (event.has_features) {  // a newer complete set replaces an older one of the same period
-      pending_features_ = event.features;
-      pending_.features = &pending_features_;
-    }
+    // A newer complete set replaces an older one of the same period. The event keeps the newest
+    // set emitted into it (accept writes a set only with its flag): the inputs point there, no copy.
+    if (event.has_features) pending_.features = &event.features;
     if (event.has_command && pending_.command_count < kMaxCommandsPerStep) {
       pending_.commands[pending_.command_count++] = event.command;
     }
@@ -132,12 +141,12 @@ std::size_t CanNode::step(std::uint64_t now_us, const can::CanFrame* rx, std::si
     }
     synced_ = true;
   }
-  ControllerInputs inputs = pending_;
+  // The gathered inputs go to the controller as they are, then start over.
+  pending_.overruns = overruns;
+  pending_.rejected_frames = rx_.rejects().total();
+  last_step_had_features_ = pending_.features != nullptr;
+  controller_.stepInto(now_us, pending_, outputs_);
   pending_ = ControllerInputs{};
-  inputs.overruns = overruns;
-  inputs.rejected_frames = rx_.rejects().total();
-  last_step_had_features_ = inputs.features != nullptr;
-  controller_.stepInto(now_us, inputs, outputs_);
   outputs_.status.authenticated = config_.authenticated;
   last_step_us_ = now_us;
   // Features stale: a new stream (a restarted host counts from sequence 0) is taken at once
@@ -145,13 +154,10 @@ std::size_t CanNode::step(std::uint64_t now_us, const can::CanFrame* rx, std::si
   if (outputs_.feature_age_us > config_.controller.feature_timeout_us) rx_.restartFeatureStream();
 
   sent += encodeTwistPair(outputs_.velocity, tx + sent, tx_capacity > sent ? tx_capacity - sent : 0);
+  const std::uint32_t period = config_.status_period_steps > 0 ? config_.status_period_steps : 1;
   if (steps_ % period == 0) {
     send(can::encodeStatus(outputs_.status, tx_));
     send(can::encodeRejectCounters(rx_.rejects(), tx_));
-    // Announced again with every Status: a host that starts later learns it within one period.
-    if (config_.authenticated && sent + 1 <= tx_capacity) {
-      send(can::encodeSession(can::kIdFirmwareSession, auth_.announcement(), tx_));
-    }
   }
   ++steps_;
   return sent;

@@ -2,11 +2,13 @@
 
 #include <algorithm>
 #include <cmath>
+#include <iterator>
 #include <utility>
 
 namespace ilvs::sim {
 
-BusFaultInjector::BusFaultInjector(std::uint32_t seed, BusFaultConfig config) : rng_(seed), config_(std::move(config)) {}
+BusFaultInjector::BusFaultInjector(std::uint32_t seed, BusFaultConfig config)
+    : rng_(seed), config_(std::move(config)), spoof_rng_(seed ^ 0x5A0F5EEDu) {}
 
 void BusFaultInjector::configure(const BusFaultConfig& config) { config_ = config; }
 
@@ -50,6 +52,10 @@ can::CanFrame BusFaultInjector::randomPayload(std::uint32_t id) {
 
 void BusFaultInjector::push(const can::CanFrame& frame, std::uint64_t now_us) {
   ++stats_.frames_in;
+  // The spoofing node sees the frame start on the bus and sends its own first (it can: it knows
+  // the sender's period); then it learns from the frame.
+  if (config_.spoof.any()) spoofBefore(frame, now_us);
+  observe(frame);
   const int index = can::messageIndex(frame.id);
   if (index >= 0) {  // what a replay can send again: the frame as its sender sent it
     History& h = history_[index];
@@ -94,6 +100,8 @@ void BusFaultInjector::push(const can::CanFrame& frame, std::uint64_t now_us) {
 }
 
 void BusFaultInjector::tick(std::uint64_t now_us) {
+  ++ticks_;
+  if (config_.spoof.command_every_ticks > 0 && ticks_ % config_.spoof.command_every_ticks == 0) spoofCommand(now_us);
   const auto& ids = config_.foreign_ids;
   if (!ids.empty()) {
     for (std::uint32_t n = countFor(config_.foreign_bad_crc_per_tick); n > 0; --n) {
@@ -153,6 +161,91 @@ void BusFaultInjector::follow(const can::CanFrame& frame, Kind kind) {
     case can::CounterVerdict::kInvalid:
       break;
   }
+}
+
+// ---- The spoofing node: only the protocol's public encoders, protect() and receivers; no key.
+
+void BusFaultInjector::observe(const can::CanFrame& frame) {
+  const int index = can::messageIndex(frame.id);
+  if (index < 0 || frame.dlc != can::kDlc || frame.data[0] != can::crcOf(frame)) return;
+  bus_seen_[index] = true;
+  bus_counter_[index] = can::counterOf(frame);
+  // Its own unauthenticated receivers decode the sender's data (they ignore authenticators).
+  // The newest set whatever its sequence: a listener has no older set to protect.
+  spy_features_.restartFeatureStream();
+  can::RxEvent fw_event;
+  if (spy_features_.accept(frame, fw_event) == can::FrameCheck::kOk && fw_event.has_features) {
+    have_set_ = true;
+    last_set_ = fw_event.features;
+  }
+  can::HostRxEvent host_event;
+  if (spy_twists_.accept(frame, host_event) == can::FrameCheck::kOk && host_event.has_twist) {
+    have_twist_ = true;
+    last_pair_sequence_ = host_event.twist_pair_sequence;
+    std::copy(std::begin(host_event.twist), std::end(host_event.twist), std::begin(last_twist_));
+  }
+}
+
+std::uint8_t BusFaultInjector::nextCounterOnBus(std::uint32_t id) {
+  const int index = can::messageIndex(id);
+  const std::uint8_t counter =
+      bus_seen_[index] ? static_cast<std::uint8_t>((bus_counter_[index] + 1) % can::kCounterModulo) : 0;
+  bus_seen_[index] = true;  // its own frame is on the bus too
+  bus_counter_[index] = counter;
+  return counter;
+}
+
+void BusFaultInjector::forgeAuthenticator(std::uint32_t id, std::uint64_t now_us) {
+  if (!config_.spoof.forged_authenticators) return;
+  can::CanFrame frame{id, can::kDlc, {}};
+  const std::uint32_t freshness = spoof_rng_() & 0xFFFFu;  // any: it cannot know the session's
+  const std::uint32_t mac = spoof_rng_();
+  frame.data[2] = static_cast<std::uint8_t>(freshness);
+  frame.data[3] = static_cast<std::uint8_t>(freshness >> 8);
+  for (int i = 0; i < 4; ++i) frame.data[4 + i] = static_cast<std::uint8_t>(mac >> (8 * i));
+  can::protect(frame, nextCounterOnBus(id));
+  hold(frame, Kind::kSpoof, now_us);
+  ++stats_.forged_authenticators;
+}
+
+void BusFaultInjector::spoofBefore(const can::CanFrame& genuine, std::uint64_t now_us) {
+  const SpoofConfig& spoof = config_.spoof;
+  can::E2eSender scratch;  // the encoders' own counters are overwritten by protect()
+  if (genuine.id == can::featureCornerId(0) && have_set_ && (spoof.feature_shift_u_px != 0 || spoof.feature_shift_v_px != 0)) {
+    FeatureSet set = last_set_;
+    set.sequence = static_cast<std::uint8_t>(last_set_.sequence + 1);  // newer than the last one: taken
+    for (int i = 0; i < kCorners; ++i) {
+      set.corners_px[2 * i] += spoof.feature_shift_u_px;
+      set.corners_px[2 * i + 1] += spoof.feature_shift_v_px;
+    }
+    for (can::CanFrame frame : can::encodeFeatureSet(set, scratch)) {
+      can::protect(frame, nextCounterOnBus(frame.id));
+      hold(frame, Kind::kSpoof, now_us);
+    }
+    ++stats_.spoofed_sets;
+    forgeAuthenticator(can::kIdFeatureAuth, now_us);
+  }
+  if (genuine.id == can::kIdTwistLinear && have_twist_ && spoof.twist_offset_vx_mps != 0) {
+    float twist[kTwistDim];
+    std::copy(std::begin(last_twist_), std::end(last_twist_), std::begin(twist));
+    twist[0] += spoof.twist_offset_vx_mps;
+    const auto pair_sequence = static_cast<std::uint8_t>((last_pair_sequence_ + 1) % can::kTwistPairSequenceModulo);
+    for (can::CanFrame frame : can::encodeTwist(twist, pair_sequence, scratch)) {
+      can::protect(frame, nextCounterOnBus(frame.id));
+      hold(frame, Kind::kSpoof, now_us);
+    }
+    ++stats_.spoofed_pairs;
+    forgeAuthenticator(can::kIdTwistAuth, now_us);
+  }
+}
+
+void BusFaultInjector::spoofCommand(std::uint64_t now_us) {
+  can::E2eSender scratch;
+  can::CanFrame frame = can::encodeHostCommand(config_.spoof.command, scratch);
+  can::protect(frame, nextCounterOnBus(frame.id));
+  hold(frame, Kind::kSpoof, now_us);
+  ++stats_.spoofed_commands;
+  forgeAuthenticator(can::kIdHostCommandAuth, now_us);
 }
 
 bool BusFaultInjector::pop(can::CanFrame& frame, std::uint64_t now_us) {

@@ -1,6 +1,7 @@
 // Fault injection on a CAN frame stream: drops, delay and reordering, corrupted bytes or bits,
-// wrong lengths, replayed frames, a foreign node on the receiver's IDs, and floods; with a seeded RNG and the
-// time passed in by the caller.
+// wrong lengths, replayed frames, a foreign node on the receiver's IDs, floods, and a spoofing
+// node that knows the protocol but not the link key; with a seeded RNG and the time passed in by
+// the caller.
 //
 // BusFaultInjector is one direction of a bus: the sender's frames go in with push(), what the
 // receiver gets comes out of pop(), in delivery order. It knows no bus and no clock, so the same
@@ -24,6 +25,33 @@ namespace ilvs::sim {
 enum class Corruption : std::uint8_t {
   kByte,  // one data byte (of the DLC) replaced by another value
   kBit,   // one data bit flipped
+};
+
+// A node that knows the protocol (docs/protocol.md) but not the link key: it listens to the
+// sender's frames and sends its own just before them (the attack of docs/protocol.md's threat
+// model). It builds them with the protocol's public encoders (encodeFeatureSet, encodeTwist,
+// encodeHostCommand) and protect(): valid CRCs, and each ID's alive counter one ahead of the last
+// one on the bus, which is the counter the sender's next frame carries. An unauthenticated
+// receiver therefore takes the spoofed frame and rejects the genuine one as a repeat. What it
+// knows of the content it decodes from the bus with the protocol's unauthenticated receivers.
+struct SpoofConfig {
+  // Before each genuine feature set (at its corner 0): the last genuine set seen on the bus, with
+  // the next sequence and every corner moved by (u, v) px. Both 0: no spoofed sets.
+  float feature_shift_u_px = 0;
+  float feature_shift_v_px = 0;
+  // Before each genuine twist pair (at its linear half): the last genuine twist seen, vx + this
+  // [m/s], under the next pair sequence. 0: no spoofed pairs.
+  float twist_offset_vx_mps = 0;
+  // A HostCommand of its own every this many ticks (0: none).
+  std::uint32_t command_every_ticks = 0;
+  HostCommand command{HostRequest::kStop, CompensationMode::kNone};
+  // Each spoofed group followed by its authenticator frame (FeatureAuth, TwistAuth,
+  // HostCommandAuth): layout right, freshness and MAC random (without the key it cannot do better).
+  bool forged_authenticators = false;
+
+  bool any() const {
+    return feature_shift_u_px != 0 || feature_shift_v_px != 0 || twist_offset_vx_mps != 0 || command_every_ticks != 0;
+  }
 };
 
 // Probabilities are per frame; "per tick" rates are expected counts per tick() call (a rate
@@ -51,6 +79,8 @@ struct BusFaultConfig {
   // Frames per tick, alternately on `foreign_ids` (random payload, CRC wrong) and on random IDs
   // that are no ilvs message (other traffic: ignored, not counted, but it fills queues).
   std::uint32_t flood_frames_per_tick = 0;
+
+  SpoofConfig spoof{};
 };
 
 struct BusFaultStats {
@@ -68,6 +98,10 @@ struct BusFaultStats {
   std::uint64_t foreign_bad_crc = 0;
   std::uint64_t foreign_valid_crc = 0;
   std::uint64_t flood = 0;
+  std::uint64_t spoofed_sets = 0;     // feature sets of 4 corner frames
+  std::uint64_t spoofed_pairs = 0;    // twist pairs of 2 frames
+  std::uint64_t spoofed_commands = 0;
+  std::uint64_t forged_authenticators = 0;
 };
 
 class BusFaultInjector {
@@ -89,7 +123,7 @@ class BusFaultInjector {
   const BusFaultStats& stats() const { return stats_; }
 
  private:
-  enum class Kind : std::uint8_t { kFrame, kReplay, kForeignValidCrc };
+  enum class Kind : std::uint8_t { kFrame, kReplay, kForeignValidCrc, kSpoof };
   struct Held {
     can::CanFrame frame;
     Kind kind;
@@ -116,6 +150,12 @@ class BusFaultInjector {
   can::CanFrame randomPayload(std::uint32_t id);
   void craftForeignValidCrc(can::CanFrame& frame);
   void follow(const can::CanFrame& frame, Kind kind);
+  // The spoofing node: what it learns from the sender's frames, and its own frames.
+  void observe(const can::CanFrame& frame);
+  std::uint8_t nextCounterOnBus(std::uint32_t id);  // one ahead of the last on the bus; counts its own frame
+  void spoofBefore(const can::CanFrame& genuine, std::uint64_t now_us);
+  void spoofCommand(std::uint64_t now_us);
+  void forgeAuthenticator(std::uint32_t id, std::uint64_t now_us);
 
   std::mt19937 rng_;
   BusFaultConfig config_;
@@ -126,6 +166,19 @@ class BusFaultInjector {
   History history_[can::kMessageCount];
   can::CounterState receiver_[can::kMessageCount];  // the receiver's alive-counter state, as followed
   bool flood_on_ours_ = true;
+  // The spoofing node's own state: its RNG (so that its frames change nothing else a run draws),
+  // the last counter seen on the bus per ID, and the content it decoded from the sender's frames.
+  std::mt19937 spoof_rng_;
+  bool bus_seen_[can::kMessageCount] = {};
+  std::uint8_t bus_counter_[can::kMessageCount] = {};
+  can::ControllerRx spy_features_;
+  can::HostRx spy_twists_;
+  bool have_set_ = false;
+  FeatureSet last_set_{};
+  bool have_twist_ = false;
+  float last_twist_[kTwistDim] = {};
+  std::uint8_t last_pair_sequence_ = 0;
+  std::uint64_t ticks_ = 0;
 };
 
 // A port::CanBus decorator: frames sent through it pass `outgoing` before they reach `inner`;

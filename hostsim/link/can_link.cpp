@@ -89,6 +89,7 @@ void CanLink::handshake() {
   if (!stats_.authenticated) return;
   sendSession();
   const std::uint64_t start = port::monotonicNowUs();
+  std::uint64_t last_sent = start;
   const auto timeout_us = static_cast<std::int64_t>(config_.session_timeout_s * config_.time_scale * 1e6);
   while (!auth_.canSend()) {
     while (receiveOne() != Received::kNothing && !auth_.canSend()) {
@@ -102,8 +103,13 @@ void CanLink::handshake() {
       throw std::runtime_error("no Session frame from the controller within " + std::to_string(config_.session_timeout_s) +
                                " s: is it running on this bus, authenticated (--key FILE)?");
     }
-    wait_readable_(std::min<std::int64_t>(timeout_us - waited, 20000));
-    sendSession();  // again, in case the controller started after the first
+    // Again every 100 ms (slow motion scaled), in case the controller started after the first.
+    const auto resend_us = static_cast<std::int64_t>(kSessionInterval_us * config_.time_scale);
+    wait_readable_(std::min<std::int64_t>(timeout_us - waited, resend_us));
+    if (static_cast<std::int64_t>(port::monotonicNowUs() - last_sent) >= resend_us) {
+      sendSession();
+      last_sent = port::monotonicNowUs();
+    }
   }
 }
 

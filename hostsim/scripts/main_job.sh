@@ -77,7 +77,12 @@ step "6/6 run the experiments"
 chosen=$(grep -o "chosen K = [0-9]*" "$out/train.log" | head -1)
 chosen_plus=$(grep -o "chosen K = [0-9]*" "$out/train_plus$dagger_rounds.log" | head -1)
 link=()
-[ -n "$vcan" ] && link=(--can "$vcan" --firmware "$bin/ilvs-firmware")
+if [ -n "$vcan" ]; then
+  # Authenticated frames: a fresh link key for this run's firmware processes and the simulation
+  # (in-process, each run draws its own).
+  ( umask 077; od -An -tx1 -N16 /dev/urandom | tr -d ' \n' > "$out/link.key" )
+  link=(--can "$vcan" --key "$out/link.key" --firmware "$bin/ilvs-firmware")
+fi
 "$bin/ilvs-experiments" "${link[@]}" --out docs/results.md --figures docs/results --logs "$out/logs" \
   --demos "$out/demos.csv" --plus-first-round "$out/plus_round0.json" --envelope-ilvs "$out/envelope_ilvs.json" \
   --model-note "trained by this run: the paper's GMM on its own 3 oracle demonstrations (${chosen#chosen }, \`ilvs-export train --components auto\`, defaults); ILVS+'s on the oracle's $plan_cases envelope cases and $dagger_rounds DAgger rounds of $plan_cases (${chosen_plus#chosen }, \`ilvs-export train-plus\`, defaults); both compiled into the firmware build in ${bin%/bin}."

@@ -2,7 +2,10 @@
 // 1 s), a host sending a feature set every 2 ms control step, the bus with a fault injector in
 // each direction (hostsim/link/bus_faults.hpp), the firmware core (CanNode, default model, GMR;
 // the stop faults also with the Kalman mode) free-running or bus-synchronous, and its twist
-// frames driving the camera. Faults from 4 s to 6 s unless a test says otherwise.
+// frames driving the camera. Faults from 4 s to 6 s unless a test says otherwise. Every closed-loop
+// scenario runs on both links: unauthenticated, and authenticated as the real host runs it (one
+// key, a boot seed per boot of either end, Session frames, signed groups). The spoofing tests put
+// a node that knows the protocol but not the key on the bus and compare with the clean run.
 //
 // Every run checks at every step: the command (the node's output and what the host decodes) is
 // finite, within the velocity limits and within the acceleration limit of the previous one; the
@@ -267,6 +270,70 @@ TEST(BusFaultInjector, ForeignFramesWithAValidCrcFailTheCounterRule) {
   EXPECT_GT(sets, 1000) << "genuine sets still get through";
 }
 
+// The spoofing node (SpoofConfig): just before each genuine set its own, the last set it saw with
+// the next sequence and every corner moved, CRCs valid and each counter the one the genuine frame
+// carries; then a forged FeatureAuth. Likewise before each twist pair. An unauthenticated
+// receiver takes every spoofed group and rejects every genuine frame as a repeat.
+TEST(BusFaultInjector, ASpoofingNodeSendsItsGroupJustBeforeEachGenuineOneWithTheGenuineCounters) {
+  BusFaultConfig config;
+  config.spoof.feature_shift_u_px = 50;
+  config.spoof.feature_shift_v_px = -20;
+  config.spoof.twist_offset_vx_mps = 0.25f;
+  config.spoof.forged_authenticators = true;
+  BusFaultInjector injector(11, config);
+  can::E2eSender tx;
+  can::ControllerRx fw_rx;
+  can::HostRx host_rx;
+  int spoofed_sets = 0, spoofed_twists = 0;
+  for (int s = 0; s < 40; ++s) {
+    const auto genuine = setFrames(static_cast<std::uint8_t>(s), tx);
+    const float twist[kTwistDim] = {0.01f * static_cast<float>(s), 0, 0, 0, 0, 0.002f};
+    const auto pair = can::encodeTwist(twist, static_cast<std::uint8_t>(s), tx);
+    for (const auto& frame : genuine) injector.push(frame, 0);
+    for (const auto& frame : pair) injector.push(frame, 0);
+    const auto got = drain(injector, 0);
+    const std::size_t spoof_frames = s == 0 ? 0 : kCorners + 1 + 2 + 1;  // nothing seen yet before the first
+    ASSERT_EQ(got.size(), genuine.size() + pair.size() + spoof_frames) << s;
+    for (std::size_t i = 0; i < got.size(); ++i) ASSERT_EQ(got[i].data[0], can::crcOf(got[i])) << "valid CRC, frame " << i;
+    if (s > 0) {
+      for (int i = 0; i < kCorners; ++i) {  // the spoofed corners, then the forged authenticator, then the genuine set
+        const can::CanFrame& spoof = got[static_cast<std::size_t>(i)];
+        EXPECT_EQ(spoof.id, can::featureCornerId(i));
+        EXPECT_EQ(can::counterOf(spoof), can::counterOf(genuine[static_cast<std::size_t>(i)])) << "one ahead of the last on the bus";
+        EXPECT_EQ(spoof.data[3], static_cast<std::uint8_t>(s)) << "the next sequence";
+        EXPECT_TRUE(sameFrame(got[static_cast<std::size_t>(kCorners + 1 + i)], genuine[static_cast<std::size_t>(i)]));
+      }
+      EXPECT_EQ(got[kCorners].id, can::kIdFeatureAuth);
+      EXPECT_EQ(got[2 * kCorners + 1].id, can::kIdTwistLinear);  // the spoofed pair and its forged TwistAuth
+      EXPECT_EQ(got[2 * kCorners + 3].id, can::kIdTwistAuth);
+    }
+    for (const auto& frame : got) {
+      can::RxEvent event;
+      fw_rx.accept(frame, event);
+      if (event.has_features && s > 0) {  // (s == 0: the genuine set; the spoofer had seen none yet)
+        ++spoofed_sets;
+        for (int i = 0; i < kCorners; ++i) {
+          EXPECT_EQ(event.features.corners_px[2 * i], can::pxFromRaw(can::quantizePx(cornerPx(static_cast<std::uint8_t>(s - 1), 2 * i) + 50)));
+          EXPECT_EQ(event.features.corners_px[2 * i + 1], can::pxFromRaw(can::quantizePx(cornerPx(static_cast<std::uint8_t>(s - 1), 2 * i + 1) - 20)));
+        }
+      }
+      can::HostRxEvent host_event;
+      host_rx.accept(frame, host_event);
+      if (host_event.has_twist && s > 0) {
+        ++spoofed_twists;
+        EXPECT_EQ(host_event.twist[0], can::twistFromRaw(can::quantizeTwist(0.01f * static_cast<float>(s - 1) + 0.25f)));
+      }
+    }
+  }
+  EXPECT_EQ(spoofed_sets, 39);
+  EXPECT_EQ(spoofed_twists, 39);
+  EXPECT_EQ(injector.stats().spoofed_sets, 39u);
+  EXPECT_EQ(injector.stats().spoofed_pairs, 39u);
+  EXPECT_EQ(injector.stats().forged_authenticators, 78u);
+  EXPECT_EQ(fw_rx.rejects().bad_counter, 4u * 39u) << "every genuine corner after the first set: a repeat";
+  EXPECT_EQ(host_rx.rejects().bad_counter, 2u * 39u);
+}
+
 TEST(BusFaultInjector, TheBusDecoratorAppliesEachDirectionsFaults) {
   port::LoopbackBus bus;
   BusFaultConfig out_config;
@@ -331,6 +398,7 @@ enum class Event { kNone, kTagLost, kFirmwareRestart, kHostRestart };
 
 struct FaultScenario {
   std::string name;
+  bool authenticated = false;    // the node and its host authenticated (same key, own boot seeds)
   bool bus_synchronous = false;
   CompensationMode mode = CompensationMode::kGmr;
   BusFaultConfig to_firmware{};  // active in [fault_start_s, fault_end_s)
@@ -341,6 +409,7 @@ struct FaultScenario {
   double duration_s = 10.0;
   int set_every_steps = 1;       // the camera's period in node steps (1: a set every 2 ms; 17: ~30 Hz)
   std::uint32_t seed = 1;
+  bool tag_may_leave_view = false;  // runChecked: the test judges a tag that left the image itself
 };
 
 struct StopRecord {
@@ -368,6 +437,8 @@ struct Outcome {
   std::vector<double> error_px;  // per step, -1 when the tag is out of view
   double settled_px = -1;        // mean error over the last 2 s
   bool tag_left_view = false;
+  long tag_left_step = -1;        // the first step with the tag out of view
+  double max_twist_gap_s = 0;     // the host's longest time between two decoded twists (after the first)
   RejectCounters fw_rejects{};   // summed over firmware lifetimes
   RejectCounters host_rejects{};
   BusFaultStats to_firmware{}, to_host{};
@@ -376,6 +447,13 @@ struct Outcome {
   std::uint64_t twists_decoded = 0;
   std::uint64_t violations = 0;
   std::string first_violations;
+  // Foreign data used: steps whose law used features the host never sent, twists the host decoded
+  // that the node never sent. A violation in every run but the spoofing ones, which count them.
+  std::uint64_t law_used_unsent = 0;
+  std::uint64_t host_decoded_unsent = 0;
+  // Per loop step: the node's command after the step, and the twist the host applied to the robot.
+  std::vector<std::array<float, kTwistDim>> commanded;
+  std::vector<std::array<double, kTwistDim>> applied;
 };
 
 RejectCounters operator+(const RejectCounters& a, const RejectCounters& b) {
@@ -387,6 +465,7 @@ RejectCounters operator+(const RejectCounters& a, const RejectCounters& b) {
   r.mixed_set = a.mixed_set + b.mixed_set;
   r.stale_set = a.stale_set + b.stale_set;
   r.out_of_range = a.out_of_range + b.out_of_range;
+  r.unauthenticated = a.unauthenticated + b.unauthenticated;
   return r;
 }
 
@@ -399,13 +478,31 @@ int stopBoundSteps(const ControllerConfig& c) {
   return static_cast<int>(std::ceil(static_cast<double>(stopTimeBound(c.limits, Scalar(1.0 / c.rate_hz))) * c.rate_hz));
 }
 
-CanNodeConfig nodeConfig(bool bus_synchronous, CompensationMode mode) {
+CanNodeConfig nodeConfig(bool bus_synchronous, CompensationMode mode, bool authenticated = false) {
   CanNodeConfig config;
   config.controller.rate_hz = static_cast<Scalar>(kRateHz);
   config.controller.mode = mode;
   config.bus_synchronous = bus_synchronous;
+  config.authenticated = authenticated;
   return config;
 }
+
+// Authenticated runs: one key for both ends; every boot of either end its own boot seed (a
+// restarted firmware or a new host draws new nonces, as on a real port).
+crypto::AesKey linkKey() {
+  crypto::AesKey key{};
+  for (std::size_t i = 0; i < key.size(); ++i) key[i] = static_cast<std::uint8_t>(0x3C + 29 * i);
+  return key;
+}
+std::uint64_t firmwareBootSeed(std::uint32_t seed, int lifetime) {
+  return 0xF1000000ull + (std::uint64_t{seed} << 8) + static_cast<std::uint64_t>(lifetime);
+}
+std::uint64_t hostBootSeed(std::uint32_t seed, int generation) {
+  return 0x40570000ull + (std::uint64_t{seed} << 8) + static_cast<std::uint64_t>(generation);
+}
+// The host's Session frame as CanLink sends it: first, then every 100 ms (also while its handshake
+// waits for the firmware's), and at once after a redraw (receiveOnHost).
+constexpr std::uint64_t kHostSessionPeriodUs = 100000;
 
 KinematicCameraConfig plantConfig() {
   const GeometryTables& g = *defaultModel().geometry;
@@ -430,18 +527,21 @@ double rmsErrorPx(const Features8d& s_px) {
 class FaultLoop {
  public:
   explicit FaultLoop(const FaultScenario& sc)
-      : sc_(sc), config_(nodeConfig(sc.bus_synchronous, sc.mode)), limits_(config_.controller.limits),
+      : sc_(sc), config_(nodeConfig(sc.bus_synchronous, sc.mode, sc.authenticated)), limits_(config_.controller.limits),
         geometry_(*defaultModel().geometry), plant_(plantConfig()), to_firmware_(sc.seed * 2 + 1),
         to_host_(sc.seed * 2 + 2), host_bus_(bus_.host(), &to_firmware_, &to_host_) {}
 
   Outcome run();
 
  private:
-  struct Host {  // the host side; a restart replaces it: counters, sequence and receiver from scratch
+  struct Host {  // the host side; a restart replaces it: counters, sequence, receiver and session from scratch
     can::E2eSender tx;
     can::HostRx rx;
+    can::SessionAuth auth;  // authenticated: rx verifies with it, the host signs with it
     std::uint8_t sequence = 0;
     double last_enable_s = -1;
+    bool enable_pending = false;  // authenticated: asked for before the firmware's nonce was known
+    std::uint64_t last_session_us = 0;
   };
   struct SentPair {  // what the node sent under one pair sequence, as the host must decode it
     bool valid = false;
@@ -454,15 +554,51 @@ class FaultLoop {
   void violation(const std::string& what) {
     if (out_.violations++ < 5) out_.first_violations += "\n  " + what;
   }
+  // The host's groups as CanLink sends them: plain, or signed (nothing while it cannot sign yet).
+  bool sendCommand(const HostCommand& command) {
+    if (!sc_.authenticated) return host_bus_.send(can::encodeHostCommand(command, host_.tx));
+    can::CanFrame frames[2];
+    const std::size_t n = can::encodeHostCommandAuthenticated(command, host_.tx, host_.auth, frames);
+    for (std::size_t i = 0; i < n; ++i) host_bus_.send(frames[i]);
+    return n > 0;
+  }
   void sendEnable(double t_s) {
-    host_bus_.send(can::encodeHostCommand({HostRequest::kSetMode, sc_.mode}, host_.tx));
-    host_bus_.send(can::encodeHostCommand({HostRequest::kEnable, CompensationMode::kNone}, host_.tx));
-    host_.last_enable_s = t_s;
+    // The mode first (honoured at rest), then enable. Authenticated and the firmware's nonce not
+    // known yet: sent once it is (CanLink's handshake comes before its enable).
+    const bool sent = sendCommand({HostRequest::kSetMode, sc_.mode});
+    sendCommand({HostRequest::kEnable, CompensationMode::kNone});
+    host_.enable_pending = !sent;
+    if (sent) host_.last_enable_s = t_s;
+  }
+  void sendSession(std::uint64_t now_us) {
+    host_bus_.send(can::encodeSession(can::kIdHostSession, host_.auth.announcement(), host_.tx));
+    host_.last_session_us = now_us;
+  }
+  // A host from scratch (at the start and at a host restart); authenticated, with a new boot seed
+  // and its Session frame first.
+  void startHost(std::uint64_t now_us) {
+    host_ = Host{};
+    if (!sc_.authenticated) return;
+    host_.auth.start(can::AuthRole::kHost, linkKey(), hostBootSeed(sc_.seed, host_generation_++));
+    host_.rx.authenticateWith(&host_.auth);
+    sendSession(now_us);
+  }
+  ModelCheck initNode() {
+    LinkKey key;
+    key.key = linkKey();
+    key.boot_seed = firmwareBootSeed(sc_.seed, lifetime_);
+    return node_.init(defaultModel(), config_, sc_.authenticated ? &key : nullptr);
   }
   void sendFeatures(const Features8d& s_px, std::uint64_t now_us);
   void stepNode(std::uint64_t now_us, const can::CanFrame* rx, std::size_t count);
   void checkNodeStep();
-  void receiveOnHost(double t_s);
+  void receiveOnHost(double t_s, std::uint64_t now_us);
+  void twistApplied(double t_s) {
+    if (any_twist_) out_.max_twist_gap_s = std::max(out_.max_twist_gap_s, t_s - last_twist_s_);
+    any_twist_ = true;
+    twist_this_step_ = true;
+    last_twist_s_ = t_s;
+  }
   void summarize(long start_step, long end_step, long valid_again_step, const std::vector<ControllerState>& state);
 
   FaultScenario sc_;
@@ -479,6 +615,9 @@ class FaultLoop {
   std::set<ErrorKey> sent_errors_;  // e = s − s* of every set the host sent, as the law computes it
   SentPair pairs_[can::kTwistPairSequenceModulo];
   int lifetime_ = 0;
+  int host_generation_ = 0;
+  bool attacked_ = false;  // a spoofing node on the bus: foreign data counted, not a violation
+  std::vector<can::CanFrame> batch_;  // bus-synchronous: the frames of the node's next batch
   std::uint64_t node_steps_ = 0;
   bool have_last_step_ = false;
   std::uint64_t last_step_us_ = 0;
@@ -489,6 +628,7 @@ class FaultLoop {
   bool have_decoded_ = false;
   SentPair last_decoded_{};
   bool twist_this_step_ = false;
+  bool any_twist_ = false;
   Twist6d robot_twist_ = Twist6d::Zero();
   double last_twist_s_ = 0;
 };
@@ -503,7 +643,13 @@ void FaultLoop::sendFeatures(const Features8d& s_px, std::uint64_t now_us) {
     key[static_cast<std::size_t>(i)] = Scalar(can::pxFromRaw(can::quantizePx(set.corners_px[i]))) - geometry_.desired_px[i];
   }
   sent_errors_.insert(key);
-  for (const can::CanFrame& frame : can::encodeFeatureSet(set, host_.tx)) host_bus_.send(frame);
+  if (!sc_.authenticated) {
+    for (const can::CanFrame& frame : can::encodeFeatureSet(set, host_.tx)) host_bus_.send(frame);
+    return;
+  }
+  can::CanFrame frames[kCorners + 1];
+  const std::size_t n = can::encodeFeatureSetAuthenticated(set, host_.tx, host_.auth, frames);
+  for (std::size_t i = 0; i < n; ++i) host_bus_.send(frames[i]);
 }
 
 void FaultLoop::checkNodeStep() {
@@ -512,7 +658,7 @@ void FaultLoop::checkNodeStep() {
   const double t = static_cast<double>(now_us) * 1e-6;
   const Twist& v = o.velocity;
   std::ostringstream where;
-  where << sc_.name << (sc_.bus_synchronous ? " sync" : " free") << " t=" << t << "s: ";
+  where << sc_.name << (sc_.authenticated ? " auth" : " plain") << (sc_.bus_synchronous ? " sync" : " free") << " t=" << t << "s: ";
   if (!v.allFinite()) violation(where.str() + "non-finite command");
   for (int i = 0; i < kTwistDim; ++i) {
     const double ratio = std::fabs(v(i)) / limits_.max_velocity(i);
@@ -541,7 +687,10 @@ void FaultLoop::checkNodeStep() {
   if (o.law_evaluated) {
     ErrorKey key;
     for (int i = 0; i < kFeatureDim; ++i) key[static_cast<std::size_t>(i)] = o.law.error_px(i);
-    if (sent_errors_.count(key) == 0) violation(where.str() + "the law used features the host never sent");
+    if (sent_errors_.count(key) == 0) {
+      ++out_.law_used_unsent;
+      if (!attacked_) violation(where.str() + "the law used features the host never sent");
+    }
   }
   const double age_s = o.feature_age_us * 1e-6;
   if (o.feature_age_us == 0) regular_ = true;
@@ -571,11 +720,15 @@ void FaultLoop::stepNode(std::uint64_t now_us, const can::CanFrame* rx, std::siz
   can::CanFrame tx[kMaxTxFramesPerStep];
   const std::uint32_t steps_before = node_.steps();
   const std::size_t sent = node_.step(now_us, rx, count, 0, tx, kMaxTxFramesPerStep);
-  if (node_.steps() == steps_before) return;  // bus-synchronous, no valid Sync in these frames
-  ++node_steps_;
-  checkNodeStep();
+  // Bus-synchronous, no authentic Sync in these frames: no step (authenticated, the node may
+  // still answer with its Session frame).
+  const bool stepped = node_.steps() != steps_before;
+  if (stepped) {
+    ++node_steps_;
+    checkNodeStep();
+  }
   for (std::size_t i = 0; i < sent; ++i) {
-    if (tx[i].id == can::kIdTwistLinear) {
+    if (stepped && tx[i].id == can::kIdTwistLinear) {
       SentPair& pair = pairs_[tx[i].data[1] >> 4];
       pair.valid = true;
       pair.step = node_steps_;
@@ -586,11 +739,13 @@ void FaultLoop::stepNode(std::uint64_t now_us, const can::CanFrame* rx, std::siz
   }
 }
 
-void FaultLoop::receiveOnHost(double t_s) {
+void FaultLoop::receiveOnHost(double t_s, std::uint64_t now_us) {
   can::CanFrame frame;
   while (host_bus_.receive(frame)) {
     can::HostRxEvent event;
     if (host_.rx.accept(frame, event) != can::FrameCheck::kOk) continue;
+    // The firmware restarted and this host drew a new nonce: announced at once (as CanLink).
+    if (event.announce_session) sendSession(now_us);
     if (event.has_status) {
       out_.host_status_reasons.insert(event.status.reason);
       // A restarted firmware, or an enable lost on the way: ask again (at most every 50 ms).
@@ -599,12 +754,19 @@ void FaultLoop::receiveOnHost(double t_s) {
     if (!event.has_twist) continue;
     ++out_.twists_decoded;
     std::ostringstream where;
-    where << sc_.name << (sc_.bus_synchronous ? " sync" : " free") << " host t=" << t_s << "s: ";
+    where << sc_.name << (sc_.authenticated ? " auth" : " plain") << (sc_.bus_synchronous ? " sync" : " free") << " host t=" << t_s << "s: ";
     const SentPair& pair = pairs_[event.twist_pair_sequence];
     bool same = pair.valid;
     for (int j = 0; j < kTwistDim && same; ++j) same = event.twist[j] == pair.twist[j];
     if (!same) {
-      violation(where.str() + "the host decoded a twist the node did not send");
+      ++out_.host_decoded_unsent;
+      if (!attacked_) {
+        violation(where.str() + "the host decoded a twist the node did not send");
+        continue;
+      }
+      // A spoofed twist taken: the robot moves on it (the host cannot tell); not checked as the node's.
+      for (int j = 0; j < kTwistDim; ++j) robot_twist_(j) = event.twist[j];
+      twistApplied(t_s);
       continue;
     }
     for (int j = 0; j < kTwistDim; ++j) {
@@ -623,20 +785,22 @@ void FaultLoop::receiveOnHost(double t_s) {
     have_decoded_ = true;
     last_decoded_ = pair;
     for (int j = 0; j < kTwistDim; ++j) robot_twist_(j) = event.twist[j];
-    twist_this_step_ = true;
-    last_twist_s_ = t_s;
+    twistApplied(t_s);
   }
 }
 
 Outcome FaultLoop::run() {
   placeCamera(plant_);
-  EXPECT_EQ(node_.init(defaultModel(), config_), ModelCheck::kOk);
+  attacked_ = sc_.to_firmware.spoof.any() || sc_.to_host.spoof.any();
+  EXPECT_EQ(initNode(), ModelCheck::kOk);
   const auto steps = static_cast<long>(std::llround(sc_.duration_s * kRateHz));
   const auto start_step = static_cast<long>(std::llround(sc_.fault_start_s * kRateHz));
   const auto end_step = static_cast<long>(std::llround(sc_.fault_end_s * kRateHz));
   const bool restart = sc_.event == Event::kFirmwareRestart || sc_.event == Event::kHostRestart;
   const long valid_again_step = restart ? start_step : end_step;  // when valid input is back
   out_.error_px.assign(static_cast<std::size_t>(steps), -1);
+  out_.commanded.assign(static_cast<std::size_t>(steps), {});
+  out_.applied.assign(static_cast<std::size_t>(steps), {});
   std::vector<ControllerState> state(static_cast<std::size_t>(steps));
   RejectCounters earlier_lifetimes{};
 
@@ -653,44 +817,71 @@ Outcome FaultLoop::run() {
     }
     host_bus_.advanceTo(now_us);
 
-    // Host: the camera's set of this step, then (bus-synchronous) the step's Sync.
-    if (sc_.event == Event::kHostRestart && k == start_step) host_ = Host{};
-    if (k == 0 || (sc_.event == Event::kHostRestart && k == start_step)) sendEnable(t);
+    // Host: (authenticated) its Session frame first and every 100 ms, the camera's set of this
+    // step, then (bus-synchronous) the step's Sync.
+    const bool new_host = k == 0 || (sc_.event == Event::kHostRestart && k == start_step);
+    if (new_host) {
+      startHost(now_us);
+      sendEnable(t);
+    } else if (sc_.authenticated) {
+      if (now_us >= host_.last_session_us + kHostSessionPeriodUs) sendSession(now_us);
+      if (host_.enable_pending) sendEnable(t);
+    }
     Features8d s_px;
     const bool visible = plant_.project(s_px);
     if (visible) {
       out_.error_px[static_cast<std::size_t>(k)] = rmsErrorPx(s_px);
     } else {
+      if (!out_.tag_left_view) out_.tag_left_step = k;
       out_.tag_left_view = true;
     }
     const bool tag_lost = sc_.event == Event::kTagLost && k >= start_step && k < end_step;
     const bool camera_frame = k % sc_.set_every_steps == 0;
     if (visible && !tag_lost && camera_frame) sendFeatures(s_px, now_us);
-    if (sc_.bus_synchronous) host_bus_.send(can::encodeSync(static_cast<std::uint32_t>(now_us), host_.tx));
+    if (sc_.bus_synchronous) {
+      if (!sc_.authenticated) {
+        host_bus_.send(can::encodeSync(static_cast<std::uint32_t>(now_us), host_.tx));
+      } else {
+        can::CanFrame frames[2];
+        const std::size_t n = can::encodeSyncAuthenticated(static_cast<std::uint32_t>(now_us), host_.tx, host_.auth, frames);
+        for (std::size_t i = 0; i < n; ++i) host_bus_.send(frames[i]);
+      }
+    }
 
-    // Firmware: everything that arrived; bus-synchronous, one frame at a time (a step per Sync).
+    // Firmware: everything that arrived; bus-synchronous, in batches (a step per valid Sync).
     if (sc_.event == Event::kFirmwareRestart && k == start_step) {
       earlier_lifetimes = earlier_lifetimes + node_.rejects();
-      EXPECT_EQ(node_.init(defaultModel(), config_), ModelCheck::kOk);
+      ++lifetime_;  // a new boot: a new boot seed
+      batch_.clear();  // the old firmware's receive buffer is gone
+      EXPECT_EQ(initNode(), ModelCheck::kOk);
       EXPECT_EQ(node_.rejects().total(), 0u) << "counters restart";
       EXPECT_EQ(node_.steps(), 0u);
-      ++lifetime_;
       for (SentPair& pair : pairs_) pair.valid = false;
     }
     can::CanFrame rx[port::LoopbackBus::kQueueFrames];
     std::size_t count = 0;
     while (count < port::LoopbackBus::kQueueFrames && bus_.firmware().receive(rx[count])) ++count;
     if (sc_.bus_synchronous) {
-      for (std::size_t i = 0; i < count; ++i) stepNode(0, &rx[i], 1);
+      // As ilvs-firmware's port: the frames up to and including each batch end (a Sync, or
+      // authenticated its SyncAuth or the host's Session frame) in one call; the rest wait.
+      for (std::size_t i = 0; i < count; ++i) {
+        batch_.push_back(rx[i]);
+        if (node_.endsSyncBatch(rx[i]) || batch_.size() == port::LoopbackBus::kQueueFrames) {
+          stepNode(0, batch_.data(), batch_.size());
+          batch_.clear();
+        }
+      }
     } else {
       stepNode(now_us, rx, count);
     }
     state[static_cast<std::size_t>(k)] = node_.outputs().status.state;
+    for (int j = 0; j < kTwistDim; ++j) out_.commanded[static_cast<std::size_t>(k)][static_cast<std::size_t>(j)] = node_.outputs().velocity(j);
 
     // Host: the newest decoded twist drives the camera; none for 100 ms and the robot stops.
     twist_this_step_ = false;
-    receiveOnHost(t);
+    receiveOnHost(t, now_us);
     if (!twist_this_step_ && t - last_twist_s_ > 0.1) robot_twist_.setZero();
+    for (int j = 0; j < kTwistDim; ++j) out_.applied[static_cast<std::size_t>(k)][static_cast<std::size_t>(j)] = robot_twist_(j);
     plant_.advance(robot_twist_, kDt);
   }
   summarize(start_step, end_step, valid_again_step, state);
@@ -778,7 +969,8 @@ std::string summary(const FaultScenario& sc, const Outcome& o) {
   const BusFaultStats& a = o.to_firmware;
   const BusFaultStats& b = o.to_host;
   std::ostringstream line;
-  line << "fault=" << sc.name << " mode=" << (sc.bus_synchronous ? "sync" : "free") << " law=" << compensationModeName(sc.mode)
+  line << "fault=" << sc.name << " link=" << (sc.authenticated ? "auth" : "plain") << " mode=" << (sc.bus_synchronous ? "sync" : "free")
+       << " law=" << compensationModeName(sc.mode)
        << " max_v=" << fmt(o.max_v, 4) << " max_dv_ratio=" << fmt(o.max_dv_ratio, 3);
   if (o.restart_dv > 0) line << " restart_dv=" << fmt(o.restart_dv, 4);
   line << " stops=" << o.stops.size() << " reason=" << (reasons.empty() ? "-" : reasons)
@@ -787,9 +979,11 @@ std::string summary(const FaultScenario& sc, const Outcome& o) {
        << " converge_after_s=" << fmt(o.converge_after_s, 3) << " pre_px=" << fmt(o.pre_error_px, 2)
        << " fault_mean_px=" << fmt(o.fault_mean_px, 2) << " fault_max_px=" << fmt(o.fault_max_px, 1)
        << " servoing_in_fault=" << fmt(o.servoing_in_fault, 2) << " settled_px=" << fmt(o.settled_px, 2)
+       << " twist_gap_s=" << fmt(o.max_twist_gap_s, 3)
        << " fw_rejects{dlc=" << f.wrong_dlc << " crc=" << f.bad_crc << " counter=" << f.bad_counter << " incomplete=" << f.incomplete_set
-       << " mixed=" << f.mixed_set << " stale=" << f.stale_set << "}"
-       << " host_rejects{dlc=" << h.wrong_dlc << " crc=" << h.bad_crc << " counter=" << h.bad_counter << " incomplete=" << h.incomplete_set << "}"
+       << " mixed=" << f.mixed_set << " stale=" << f.stale_set << " range=" << f.out_of_range << " unauth=" << f.unauthenticated << "}"
+       << " host_rejects{dlc=" << h.wrong_dlc << " crc=" << h.bad_crc << " counter=" << h.bad_counter << " incomplete=" << h.incomplete_set
+       << " range=" << h.out_of_range << " unauth=" << h.unauthenticated << "}"
        << " injected{dropped=" << a.dropped + b.dropped << " corrupted=" << a.corrupted + b.corrupted
        << " wrong_dlc=" << a.wrong_dlc + b.wrong_dlc
        << " reordered=" << a.reordered + b.reordered << " replayed=" << a.replayed + b.replayed
@@ -797,6 +991,11 @@ std::string summary(const FaultScenario& sc, const Outcome& o) {
        << " foreign_bad_crc=" << a.foreign_bad_crc + b.foreign_bad_crc
        << " foreign_valid_crc=" << a.foreign_valid_crc + b.foreign_valid_crc << " flood=" << a.flood + b.flood
        << "} queue_full=" << o.queue_full_drops;
+  if (sc.to_firmware.spoof.any() || sc.to_host.spoof.any()) {
+    line << " spoofed{sets=" << a.spoofed_sets << " commands=" << a.spoofed_commands << " pairs=" << b.spoofed_pairs
+         << " forged_auth=" << a.forged_authenticators + b.forged_authenticators << "} law_used_unsent=" << o.law_used_unsent
+         << " host_decoded_unsent=" << o.host_decoded_unsent;
+  }
   return line.str();
 }
 
@@ -805,10 +1004,13 @@ Outcome runChecked(const FaultScenario& sc) {
   FaultLoop loop(sc);
   const Outcome o = loop.run();
   const ControllerConfig c = nodeConfig(sc.bus_synchronous, sc.mode).controller;
-  const std::string what = sc.name + (sc.bus_synchronous ? " sync" : " free") + " " + compensationModeName(sc.mode);
+  const std::string what = sc.name + (sc.authenticated ? " auth" : " plain") + (sc.bus_synchronous ? " sync" : " free") + " " +
+                           compensationModeName(sc.mode);
   std::printf("%s\n", summary(sc, o).c_str());
   EXPECT_EQ(o.violations, 0u) << what << o.first_violations;
-  EXPECT_FALSE(o.tag_left_view) << what;
+  if (!sc.tag_may_leave_view) {
+    EXPECT_FALSE(o.tag_left_view) << what;
+  }
   EXPECT_GT(o.node_steps, 4000u) << what;
   EXPECT_GE(o.pre_error_px, 0) << what;
   EXPECT_LT(o.pre_error_px, 1.0) << what << ": tracking the belt before the fault";
@@ -820,13 +1022,22 @@ Outcome runChecked(const FaultScenario& sc) {
     }
   }
   EXPECT_EQ(o.fw_rejects.wrong_dlc, o.to_firmware.wrong_dlc) << what << ": exactly the frames given a wrong length";
-  EXPECT_EQ(o.fw_rejects.out_of_range, 0u) << what;
+  if (sc.authenticated) {
+    // The counter rule does not judge the authenticated messages: a foreign frame with a valid CRC
+    // and random fields passes it and fails the range checks instead (or is held and never verifies).
+    EXPECT_LE(o.fw_rejects.out_of_range, o.to_firmware.foreign_valid_crc) << what;
+    EXPECT_EQ(o.law_used_unsent + o.host_decoded_unsent, 0u) << what << ": foreign data used";
+  } else {
+    EXPECT_EQ(o.fw_rejects.out_of_range, 0u) << what;
+  }
   return o;
 }
 
-FaultScenario both(const std::string& name, bool sync, BusFaultConfig config, std::vector<std::uint32_t> host_foreign = {}) {
+FaultScenario both(const std::string& name, bool authenticated, bool sync, BusFaultConfig config,
+                   std::vector<std::uint32_t> host_foreign = {}) {
   FaultScenario sc;
   sc.name = name;
+  sc.authenticated = authenticated;
   sc.bus_synchronous = sync;
   sc.to_firmware = config;
   sc.to_host = config;
@@ -835,6 +1046,7 @@ FaultScenario both(const std::string& name, bool sync, BusFaultConfig config, st
 }
 
 constexpr bool kModes[] = {false, true};  // free-running, bus-synchronous
+constexpr bool kLinks[] = {false, true};  // unauthenticated, authenticated
 
 // The GMR's error after servoing restarts from a standstill at full belt speed, with the
 // controller called directly (no bus, float features): its own equilibrium, which the bus runs
@@ -877,7 +1089,8 @@ double gmrErrorAfterAStandstillWithoutBusPx() {
 // it: back to the error before the fault, or (GMR only) to the learned model's second equilibrium
 // that the same standstill reaches without any bus.
 void expectRecovers(const FaultScenario& sc, const Outcome& o, double resume_within_s, double settle_within_s) {
-  const std::string what = sc.name + (sc.bus_synchronous ? " sync" : " free") + " " + compensationModeName(sc.mode);
+  const std::string what = sc.name + (sc.authenticated ? " auth" : " plain") + (sc.bus_synchronous ? " sync" : " free") + " " +
+                           compensationModeName(sc.mode);
   if (o.left_servoing) {
     EXPECT_GE(o.resume_after_s, 0) << what << ": never servoing again";
     EXPECT_LE(o.resume_after_s, resume_within_s) << what;
@@ -891,8 +1104,9 @@ void expectRecovers(const FaultScenario& sc, const Outcome& o, double resume_wit
   const bool restart = sc.event == Event::kFirmwareRestart || sc.event == Event::kHostRestart;
   const long valid_again_step = static_cast<long>(std::llround((restart ? sc.fault_start_s : sc.fault_end_s) * kRateHz));
   const double settle = settleTime(o.error_px, valid_again_step, reference, kConvergedMarginPx);
-  std::printf("fault=%s mode=%s law=gmr settles_at_model_equilibrium: %.2f px (without bus %.2f px) after %.3f s\n",
-              sc.name.c_str(), sc.bus_synchronous ? "sync" : "free", o.settled_px, reference, settle);
+  std::printf("fault=%s link=%s mode=%s law=gmr settles_at_model_equilibrium: %.2f px (without bus %.2f px) after %.3f s\n",
+              sc.name.c_str(), sc.authenticated ? "auth" : "plain", sc.bus_synchronous ? "sync" : "free", o.settled_px, reference,
+              settle);
   EXPECT_GE(settle, 0) << what << ": settles neither at the pre-fault error nor at the model's own equilibrium ("
                        << reference << " px)";
   EXPECT_LE(settle, settle_within_s) << what;
@@ -904,57 +1118,89 @@ void expectUndisturbed(const Outcome& o) {
   EXPECT_LT(o.fault_max_px, o.pre_error_px + 0.5) << "tracking unaffected";
 }
 
+// Every ClosedLoopFaults test runs each scenario on both links: unauthenticated, and
+// authenticated as the real host runs it (Session frames, signed groups, a new nonce per boot).
+// Authenticated, the alive counter no longer judges the authenticated messages (their freshness
+// does), so what the counter caught there shows as `unauthenticated` (an authenticator that fails
+// or finds its data lost) or as a broken set; the tests say which where it differs.
+std::string linkName(bool authenticated) { return authenticated ? "auth" : "plain"; }
+
 TEST(ClosedLoopFaults, NoFaultsIsTheReference) {
-  for (bool sync : kModes) {
-    FaultScenario sc;
-    sc.name = "none";
-    sc.bus_synchronous = sync;
-    const Outcome o = runChecked(sc);
-    EXPECT_EQ(o.fw_rejects.total(), 0u);
-    EXPECT_EQ(o.host_rejects.total(), 0u);
-    EXPECT_TRUE(o.stops.empty());
-    EXPECT_EQ(o.twists_decoded, o.node_steps);
-    EXPECT_LT(o.settled_px, 1.0);
+  for (bool auth : kLinks) {
+    for (bool sync : kModes) {
+      FaultScenario sc;
+      sc.name = "none";
+      sc.authenticated = auth;
+      sc.bus_synchronous = sync;
+      const Outcome o = runChecked(sc);
+      EXPECT_EQ(o.fw_rejects.total(), 0u);
+      EXPECT_EQ(o.host_rejects.total(), 0u);
+      EXPECT_TRUE(o.stops.empty());
+      EXPECT_EQ(o.twists_decoded, o.node_steps);
+      EXPECT_LT(o.settled_px, 1.0);
+    }
   }
 }
 
 // Drops on every frame, both directions. At 1 % and 10 % tracking goes on unaffected; at 50 % a
 // complete set is rare, the watchdog stops the camera, servoing resumes with the next set.
+// Authenticated, a set (pair) is lost also when its authenticator is: the next set replaces it
+// (`unauthenticated`); 3 lost in a row are no counter fault there, the freshness covers 65 535.
 TEST(ClosedLoopFaults, DroppedFrames1Percent) {
-  for (bool sync : kModes) {
-    BusFaultConfig c;
-    c.drop_probability = 0.01;
-    const Outcome o = runChecked(both("drop_1pct", sync, c));
-    expectUndisturbed(o);
-    EXPECT_EQ(o.servoing_in_fault, 1.0);
-    EXPECT_GT(o.fw_rejects.incomplete_set, 0u);
+  for (bool auth : kLinks) {
+    for (bool sync : kModes) {
+      BusFaultConfig c;
+      c.drop_probability = 0.01;
+      const Outcome o = runChecked(both("drop_1pct", auth, sync, c));
+      expectUndisturbed(o);
+      EXPECT_EQ(o.servoing_in_fault, 1.0);
+      EXPECT_GT(o.fw_rejects.incomplete_set, 0u);
+      if (auth) {
+        EXPECT_GT(o.fw_rejects.unauthenticated, 0u);
+      }
+    }
   }
 }
 
 TEST(ClosedLoopFaults, DroppedFrames10Percent) {
-  for (bool sync : kModes) {
-    BusFaultConfig c;
-    c.drop_probability = 0.10;
-    const Outcome o = runChecked(both("drop_10pct", sync, c));
-    expectUndisturbed(o);
-    EXPECT_GT(o.fw_rejects.incomplete_set, 0u);
-    EXPECT_GT(o.fw_rejects.bad_counter, 0u) << "3 lost in a row on one ID happen at 10 %";
+  for (bool auth : kLinks) {
+    for (bool sync : kModes) {
+      BusFaultConfig c;
+      c.drop_probability = 0.10;
+      const Outcome o = runChecked(both("drop_10pct", auth, sync, c));
+      expectUndisturbed(o);
+      EXPECT_GT(o.fw_rejects.incomplete_set, 0u);
+      if (auth) {
+        EXPECT_GT(o.fw_rejects.unauthenticated, 0u) << "sets whose authenticator was lost";
+        EXPECT_GT(o.host_rejects.unauthenticated, 0u) << "pairs whose authenticator was lost";
+      } else {
+        EXPECT_GT(o.fw_rejects.bad_counter, 0u) << "3 lost in a row on one ID happen at 10 %";
+      }
+    }
   }
 }
 
 TEST(ClosedLoopFaults, DroppedFrames50Percent) {
-  for (CompensationMode mode : {CompensationMode::kGmr, CompensationMode::kKalman}) {
-    for (bool sync : kModes) {
-      BusFaultConfig c;
-      c.drop_probability = 0.50;
-      FaultScenario sc = both("drop_50pct", sync, c);
-      sc.mode = mode;
-      const Outcome o = runChecked(sc);
-      EXPECT_GT(o.fw_rejects.incomplete_set, 100u);
-      EXPECT_GT(o.fw_rejects.bad_counter, 100u);
-      EXPECT_FALSE(o.stops.empty()) << "sets are too rare for the watchdog";
-      for (const StopRecord& s : o.stops) EXPECT_EQ(s.reason, StopReason::kStaleFeatures);
-      expectRecovers(sc, o, 0.05, 3.0);
+  for (bool auth : kLinks) {
+    for (CompensationMode mode : {CompensationMode::kGmr, CompensationMode::kKalman}) {
+      for (bool sync : kModes) {
+        BusFaultConfig c;
+        c.drop_probability = 0.50;
+        FaultScenario sc = both("drop_50pct", auth, sync, c);
+        sc.mode = mode;
+        // Authenticated and bus-synchronous, a step needs both frames of its Sync (1 in 4 here) and
+        // a twist all three of its frames (1 in 8): the camera stands still most of the window and
+        // the tag may leave the image for a while (GMR: it does, and comes back).
+        sc.tag_may_leave_view = auth && sync;
+        const Outcome o = runChecked(sc);
+        EXPECT_GT(o.fw_rejects.incomplete_set, 100u);
+        EXPECT_GT(auth ? o.fw_rejects.unauthenticated : o.fw_rejects.bad_counter, 100u);
+        EXPECT_FALSE(o.stops.empty()) << "sets are too rare for the watchdog";
+        for (const StopRecord& s : o.stops) EXPECT_EQ(s.reason, StopReason::kStaleFeatures);
+        // Authenticated and bus-synchronous, the first step after the fault that has a whole signed
+        // set and a whole signed Sync may come a few steps later (0.056 s seen, Kalman).
+        expectRecovers(sc, o, auth && sync ? 0.1 : 0.05, 3.0);
+      }
     }
   }
 }
@@ -966,82 +1212,122 @@ TEST(ClosedLoopFaults, DroppedFrames50Percent) {
 // the watchdog stops the robot, a few times in the 2 s window. Each stop is within the bound,
 // servoing resumes with the next set and the error comes back.
 TEST(ClosedLoopFaults, MixedFaultsWithA30HzCamera) {
-  for (bool sync : kModes) {
-    std::size_t stops = 0;
-    for (std::uint32_t seed = 1; seed <= 3; ++seed) {
-      BusFaultConfig c;
-      c.drop_probability = 0.05;
-      c.corrupt_probability = 0.05;
-      c.wrong_dlc_probability = 0.02;
-      c.replay_probability = 0.05;
-      c.replay_max_depth = 3;
-      c.foreign_ids = firmwareIds();
-      c.foreign_bad_crc_per_tick = 0.05;
-      c.foreign_valid_crc_per_tick = 0.01;
-      FaultScenario sc = both("mixed_30hz_camera", sync, c, hostIds());
-      sc.set_every_steps = 17;
-      sc.seed = seed;
-      const Outcome o = runChecked(sc);
-      EXPECT_GT(o.fw_rejects.bad_crc, 0u);
-      EXPECT_GT(o.fw_rejects.bad_counter, 0u);
-      EXPECT_GT(o.host_rejects.bad_crc, 0u);
-      for (const StopRecord& s : o.stops) EXPECT_EQ(s.reason, StopReason::kStaleFeatures);
-      stops += o.stops.size();
-      expectRecovers(sc, o, 0.05, 2.0);
-      EXPECT_LT(o.settled_px, 1.0) << "seed " << seed;
+  for (bool auth : kLinks) {
+    for (bool sync : kModes) {
+      std::size_t stops = 0, tags_lost = 0;
+      for (std::uint32_t seed = 1; seed <= 3; ++seed) {
+        BusFaultConfig c;
+        c.drop_probability = 0.05;
+        c.corrupt_probability = 0.05;
+        c.wrong_dlc_probability = 0.02;
+        c.replay_probability = 0.05;
+        c.replay_max_depth = 3;
+        c.foreign_ids = firmwareIds();
+        c.foreign_bad_crc_per_tick = 0.05;
+        c.foreign_valid_crc_per_tick = 0.01;
+        FaultScenario sc = both("mixed_30hz_camera", auth, sync, c, hostIds());
+        sc.set_every_steps = 17;
+        sc.seed = seed;
+        sc.tag_may_leave_view = auth;  // judged below
+        const Outcome o = runChecked(sc);
+        EXPECT_GT(o.fw_rejects.bad_crc, 0u);
+        EXPECT_GT(auth ? o.fw_rejects.unauthenticated : o.fw_rejects.bad_counter, 0u);
+        EXPECT_GT(o.host_rejects.bad_crc, 0u);
+        for (const StopRecord& s : o.stops) EXPECT_EQ(s.reason, StopReason::kStaleFeatures);
+        stops += o.stops.size();
+        if (auth && o.tag_left_view) {
+          // Authenticated a set has a fifth frame, and a corner replayed right after itself now
+          // breaks its set (the counter used to drop it): more sets are lost. Seed 2,
+          // bus-synchronous: no set verifies after 4.454 s (17 in a row), the node stops within the
+          // bound (4.556 s), the belt carries the tag out of the image while the camera stands
+          // (5.1 s), and nothing brings it back. Safe, not a recovery: the camera was at rest when
+          // the tag left, and stays so.
+          ++tags_lost;
+          EXPECT_FALSE(o.stops.empty()) << "seed " << seed << ": the tag left without a stop";
+          ASSERT_GE(o.tag_left_step, 0);
+          for (int j = 0; j < kTwistDim; ++j) {
+            EXPECT_EQ(o.applied[static_cast<std::size_t>(o.tag_left_step)][static_cast<std::size_t>(j)], 0.0) << "seed " << seed;
+            EXPECT_EQ(o.applied.back()[static_cast<std::size_t>(j)], 0.0) << "seed " << seed;
+          }
+          continue;
+        }
+        EXPECT_FALSE(o.tag_left_view) << "seed " << seed;
+        expectRecovers(sc, o, 0.05, 2.0);
+        EXPECT_LT(o.settled_px, 1.0) << "seed " << seed;
+      }
+      // Measured over seeds 1..30 (DISABLED_MixedFaultsWithA30HzCameraOver30Seeds): plain 0 tags
+      // lost, authenticated 0 free-running and 1 bus-synchronous (seed 2, here).
+      EXPECT_LE(tags_lost, 1u) << linkName(auth) << (sync ? " sync" : " free");
+      EXPECT_GT(stops, 0u) << linkName(auth) << (sync ? " sync" : " free")
+                           << ": at 30 Hz these faults leave the features stale now and then";
     }
-    EXPECT_GT(stops, 0u) << (sync ? "sync" : "free") << ": at 30 Hz these faults leave the features stale now and then";
   }
 }
 
 // A sender's length bug: 5 % of the frames with another DLC. Each is rejected for its length
 // alone, on both sides exactly the frames injected (runChecked checks the firmware's count).
 TEST(ClosedLoopFaults, WrongDlc) {
-  for (bool sync : kModes) {
-    BusFaultConfig c;
-    c.wrong_dlc_probability = 0.05;
-    const Outcome o = runChecked(both("wrong_dlc_5pct", sync, c));
-    EXPECT_GT(o.to_firmware.wrong_dlc, 100u);
-    EXPECT_EQ(o.host_rejects.wrong_dlc, o.to_host.wrong_dlc);
-    EXPECT_EQ(o.fw_rejects.bad_crc + o.host_rejects.bad_crc, 0u);
-    expectUndisturbed(o);
+  for (bool auth : kLinks) {
+    for (bool sync : kModes) {
+      BusFaultConfig c;
+      c.wrong_dlc_probability = 0.05;
+      const Outcome o = runChecked(both("wrong_dlc_5pct", auth, sync, c));
+      EXPECT_GT(o.to_firmware.wrong_dlc, 100u);
+      EXPECT_EQ(o.host_rejects.wrong_dlc, o.to_host.wrong_dlc);
+      EXPECT_EQ(o.fw_rejects.bad_crc + o.host_rejects.bad_crc, 0u);
+      expectUndisturbed(o);
+    }
   }
 }
 
 TEST(ClosedLoopFaults, DelayedFrames) {
-  for (bool sync : kModes) {
-    BusFaultConfig c;
-    c.delay_us = 2 * kPeriodUs;  // each way: 4 ms more loop latency
-    const Outcome o = runChecked(both("delay_4ms", sync, c));
-    expectUndisturbed(o);
-    EXPECT_EQ(o.fw_rejects.total(), 0u) << "late but in order: nothing to reject";
+  for (bool auth : kLinks) {
+    for (bool sync : kModes) {
+      BusFaultConfig c;
+      c.delay_us = 2 * kPeriodUs;  // each way: 4 ms more loop latency
+      const Outcome o = runChecked(both("delay_4ms", auth, sync, c));
+      expectUndisturbed(o);
+      EXPECT_EQ(o.fw_rejects.total(), 0u) << "late but in order: nothing to reject";
+    }
   }
 }
 
+// Reordered: unauthenticated, a frame overtaken by a newer one of its ID is behind (bad_counter).
+// Authenticated the counter does not judge those: an overtaken corner breaks its set, an
+// authenticator overtaken by the next group's fails its freshness (unauthenticated).
 TEST(ClosedLoopFaults, ReorderedFrames) {
-  for (bool sync : kModes) {
-    BusFaultConfig c;
-    c.reorder_probability = 0.10;
-    c.reorder_max_us = 3 * kPeriodUs;
-    const Outcome o = runChecked(both("reorder_10pct", sync, c));
-    expectUndisturbed(o);
-    EXPECT_GT(o.fw_rejects.bad_counter, 0u) << "a frame overtaken by a newer one of its ID is behind";
-    EXPECT_GT(o.host_rejects.bad_counter, 0u);
+  for (bool auth : kLinks) {
+    for (bool sync : kModes) {
+      BusFaultConfig c;
+      c.reorder_probability = 0.10;
+      c.reorder_max_us = 3 * kPeriodUs;
+      const Outcome o = runChecked(both("reorder_10pct", auth, sync, c));
+      expectUndisturbed(o);
+      if (auth) {
+        EXPECT_GT(o.fw_rejects.unauthenticated, 0u);
+        EXPECT_GT(o.host_rejects.unauthenticated, 0u);
+      } else {
+        EXPECT_GT(o.fw_rejects.bad_counter, 0u) << "a frame overtaken by a newer one of its ID is behind";
+        EXPECT_GT(o.host_rejects.bad_counter, 0u);
+      }
+    }
   }
 }
 
 // Each corrupted frame is rejected for its CRC, exactly one bad_crc each, and never used: the
 // per-step checks compare the law's features and the decoded twists with what was sent.
 void expectCorruptionsRejected(const char* name, Corruption corruption) {
-  for (bool sync : kModes) {
-    BusFaultConfig c;
-    c.corrupt_probability = 0.05;
-    c.corruption = corruption;
-    const Outcome o = runChecked(both(name, sync, c));
-    EXPECT_GT(o.to_firmware.corrupted, 100u);
-    EXPECT_EQ(o.fw_rejects.bad_crc, o.to_firmware.corrupted);
-    EXPECT_EQ(o.host_rejects.bad_crc, o.to_host.corrupted);
-    expectUndisturbed(o);
+  for (bool auth : kLinks) {
+    for (bool sync : kModes) {
+      BusFaultConfig c;
+      c.corrupt_probability = 0.05;
+      c.corruption = corruption;
+      const Outcome o = runChecked(both(name, auth, sync, c));
+      EXPECT_GT(o.to_firmware.corrupted, 100u);
+      EXPECT_EQ(o.fw_rejects.bad_crc, o.to_firmware.corrupted);
+      EXPECT_EQ(o.host_rejects.bad_crc, o.to_host.corrupted);
+      expectUndisturbed(o);
+    }
   }
 }
 
@@ -1051,75 +1337,117 @@ TEST(ClosedLoopFaults, CorruptedBits) { expectCorruptionsRejected("corrupt_bit_5
 // A frame sent again, 0..11 frames of its ID back: the alive counter sees it 0 or 4..14 behind and
 // rejects it (bad_counter). The injector follows the receiver's counter state and counts the
 // replays that would pass the counter (possible right after a resync); their content is kept out
-// by the set sequence and the twist pairing, which the per-step checks verify.
+// by the set sequence and the twist pairing, which the per-step checks verify. Authenticated, the
+// counter judges only the Session, Status and RejectCounters frames; a replayed corner, twist half,
+// Sync or authenticator passes it and is caught by the set rules or the freshness: each replay is
+// counted, at least once, as unauthenticated, a broken set or pair, or bad_counter.
 TEST(ClosedLoopFaults, ReplayedFrames) {
-  for (bool sync : kModes) {
-    BusFaultConfig c;
-    c.replay_probability = 0.05;
-    c.replay_max_depth = 11;
-    const Outcome o = runChecked(both("replay_5pct", sync, c));
-    EXPECT_GT(o.to_firmware.replayed, 100u);
-    EXPECT_GE(o.fw_rejects.bad_counter, o.to_firmware.replayed - o.to_firmware.replays_counter_accepted);
-    EXPECT_GE(o.host_rejects.bad_counter, o.to_host.replayed - o.to_host.replays_counter_accepted);
-    expectUndisturbed(o);
+  for (bool auth : kLinks) {
+    for (bool sync : kModes) {
+      BusFaultConfig c;
+      c.replay_probability = 0.05;
+      c.replay_max_depth = 11;
+      const Outcome o = runChecked(both("replay_5pct", auth, sync, c));
+      EXPECT_GT(o.to_firmware.replayed, 100u);
+      if (auth) {
+        const RejectCounters& f = o.fw_rejects;
+        const RejectCounters& h = o.host_rejects;
+        EXPECT_GT(f.unauthenticated, 0u);
+        EXPECT_GT(h.unauthenticated, 0u);
+        EXPECT_GE(f.unauthenticated + f.incomplete_set + f.mixed_set + f.bad_counter, o.to_firmware.replayed);
+        EXPECT_GE(h.unauthenticated + h.incomplete_set + h.bad_counter, o.to_host.replayed);
+      } else {
+        EXPECT_GE(o.fw_rejects.bad_counter, o.to_firmware.replayed - o.to_firmware.replays_counter_accepted);
+        EXPECT_GE(o.host_rejects.bad_counter, o.to_host.replayed - o.to_host.replays_counter_accepted);
+      }
+      expectUndisturbed(o);
+    }
   }
 }
 
 // Replays from up to 14 frames back: 12..14 back the 4-bit counter has wrapped to 1..3 ahead, so
 // it accepts them (E2E Profile 1's window). Old corner frames then fail the set rules (stale or
 // incomplete); old Syncs step at the last step's time; an old twist pair may be decoded by the host
-// (the per-step checks find it is one the node sent, within the limits).
+// (the per-step checks find it is one the node sent, within the limits). Authenticated, no
+// replayed group verifies: an old authenticator's freshness is behind.
 TEST(ClosedLoopFaults, ReplayedFramesBeyondTheCounterWindow) {
-  for (bool sync : kModes) {
-    BusFaultConfig c;
-    c.replay_probability = 0.05;
-    c.replay_max_depth = 14;
-    const Outcome o = runChecked(both("replay_deep_5pct", sync, c));
-    EXPECT_GT(o.to_firmware.replays_counter_accepted, 0u) << "the window the counter cannot cover";
-    expectUndisturbed(o);
+  for (bool auth : kLinks) {
+    for (bool sync : kModes) {
+      BusFaultConfig c;
+      c.replay_probability = 0.05;
+      c.replay_max_depth = 14;
+      const Outcome o = runChecked(both("replay_deep_5pct", auth, sync, c));
+      if (auth) {
+        EXPECT_GT(o.fw_rejects.unauthenticated, 0u);
+        EXPECT_GT(o.host_rejects.unauthenticated, 0u);
+      } else {
+        EXPECT_GT(o.to_firmware.replays_counter_accepted, 0u) << "the window the counter cannot cover";
+      }
+      expectUndisturbed(o);
+    }
   }
 }
 
 TEST(ClosedLoopFaults, ForeignNodeWrongCrc) {
-  for (bool sync : kModes) {
-    BusFaultConfig c;
-    c.foreign_ids = firmwareIds();
-    c.foreign_bad_crc_per_tick = 2.0;
-    const Outcome o = runChecked(both("foreign_bad_crc", sync, c, hostIds()));
-    EXPECT_EQ(o.fw_rejects.bad_crc, o.to_firmware.foreign_bad_crc);
-    EXPECT_EQ(o.host_rejects.bad_crc, o.to_host.foreign_bad_crc);
-    EXPECT_EQ(o.fw_rejects.bad_counter, 0u);
-    expectUndisturbed(o);
+  for (bool auth : kLinks) {
+    for (bool sync : kModes) {
+      BusFaultConfig c;
+      c.foreign_ids = firmwareIds();
+      c.foreign_bad_crc_per_tick = 2.0;
+      const Outcome o = runChecked(both("foreign_bad_crc", auth, sync, c, hostIds()));
+      EXPECT_EQ(o.fw_rejects.bad_crc, o.to_firmware.foreign_bad_crc);
+      EXPECT_EQ(o.host_rejects.bad_crc, o.to_host.foreign_bad_crc);
+      EXPECT_EQ(o.fw_rejects.bad_counter, 0u);
+      expectUndisturbed(o);
+    }
   }
 }
 
 // Valid CRC, counter stale or jumped: each is rejected as bad_counter; a jumped one resynchronises
-// the receiver, which costs the next genuine frame of that ID (also bad_counter).
+// the receiver, which costs the next genuine frame of that ID (also bad_counter). Authenticated,
+// the counter does not judge the corners, Syncs and HostCommands: such a frame passes it (and no
+// longer costs the next genuine one); its random fields fail the range checks (out_of_range), or it
+// breaks the set it lands in, or its data is held and never verifies (unauthenticated). Each is
+// counted, none is used.
 TEST(ClosedLoopFaults, ForeignNodeValidCrcStaleOrJumpedCounter) {
-  for (bool sync : kModes) {
-    BusFaultConfig c;
-    c.foreign_ids = firmwareIds();
-    c.foreign_valid_crc_per_tick = 0.5;
-    const Outcome o = runChecked(both("foreign_valid_crc", sync, c, hostIds()));
-    EXPECT_GT(o.to_firmware.foreign_valid_crc, 300u);
-    EXPECT_GE(o.fw_rejects.bad_counter, o.to_firmware.foreign_valid_crc);
-    EXPECT_GE(o.host_rejects.bad_counter, o.to_host.foreign_valid_crc);
-    expectUndisturbed(o);
+  for (bool auth : kLinks) {
+    for (bool sync : kModes) {
+      BusFaultConfig c;
+      c.foreign_ids = firmwareIds();
+      c.foreign_valid_crc_per_tick = 0.5;
+      const Outcome o = runChecked(both("foreign_valid_crc", auth, sync, c, hostIds()));
+      EXPECT_GT(o.to_firmware.foreign_valid_crc, 300u);
+      if (auth) {
+        const RejectCounters& f = o.fw_rejects;
+        EXPECT_EQ(f.bad_counter, 0u) << "nothing the counter judges is sent by the foreign node";
+        EXPECT_GT(f.out_of_range, 0u);
+        EXPECT_GT(f.incomplete_set, 0u) << "an in-range foreign corner starts a set of its own that never completes";
+        EXPECT_GE(f.out_of_range + f.unauthenticated + f.incomplete_set + f.mixed_set, o.to_firmware.foreign_valid_crc);
+        const RejectCounters& h = o.host_rejects;
+        EXPECT_GE(h.bad_counter + h.out_of_range + h.unauthenticated + h.incomplete_set, o.to_host.foreign_valid_crc);
+      } else {
+        EXPECT_GE(o.fw_rejects.bad_counter, o.to_firmware.foreign_valid_crc);
+        EXPECT_GE(o.host_rejects.bad_counter, o.to_host.foreign_valid_crc);
+      }
+      expectUndisturbed(o);
+    }
   }
 }
 
 // 50 frames per 2 ms step each way (3× what a 1 Mbit/s bus carries), half on our IDs with a
 // wrong CRC: all rejected and counted, the genuine frames still fit the 64-frame queue.
 TEST(ClosedLoopFaults, FloodedBus) {
-  for (bool sync : kModes) {
-    BusFaultConfig c;
-    c.foreign_ids = firmwareIds();
-    c.flood_frames_per_tick = 50;
-    const Outcome o = runChecked(both("flood_50_per_step", sync, c, hostIds()));
-    EXPECT_EQ(o.queue_full_drops, 0u);
-    EXPECT_EQ(o.fw_rejects.bad_crc, o.to_firmware.flood / 2);
-    EXPECT_EQ(o.host_rejects.bad_crc, o.to_host.flood / 2);
-    expectUndisturbed(o);
+  for (bool auth : kLinks) {
+    for (bool sync : kModes) {
+      BusFaultConfig c;
+      c.foreign_ids = firmwareIds();
+      c.flood_frames_per_tick = 50;
+      const Outcome o = runChecked(both("flood_50_per_step", auth, sync, c, hostIds()));
+      EXPECT_EQ(o.queue_full_drops, 0u);
+      EXPECT_EQ(o.fw_rejects.bad_crc, o.to_firmware.flood / 2);
+      EXPECT_EQ(o.host_rejects.bad_crc, o.to_host.flood / 2);
+      expectUndisturbed(o);
+    }
   }
 }
 
@@ -1128,21 +1456,24 @@ TEST(ClosedLoopFaults, FloodedBus) {
 // Bus-synchronous, no Sync gets in either, so the node does not step at all: the robot's own
 // link timeout (100 ms without twists) stops it, and the node ramps to zero at its next steps.
 TEST(ClosedLoopFaults, FloodFillingTheReceiveQueue) {
-  for (CompensationMode mode : {CompensationMode::kGmr, CompensationMode::kKalman}) {
-    for (bool sync : kModes) {
-      FaultScenario sc;
-      sc.name = "flood_queue_full_0.5s";
-      sc.bus_synchronous = sync;
-      sc.mode = mode;
-      sc.to_firmware.foreign_ids = firmwareIds();
-      sc.to_firmware.flood_frames_per_tick = 100;
-      sc.fault_end_s = 4.5;
-      const Outcome o = runChecked(sc);
-      EXPECT_GT(o.queue_full_drops, 0u);
-      ASSERT_EQ(o.stops.size(), 1u);
-      EXPECT_EQ(o.stops[0].reason, StopReason::kStaleFeatures);
-      EXPECT_EQ(o.stops[0].regular, !sync);
-      expectRecovers(sc, o, 0.05, 3.0);
+  for (bool auth : kLinks) {
+    for (CompensationMode mode : {CompensationMode::kGmr, CompensationMode::kKalman}) {
+      for (bool sync : kModes) {
+        FaultScenario sc;
+        sc.name = "flood_queue_full_0.5s";
+        sc.authenticated = auth;
+        sc.bus_synchronous = sync;
+        sc.mode = mode;
+        sc.to_firmware.foreign_ids = firmwareIds();
+        sc.to_firmware.flood_frames_per_tick = 100;
+        sc.fault_end_s = 4.5;
+        const Outcome o = runChecked(sc);
+        EXPECT_GT(o.queue_full_drops, 0u);
+        ASSERT_EQ(o.stops.size(), 1u);
+        EXPECT_EQ(o.stops[0].reason, StopReason::kStaleFeatures);
+        EXPECT_EQ(o.stops[0].regular, !sync);
+        expectRecovers(sc, o, 0.05, 3.0);
+      }
     }
   }
 }
@@ -1150,20 +1481,23 @@ TEST(ClosedLoopFaults, FloodFillingTheReceiveQueue) {
 // The tag lost for 0.5 s (no feature frames for 250 steps): safe stop within the bound with
 // kStaleFeatures (also seen by the host in a Status frame), then servoing and convergence again.
 TEST(ClosedLoopFaults, TagLostForHalfASecond) {
-  for (CompensationMode mode : {CompensationMode::kGmr, CompensationMode::kKalman}) {
-    for (bool sync : kModes) {
-      FaultScenario sc;
-      sc.name = "tag_lost_0.5s";
-      sc.bus_synchronous = sync;
-      sc.mode = mode;
-      sc.event = Event::kTagLost;
-      sc.fault_end_s = sc.fault_start_s + 0.5;
-      const Outcome o = runChecked(sc);
-      ASSERT_EQ(o.stops.size(), 1u);
-      EXPECT_TRUE(o.stops[0].regular);
-      EXPECT_EQ(o.stops[0].reason, StopReason::kStaleFeatures);
-      EXPECT_TRUE(o.host_status_reasons.count(StopReason::kStaleFeatures));
-      expectRecovers(sc, o, 0.01, 3.0);
+  for (bool auth : kLinks) {
+    for (CompensationMode mode : {CompensationMode::kGmr, CompensationMode::kKalman}) {
+      for (bool sync : kModes) {
+        FaultScenario sc;
+        sc.name = "tag_lost_0.5s";
+        sc.authenticated = auth;
+        sc.bus_synchronous = sync;
+        sc.mode = mode;
+        sc.event = Event::kTagLost;
+        sc.fault_end_s = sc.fault_start_s + 0.5;
+        const Outcome o = runChecked(sc);
+        ASSERT_EQ(o.stops.size(), 1u);
+        EXPECT_TRUE(o.stops[0].regular);
+        EXPECT_EQ(o.stops[0].reason, StopReason::kStaleFeatures);
+        EXPECT_TRUE(o.host_status_reasons.count(StopReason::kStaleFeatures));
+        expectRecovers(sc, o, 0.01, 3.0);
+      }
     }
   }
 }
@@ -1172,21 +1506,67 @@ TEST(ClosedLoopFaults, TagLostForHalfASecond) {
 // command is zero (a step the output stage cannot bridge: restart_dv), the host sees it disabled
 // in a Status frame and enables it again. The restarted node's first Status may fail the host's
 // counter check, so the enable may wait for the second one: resume within 2 status periods.
+// Authenticated, the restarted firmware has a new boot seed: it announces its new boot nonce, the
+// host, which accepted twists under its own nonce, redraws it and announces it at once (the nonce
+// redraw rule), and what the host signed for the old firmware fails (unauthenticated, a few).
+FaultScenario firmwareRestart(bool auth, bool sync, CompensationMode mode) {
+  FaultScenario sc;
+  sc.name = "firmware_restart";
+  sc.authenticated = auth;
+  sc.bus_synchronous = sync;
+  sc.mode = mode;
+  sc.event = Event::kFirmwareRestart;
+  sc.fault_end_s = sc.fault_start_s;
+  return sc;
+}
+
+// The same, and the restarted firmware's frames of its first step never reach the host: among
+// them its only Session frame of that step (the host's Session frame of 4.0 s came first, so the
+// node knows the host's nonce at once and has no reason to send another before its next Status).
+FaultScenario firmwareRestartSessionLost(bool sync, CompensationMode mode) {
+  FaultScenario sc = firmwareRestart(true, sync, mode);
+  sc.name = "firmware_restart_session_lost";
+  sc.fault_end_s = sc.fault_start_s + kDt;
+  sc.to_host.drop_probability = 1.0;
+  sc.to_host.ids = {can::kIdFirmwareSession};
+  return sc;
+}
+
+// `handshake_steps`: authenticated, the steps whose groups (a set, bus-synchronous also a Sync)
+// the host signs for the old firmware's nonce before it has the new one.
+void expectFirmwareRestartRecovers(const FaultScenario& sc, double resume_within_s, std::uint32_t handshake_steps) {
+  const Outcome o = runChecked(sc);
+  EXPECT_TRUE(o.host_status_reasons.count(StopReason::kNotEnabled));
+  EXPECT_TRUE(o.left_servoing);
+  EXPECT_GT(o.restart_dv, 0.0);
+  if (sc.authenticated) {
+    EXPECT_GT(o.fw_rejects.unauthenticated, 0u) << "groups signed for the old firmware's nonce";
+    EXPECT_LE(o.fw_rejects.unauthenticated, handshake_steps * (sc.bus_synchronous ? 2u : 1u) + 3u);
+  }
+  expectRecovers(sc, o, resume_within_s, 3.0);
+}
+
 TEST(ClosedLoopFaults, FirmwareRestart) {
-  for (CompensationMode mode : {CompensationMode::kGmr, CompensationMode::kKalman}) {
-    for (bool sync : kModes) {
-      FaultScenario sc;
-      sc.name = "firmware_restart";
-      sc.bus_synchronous = sync;
-      sc.mode = mode;
-      sc.event = Event::kFirmwareRestart;
-      sc.fault_end_s = sc.fault_start_s;
-      const Outcome o = runChecked(sc);
-      EXPECT_TRUE(o.host_status_reasons.count(StopReason::kNotEnabled));
-      EXPECT_TRUE(o.left_servoing);
-      EXPECT_GT(o.restart_dv, 0.0);
-      expectRecovers(sc, o, 2 * 0.1 + 0.01, 3.0);
+  for (bool auth : kLinks) {
+    for (CompensationMode mode : {CompensationMode::kGmr, CompensationMode::kKalman}) {
+      for (bool sync : kModes) expectFirmwareRestartRecovers(firmwareRestart(auth, sync, mode), 2 * 0.1 + 0.01, 1);
     }
+  }
+  // Free-running, the lost Session frame costs one status period: the next Status carries the
+  // nonce. Until then the host also drops the new firmware's twists (their freshness starts at 1
+  // again, under the host's unchanged nonce), and the robot stops on its link timeout for 0.1 s.
+  for (CompensationMode mode : {CompensationMode::kGmr, CompensationMode::kKalman}) {
+    expectFirmwareRestartRecovers(firmwareRestartSessionLost(false, mode), 3 * 0.1 + 0.01, 50);
+  }
+}
+
+// Bus-synchronous and authenticated, the same lost Session frame: the node answers every host
+// Session frame with its own (CanNode::endsSyncBatch), so the host's next one, 100 ms later, gets
+// the nonce through. (Before that rule the node announced once, and a bus-synchronous node that
+// cannot step sends nothing else: servoing never came back.)
+TEST(ClosedLoopFaults, FirmwareRestartBusSynchronousWithItsSessionFrameLost) {
+  for (CompensationMode mode : {CompensationMode::kGmr, CompensationMode::kKalman}) {
+    expectFirmwareRestartRecovers(firmwareRestartSessionLost(true, mode), 3 * 0.1 + 0.01, 50);
   }
 }
 
@@ -1196,37 +1576,221 @@ TEST(ClosedLoopFaults, FirmwareRestart) {
 // (stale_set) until the node's features are stale (the 100 ms feature timeout, 50 sets): the
 // watchdog stops the camera, the node takes the new stream as a new one (restartFeatureStream)
 // and servoing resumes with the next set, instead of after all 129.
+// Authenticated, every frame the new host sends is a group or a Session frame, whose counters are
+// not judged: no bad_counter. Its new boot nonce makes the firmware redraw its own (it had
+// accepted groups under it) and announce it at once; the new host signs nothing before it has it
+// (free-running in the same step, bus-synchronous one step later: one period without a twist).
 TEST(ClosedLoopFaults, HostRestart) {
-  for (bool sync : kModes) {
-    FaultScenario sc;
-    sc.name = "host_restart";
-    sc.bus_synchronous = sync;
-    sc.event = Event::kHostRestart;
-    sc.fault_end_s = sc.fault_start_s;
-    const Outcome o = runChecked(sc);
-    EXPECT_GT(o.fw_rejects.bad_counter, 0u);
-    EXPECT_EQ(o.fw_rejects.stale_set, 0u);
-    expectUndisturbed(o);
+  for (bool auth : kLinks) {
+    for (bool sync : kModes) {
+      FaultScenario sc;
+      sc.name = "host_restart";
+      sc.authenticated = auth;
+      sc.bus_synchronous = sync;
+      sc.event = Event::kHostRestart;
+      sc.fault_end_s = sc.fault_start_s;
+      const Outcome o = runChecked(sc);
+      if (auth) {
+        EXPECT_EQ(o.fw_rejects.total(), 0u) << "nothing of the new host's is rejected";
+        EXPECT_LE(o.max_twist_gap_s, 2 * kDt + 1e-9);
+      } else {
+        EXPECT_GT(o.fw_rejects.bad_counter, 0u);
+      }
+      EXPECT_EQ(o.fw_rejects.stale_set, 0u);
+      expectUndisturbed(o);
+    }
   }
 }
 
 TEST(ClosedLoopFaults, HostRestartWithItsSequenceFarBehind) {
-  for (CompensationMode mode : {CompensationMode::kGmr, CompensationMode::kKalman}) {
+  for (bool auth : kLinks) {
+    for (CompensationMode mode : {CompensationMode::kGmr, CompensationMode::kKalman}) {
+      for (bool sync : kModes) {
+        FaultScenario sc;
+        sc.name = "host_restart_seq_behind";
+        sc.authenticated = auth;
+        sc.bus_synchronous = sync;
+        sc.mode = mode;
+        sc.event = Event::kHostRestart;
+        sc.fault_start_s = 2177 * kDt;  // the last set before it has sequence 2176 mod 256 = 128
+        sc.fault_end_s = sc.fault_start_s;
+        const Outcome o = runChecked(sc);
+        // Sets 0..49 are older than the last one; set 50 arrives once the features are stale.
+        EXPECT_GE(o.fw_rejects.stale_set, 45u);
+        EXPECT_LE(o.fw_rejects.stale_set, 51u) << "the new stream is followed once the features are stale";
+        ASSERT_EQ(o.stops.size(), 1u);
+        EXPECT_EQ(o.stops[0].reason, StopReason::kStaleFeatures);
+        expectRecovers(sc, o, 0.1 + 2 * kDt + 0.01, 3.0);
+      }
+    }
+  }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Spoofing, in the closed loop: the attack of docs/protocol.md's threat model. A node that knows
+// the protocol but not the key (SpoofConfig in the injector: the public encoders and protect(),
+// CRCs valid, counters one ahead of the last on the bus) sends, from 4 s to 6 s, just before each
+// genuine feature set its own: the last set it saw, every corner moved by (+200, -100) px, and a
+// forged FeatureAuth (random freshness and MAC). "Everything" adds a Stop HostCommand every 0.5 s
+// (+ forged HostCommandAuth) and, toward the host, before each genuine twist pair its own, the
+// last twist it saw with vx + 0.05 m/s (+ forged TwistAuth). Each attacked run is compared with the
+// clean run of the same link, mode and seed, step by step.
+
+constexpr float kSpoofShiftUPx = 200.0f;
+constexpr float kSpoofShiftVPx = -100.0f;
+constexpr float kSpoofTwistOffsetMps = 0.05f;
+constexpr std::uint32_t kSpoofCommandEveryTicks = 250;  // a Stop every 0.5 s
+
+FaultScenario spoofScenario(bool auth, bool sync, bool everything) {
+  FaultScenario sc;
+  sc.name = everything ? "spoof_everything" : "spoof_feature_sets";
+  sc.authenticated = auth;
+  sc.bus_synchronous = sync;
+  SpoofConfig& fw = sc.to_firmware.spoof;
+  fw.feature_shift_u_px = kSpoofShiftUPx;
+  fw.feature_shift_v_px = kSpoofShiftVPx;
+  fw.forged_authenticators = true;
+  if (everything) {
+    fw.command_every_ticks = kSpoofCommandEveryTicks;
+    sc.to_host.spoof.twist_offset_vx_mps = kSpoofTwistOffsetMps;
+    sc.to_host.spoof.forged_authenticators = true;
+  }
+  return sc;
+}
+
+FaultScenario cleanOf(FaultScenario sc) {
+  sc.name = "spoof_clean_reference";
+  sc.to_firmware.spoof = SpoofConfig{};
+  sc.to_host.spoof = SpoofConfig{};
+  return sc;
+}
+
+// The largest |a − b| over the steps and the 6 components, split linear [m/s] / angular [rad/s].
+struct TwistDifference {
+  double linear = 0, angular = 0;
+  long steps_differing = 0;
+  long first_step = -1;
+};
+template <typename T>
+TwistDifference difference(const std::vector<std::array<T, kTwistDim>>& a, const std::vector<std::array<T, kTwistDim>>& b) {
+  TwistDifference d;
+  EXPECT_EQ(a.size(), b.size());
+  for (std::size_t k = 0; k < std::min(a.size(), b.size()); ++k) {
+    bool differs = false;
+    for (std::size_t j = 0; j < kTwistDim; ++j) {
+      const double delta = std::fabs(static_cast<double>(a[k][j]) - static_cast<double>(b[k][j]));
+      (j < 3 ? d.linear : d.angular) = std::max(j < 3 ? d.linear : d.angular, delta);
+      differs = differs || a[k][j] != b[k][j];  // bit for bit (no NaN here: runChecked checks finiteness)
+    }
+    if (differs && d.first_step < 0) d.first_step = static_cast<long>(k);
+    d.steps_differing += differs;
+  }
+  return d;
+}
+
+// Every reject counter but `unauthenticated` equal.
+void expectSameRejectsButUnauthenticated(const RejectCounters& a, const RejectCounters& b, const std::string& what) {
+  EXPECT_EQ(a.wrong_dlc, b.wrong_dlc) << what;
+  EXPECT_EQ(a.bad_crc, b.bad_crc) << what;
+  EXPECT_EQ(a.bad_counter, b.bad_counter) << what;
+  EXPECT_EQ(a.incomplete_set, b.incomplete_set) << what;
+  EXPECT_EQ(a.mixed_set, b.mixed_set) << what;
+  EXPECT_EQ(a.stale_set, b.stale_set) << what;
+  EXPECT_EQ(a.out_of_range, b.out_of_range) << what;
+}
+
+void runSpoofing(bool everything) {
+  for (bool auth : kLinks) {
     for (bool sync : kModes) {
-      FaultScenario sc;
-      sc.name = "host_restart_seq_behind";
-      sc.bus_synchronous = sync;
-      sc.mode = mode;
-      sc.event = Event::kHostRestart;
-      sc.fault_start_s = 2177 * kDt;  // the last set before it has sequence 2176 mod 256 = 128
-      sc.fault_end_s = sc.fault_start_s;
-      const Outcome o = runChecked(sc);
-      // Sets 0..49 are older than the last one; set 50 arrives once the features are stale.
-      EXPECT_GE(o.fw_rejects.stale_set, 45u);
-      EXPECT_LE(o.fw_rejects.stale_set, 51u) << "the new stream is followed once the features are stale";
-      ASSERT_EQ(o.stops.size(), 1u);
-      EXPECT_EQ(o.stops[0].reason, StopReason::kStaleFeatures);
-      expectRecovers(sc, o, 0.1 + 2 * kDt + 0.01, 3.0);
+      const FaultScenario attacked_sc = spoofScenario(auth, sync, everything);
+      const std::string what = attacked_sc.name + " " + linkName(auth) + (sync ? " sync" : " free");
+      const Outcome clean = runChecked(cleanOf(attacked_sc));
+      const Outcome o = runChecked(attacked_sc);
+      const TwistDifference applied = difference(o.applied, clean.applied);
+      const TwistDifference commanded = difference(o.commanded, clean.commanded);
+      std::printf("%s: applied twist vs clean: max |dv| %.4f m/s, |dw| %.4f rad/s, %ld steps differ (first at %.3f s); "
+                  "commanded: max |dv| %.4f m/s, %ld steps differ; fw unauth %u (clean %u), host unauth %u (clean %u)\n",
+                  what.c_str(), applied.linear, applied.angular, applied.steps_differing,
+                  applied.first_step >= 0 ? applied.first_step * kDt : -1.0, commanded.linear, commanded.steps_differing,
+                  o.fw_rejects.unauthenticated, clean.fw_rejects.unauthenticated, o.host_rejects.unauthenticated,
+                  clean.host_rejects.unauthenticated);
+      const BusFaultStats& a = o.to_firmware;
+      const BusFaultStats& b = o.to_host;
+      const auto window_sets = static_cast<std::uint64_t>((attacked_sc.fault_end_s - attacked_sc.fault_start_s) * kRateHz);
+      EXPECT_EQ(a.spoofed_sets, window_sets) << what << ": one before each genuine set of the window";
+      EXPECT_EQ(a.spoofed_commands, everything ? 4u : 0u) << what;
+      if (everything) {
+        EXPECT_GE(b.spoofed_pairs, window_sets - 2) << what;
+      }
+      EXPECT_EQ(a.forged_authenticators + b.forged_authenticators, a.spoofed_sets + a.spoofed_commands + b.spoofed_pairs);
+      if (!auth) {
+        // It works: the node servoes on the spoofer's sets, every genuine corner frame is rejected
+        // as a repeat of the spoofed one, the camera moves.
+        // Each spoofed Stop also costs the host's next command (the SetMode of its re-enable): it
+        // carries the counter the spoofed one took.
+        EXPECT_EQ(o.fw_rejects.bad_counter, clean.fw_rejects.bad_counter + 4 * a.spoofed_sets + a.spoofed_commands) << what;
+        if (everything) {
+          EXPECT_GT(o.law_used_unsent, window_sets / 2) << what << ": the steps servoing in the window, on spoofed sets";
+        } else {
+          EXPECT_EQ(o.law_used_unsent, window_sets) << what << ": every step of the window on a spoofed set";
+        }
+        EXPECT_GT(applied.linear, 0.01) << what << ": the attack changes the commanded twist";
+        EXPECT_GT(commanded.linear, 0.01) << what;
+        if (everything) {
+          EXPECT_GE(o.host_decoded_unsent, b.spoofed_pairs - 2) << what << ": the host took the spoofer's twists";
+          EXPECT_TRUE(o.host_status_reasons.count(StopReason::kHostStop)) << what << ": a spoofed Stop was obeyed";
+        }
+        continue;
+      }
+      // Authenticated: nothing changes. Every twist the host applied, at every step, and every
+      // command of the node are those of the clean run, bit for bit; each spoofed group is held,
+      // never used, and counted once (its forged authenticator fails); no other counter moves.
+      EXPECT_EQ(applied.steps_differing, 0) << what << ": first at step " << applied.first_step;
+      EXPECT_EQ(commanded.steps_differing, 0) << what;
+      EXPECT_EQ(o.law_used_unsent + o.host_decoded_unsent, 0u) << what;
+      EXPECT_EQ(o.fw_rejects.unauthenticated, clean.fw_rejects.unauthenticated + a.spoofed_sets + a.spoofed_commands) << what;
+      EXPECT_EQ(o.host_rejects.unauthenticated, clean.host_rejects.unauthenticated + b.spoofed_pairs) << what;
+      expectSameRejectsButUnauthenticated(o.fw_rejects, clean.fw_rejects, what + " fw");
+      expectSameRejectsButUnauthenticated(o.host_rejects, clean.host_rejects, what + " host");
+      EXPECT_EQ(o.stops.size(), clean.stops.size()) << what;
+      EXPECT_EQ(o.error_px, clean.error_px) << what << ": the camera's path";
+    }
+  }
+}
+
+TEST(ClosedLoopFaults, SpoofedFeatureSetsMoveThePlainLinkAndNothingOnTheAuthenticatedOne) { runSpoofing(false); }
+TEST(ClosedLoopFaults, SpoofedSetsCommandsAndTwistsMoveThePlainLinkAndNothingOnTheAuthenticatedOne) { runSpoofing(true); }
+
+// The 30 Hz mix over 30 seeds per link and mode (docs/faults.md's figures; 4 × 30 runs, a few
+// seconds): tags lost for good, stops, runs not settled within 1 px. Run with
+// --gtest_also_run_disabled_tests --gtest_filter='*Over30Seeds'.
+TEST(ClosedLoopFaults, DISABLED_MixedFaultsWithA30HzCameraOver30Seeds) {
+  for (bool auth : kLinks) {
+    for (bool sync : kModes) {
+      int tags_lost = 0, not_settled = 0;
+      std::size_t stops = 0;
+      for (std::uint32_t seed = 1; seed <= 30; ++seed) {
+        BusFaultConfig c;
+        c.drop_probability = 0.05;
+        c.corrupt_probability = 0.05;
+        c.wrong_dlc_probability = 0.02;
+        c.replay_probability = 0.05;
+        c.replay_max_depth = 3;
+        c.foreign_ids = firmwareIds();
+        c.foreign_bad_crc_per_tick = 0.05;
+        c.foreign_valid_crc_per_tick = 0.01;
+        FaultScenario sc = both("mixed_30hz_camera", auth, sync, c, hostIds());
+        sc.set_every_steps = 17;
+        sc.seed = seed;
+        FaultLoop loop(sc);
+        const Outcome o = loop.run();
+        EXPECT_EQ(o.violations, 0u) << o.first_violations;
+        tags_lost += o.settled_px < 0;
+        not_settled += !(o.settled_px >= 0 && o.settled_px < 1.0);
+        stops += o.stops.size();
+      }
+      std::printf("mixed_30hz_camera over 30 seeds: link=%s mode=%s tags_lost=%d not_settled=%d stops=%zu\n",
+                  linkName(auth).c_str(), sync ? "sync" : "free", tags_lost, not_settled, stops);
     }
   }
 }

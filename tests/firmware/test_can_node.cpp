@@ -315,7 +315,7 @@ TEST_F(AuthenticatedNodeTest, ServosOnlyOnAuthenticFramesAndSignsItsTwists) {
   // First step: Status, RejectCounters and the Session frame; no twist, the host's nonce is unknown.
   step({});
   EXPECT_FALSE(twist_seen_);
-  EXPECT_EQ(sessions_heard_, 2) << "announced first, and again with the Status";
+  EXPECT_EQ(sessions_heard_, 1) << "announced at once";
   EXPECT_TRUE(status_.authenticated);
   ASSERT_TRUE(host_auth_.canSend()) << "the host learned the firmware's nonce from its Session frame";
   // Unauthenticated frames (the old protocol) do nothing.
@@ -324,9 +324,13 @@ TEST_F(AuthenticatedNodeTest, ServosOnlyOnAuthenticFramesAndSignsItsTwists) {
   step({plain.begin(), plain.end()});
   EXPECT_NE(node_.outputs().status.state, ControllerState::kServoing);
   EXPECT_FALSE(node_.outputs().status.enabled);
-  // The host's Session frame: twists from now on, signed; then an authentic enable and set.
+  // The host's Session frame: twists from now on, signed; then an authentic enable and set. Every
+  // host Session frame is answered (the reply may be lost).
+  sessions_heard_ = 0;
   step({hostSession()});
   EXPECT_TRUE(twist_seen_);
+  step({hostSession()});
+  EXPECT_EQ(sessions_heard_, 2);
   step(command(HostRequest::kEnable));
   EXPECT_TRUE(node_.outputs().status.enabled);
   step(features(2, 15.0f));

@@ -12,6 +12,7 @@
 #include <Eigen/Core>
 
 #include "ilvs/can_node.hpp"
+#include "ilvs/protocol/authentication.hpp"
 #include "model/default_model.hpp"
 #include "random_gmm.hpp"
 
@@ -166,6 +167,72 @@ TEST(NoAlloc, CanNodeStepInEveryModeAndStateFreeRunningAndBusSynchronous) {
     EXPECT_GT(servoing_steps, 1000) << "the test really servoed";
     EXPECT_GT(stopped_steps, 0) << "the test really went through a safe stop";
     EXPECT_GT(node.rejects().bad_crc, 0u);
+  }
+}
+
+// The authenticated node: the MACs, the freshness and the Session frames, a host restart (a new
+// boot nonce: the node redraws its own), forged authenticators, all without an allocation. The
+// host side is set up outside the window and signs inside it (it is not under test).
+TEST(NoAlloc, AuthenticatedCanNodeStepFreeRunningAndBusSynchronous) {
+  Fixture f;
+  for (bool bus_synchronous : {false, true}) {
+    CanNodeConfig config;
+    config.bus_synchronous = bus_synchronous;
+    config.controller.mode = CompensationMode::kIlvsPlus;
+    config.controller.start_enabled = true;
+    config.authenticated = true;
+    LinkKey key;
+    for (std::size_t i = 0; i < key.key.size(); ++i) key.key[i] = static_cast<std::uint8_t>(i * 7 + 1);
+    key.boot_seed = 11;
+    CanNode node;
+    ASSERT_EQ(node.init(f.model, config, &key), ModelCheck::kOk);
+    can::SessionAuth host_auth;
+    host_auth.start(can::AuthRole::kHost, key.key, 12);
+    can::HostRx host_rx;
+    host_rx.authenticateWith(&host_auth);
+    can::E2eSender host;
+    can::CanFrame tx[kMaxTxFramesPerStep];
+    std::uint64_t now_us = 0;
+    std::uint8_t sequence = 0;
+    int servoing_steps = 0;
+    {
+      AllocationWindow window;
+      for (int step = 0; step < 3000; ++step, now_us += 2000) {
+        if (step == 1200) host_auth.start(can::AuthRole::kHost, key.key, 13);  // the host restarts
+        can::CanFrame rx[12];
+        std::size_t rx_count = 0;
+        if (step % 50 == 0) rx[rx_count++] = can::encodeSession(can::kIdHostSession, host_auth.announcement(), host);
+        if (step % 16 == 0) {
+          can::CanFrame set[kCorners + 1];
+          FeatureSet features{};
+          features.sequence = ++sequence;
+          features.camera_time_ms = static_cast<std::uint16_t>(sequence * 33u % 4096u);
+          for (int i = 0; i < kFeatureDim; ++i) features.corners_px[i] = defaultModel().geometry->desired_px[i] + float(step % 7) - 3.0f;
+          const std::size_t n = can::encodeFeatureSetAuthenticated(features, host, host_auth, set);
+          for (std::size_t i = 0; i < n; ++i) rx[rx_count++] = set[i];
+          if (n > 0) {
+            can::CanFrame& forged = rx[rx_count++] = set[kCorners];  // a forged authenticator (valid CRC): counted
+            forged.data[6] ^= 0x01;
+            can::protect(forged, can::counterOf(forged));
+          }
+        }
+        if (bus_synchronous) {
+          can::CanFrame sync[2];
+          const std::size_t n = can::encodeSyncAuthenticated(static_cast<std::uint32_t>(now_us), host, host_auth, sync);
+          for (std::size_t i = 0; i < n; ++i) rx[rx_count++] = sync[i];
+        }
+        const std::size_t sent = node.step(now_us, rx, rx_count, 0, tx, kMaxTxFramesPerStep);
+        for (std::size_t i = 0; i < sent; ++i) {
+          can::HostRxEvent event;
+          host_rx.accept(tx[i], event);  // the host learns the firmware's nonces and verifies its twists
+        }
+        servoing_steps += node.outputs().status.state == ControllerState::kServoing;
+      }
+    }
+    EXPECT_EQ(g_new_calls, 0) << (bus_synchronous ? "bus-synchronous" : "free-running");
+    EXPECT_EQ(g_malloc_calls, 0) << (bus_synchronous ? "bus-synchronous" : "free-running");
+    EXPECT_GT(servoing_steps, 1000) << "the test really servoed, authenticated";
+    EXPECT_GT(node.rejects().unauthenticated, 100u) << "the forged authenticators were counted";
   }
 }
 

@@ -36,12 +36,22 @@ set(_instrument -fsanitize=fuzzer-no-link ${_sanitize})
 
 set(_src ${PROJECT_SOURCE_DIR})
 
-# The firmware core, its CAN protocol and the default model (the checked-in tables), with the
-# core's own flags (no exceptions, no RTTI).
+# The cipher (AES-128, CMAC) as the product builds it: no coverage instrumentation, no sanitizers.
+# It has no branch and no memory access that depends on the data, so its coverage tells the fuzzer
+# nothing; no comparison in it may lead the fuzzer to a MAC (trace-cmp) that it could not compute
+# without the key; and its key schedule under ASan + UBSan took a quarter of an authenticated input's
+# time. Its own tests run under ASan + UBSan in the asan preset.
+add_library(ilvs_fuzz_cipher STATIC ${_src}/firmware/src/protocol/aes_cmac.cpp)
+target_include_directories(ilvs_fuzz_cipher PUBLIC ${_src}/firmware/include)
+target_compile_options(ilvs_fuzz_cipher PRIVATE ${ILVS_CORE_FLAGS} -UNDEBUG)
+
+# The firmware core, its CAN protocol with the frame authentication, and the default model (the
+# checked-in tables), with the core's own flags (no exceptions, no RTTI).
 add_library(ilvs_fuzz_firmware STATIC ${ILVS_CORE_SOURCES} ${_src}/firmware/src/protocol/can_protocol.cpp
+                                      ${_src}/firmware/src/protocol/authentication.cpp
                                       ${_src}/firmware/model/default_model.cpp)
 target_include_directories(ilvs_fuzz_firmware PUBLIC ${_src}/firmware/include ${_src}/firmware)
-target_link_libraries(ilvs_fuzz_firmware PUBLIC Eigen3::Eigen)
+target_link_libraries(ilvs_fuzz_firmware PUBLIC Eigen3::Eigen ilvs_fuzz_cipher)
 target_compile_definitions(ilvs_fuzz_firmware PUBLIC EIGEN_MAX_STATIC_ALIGN_BYTES=0)
 target_compile_options(ilvs_fuzz_firmware PRIVATE ${ILVS_CORE_FLAGS} ${_instrument})
 
@@ -109,7 +119,8 @@ target_compile_options(fuzz_scenario PRIVATE -include ${CMAKE_CURRENT_SOURCE_DIR
 
 # The CAN seeds come from the project's encoders (make_can_seeds.cpp); rebuilt on demand only.
 add_executable(ilvs_fuzz_can_seeds EXCLUDE_FROM_ALL make_can_seeds.cpp ${_src}/firmware/src/protocol/can_protocol.cpp
-                                   ${_src}/firmware/model/default_model.cpp)
+                                   ${_src}/firmware/src/protocol/authentication.cpp
+                                   ${_src}/firmware/src/protocol/aes_cmac.cpp ${_src}/firmware/model/default_model.cpp)
 target_include_directories(ilvs_fuzz_can_seeds PRIVATE ${_src}/firmware/include ${_src}/firmware)
 target_link_libraries(ilvs_fuzz_can_seeds PRIVATE Eigen3::Eigen)
 target_compile_definitions(ilvs_fuzz_can_seeds PRIVATE EIGEN_MAX_STATIC_ALIGN_BYTES=0)

@@ -41,8 +41,9 @@ struct Link {
     host_rx.authenticateWith(&host_auth);
     exchangeSessions();
   }
-  // Each side's Session frame through the other's receiver, again while one side redrew (a node
-  // announces a redraw at once).
+  // Each side's Session frame through the other's receiver, three times (a node announces a redraw
+  // or a new peer nonce at once, and the firmware answers every host Session frame: two rounds
+  // settle any restart).
   void exchangeSessions() {
     for (int round = 0; round < 3; ++round) {
       HostRxEvent host_event;
@@ -51,9 +52,8 @@ struct Link {
       RxEvent fw_event;
       EXPECT_EQ(fw_rx.accept(encodeSession(kIdHostSession, host_auth.announcement(), host_tx), fw_event),
                 FrameCheck::kOk);
-      if (!host_event.announce_session && !fw_event.announce_session) return;
+      EXPECT_TRUE(fw_event.announce_session) << "every host Session frame is answered";
     }
-    ADD_FAILURE() << "the sessions did not settle";
   }
   std::vector<CanFrame> signedSet(const FeatureSet& set) {
     CanFrame frames[kCorners + 1];
@@ -169,19 +169,26 @@ TEST(Authentication, AnotherKeyVerifiesNothing) {
   EXPECT_EQ(link.fw_rx.rejects().unauthenticated, 1u);
 }
 
+// A replayed or reordered authentic group is refused; being genuine but behind the count, it also
+// makes the firmware start a new session (a denial of one Session round trip, never an acceptance).
 TEST(Authentication, AReplayedGroupIsRejectedAndFreshOnesStillPass) {
   Link link;
   const std::vector<CanFrame> first = link.signedSet(featureSet(1));
   ASSERT_EQ(link.toFirmware(first).size(), 1u);
   // The same five frames again (a recording, or a stuck gateway): the freshness is not above the last.
+  const std::uint64_t nonce_before = link.fw_auth.announcement().nonce;
   EXPECT_TRUE(link.toFirmware(first).empty());
   EXPECT_EQ(link.fw_rx.rejects().unauthenticated, 1u);
+  EXPECT_NE(link.fw_auth.announcement().nonce, nonce_before) << "a new session";
+  EXPECT_TRUE(link.toFirmware(first).empty()) << "and the recording is no good in it either";
+  link.exchangeSessions();
   // Recorded out of order: an older authentic group after a newer one.
   const std::vector<CanFrame> second = link.signedSet(featureSet(2));
   const std::vector<CanFrame> third = link.signedSet(featureSet(3));
   ASSERT_EQ(link.toFirmware(third).size(), 1u);
   EXPECT_TRUE(link.toFirmware(second).empty());
-  EXPECT_EQ(link.fw_rx.rejects().unauthenticated, 2u);
+  EXPECT_EQ(link.fw_rx.rejects().unauthenticated, 3u);
+  link.exchangeSessions();
   EXPECT_EQ(link.toFirmware(link.signedSet(featureSet(4))).size(), 1u);
 }
 
@@ -289,6 +296,35 @@ TEST(Authentication, ReplayedSessionFramesCanDelayButNeverOpenAReplay) {
   EXPECT_TRUE(link.toFirmware(recording).empty());
   link.exchangeSessions();
   EXPECT_EQ(link.toFirmware(link.signedSet(featureSet(3))).size(), 1u);
+}
+
+// One forged Session frame makes the host rekey away from the firmware's nonce and, when the
+// genuine one comes again, back to it with its count at 1: the firmware, whose last accepted count
+// is higher, would refuse it until the count caught up. It sees a genuine MAC behind its count and
+// starts a new session instead: one set lost, not a session's worth.
+TEST(Authentication, ASenderBehindTheReceiversCountIsResolvedByANewSession) {
+  Link link;
+  for (int s = 1; s <= 100; ++s) ASSERT_EQ(link.toFirmware(link.signedSet(featureSet(static_cast<std::uint8_t>(s)))).size(), 1u);
+  HostRxEvent event;
+  const SessionAnnouncement forged{0x123456789ABCull, true};
+  E2eSender attacker;
+  link.host_rx.accept(encodeSession(kIdFirmwareSession, forged, attacker), event);
+  link.host_rx.accept(encodeSession(kIdFirmwareSession, link.fw_auth.announcement(), link.fw_tx), event);
+  const std::uint64_t nonce_before = link.fw_auth.announcement().nonce;
+  // The host's next set counts from 1 again under the firmware's nonce: refused, and the firmware redraws.
+  std::vector<CanFrame> frames = link.signedSet(featureSet(101));
+  RxEvent fw_event;
+  bool announce = false;
+  for (const CanFrame& frame : frames) {
+    link.fw_rx.accept(frame, fw_event);
+    announce = announce || fw_event.announce_session;
+    EXPECT_FALSE(fw_event.has_features);
+  }
+  EXPECT_TRUE(announce) << "a new receive session, to announce at once";
+  EXPECT_NE(link.fw_auth.announcement().nonce, nonce_before);
+  link.exchangeSessions();
+  EXPECT_EQ(link.toFirmware(link.signedSet(featureSet(102))).size(), 1u);
+  EXPECT_EQ(link.fw_rx.rejects().unauthenticated, 1u);
 }
 
 TEST(Authentication, BootNoncesDifferPerBootSeedAndRedraw) {

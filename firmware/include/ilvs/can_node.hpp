@@ -18,8 +18,8 @@
 //
 // Authenticated (`authenticated`, docs/protocol.md "Message authentication"): the node takes in a
 // feature set, a command or a Sync only once its authenticator verifies, signs every twist pair,
-// and announces its receive nonce in a Session frame (at its first step, with every Status, and at
-// once after a redraw). Until it knows the host's nonce it sends no twist at all (the robot side
+// and announces its receive nonce in a Session frame: in answer to every host Session frame, and at
+// once after a redraw. Until it knows the host's nonce it sends no twist at all (the robot side
 // stops on missing twists) and its Session frame takes the twist pair's place in every call (a
 // host finds it at once, and every step shows on the bus). Without a key it refuses to run: no twist, and Status says
 // kSafeStop / kMissingKey.
@@ -94,6 +94,7 @@ class CanNode {
 
  private:
   std::size_t encodeTwistPair(const Twist& twist, can::CanFrame* tx, std::size_t tx_capacity);
+  std::size_t refuseStep(std::uint32_t overruns, can::CanFrame* tx, std::size_t tx_capacity);  // missing key
 
   CanNodeConfig config_{};
   Controller controller_{};
@@ -109,7 +110,7 @@ class CanNode {
   bool last_step_had_features_ = false;
   // Bus-synchronous: what arrived since the last Sync, and the last Sync's host time.
   ControllerInputs pending_{};
-  FeatureSet pending_features_{};
+  can::RxEvent rx_event_{};  // the receiver's events; pending_.features points at its newest set
   bool synced_ = false;
   std::uint32_t last_sync_us_ = 0;
   // A Sync this far behind the last one is a restarted host clock, not a late frame.

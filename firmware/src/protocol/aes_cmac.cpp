@@ -1,5 +1,7 @@
 #include "ilvs/protocol/aes_cmac.hpp"
 
+#include <cstring>
+
 #if defined(__x86_64__)
 #include <immintrin.h>
 #endif
@@ -182,35 +184,100 @@ std::uint8_t planesSubByte(std::uint8_t x) {
 // ---- Column words (the lookup table) --------------------------------------------------------------
 
 constexpr std::uint32_t rotl(std::uint32_t v, int n) { return (v << n) | (v >> (32 - n)); }
-constexpr std::uint32_t byteAt(std::uint32_t w, int r) { return (w >> (8 * r)) & 0xFFu; }
 
-std::uint32_t loadColumn(const std::uint8_t* b) {
+// Column c of a block as a little-endian word (bytes 4c..4c+3, row r in byte r), whatever the host's
+// byte order; one word access where the target has that order (memcpy: no aliasing question, and
+// the Cortex-M7 and x86-64 read unaligned words).
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+inline std::uint32_t loadColumn(const std::uint8_t* b) {
+  std::uint32_t v;
+  std::memcpy(&v, b, sizeof v);
+  return v;
+}
+inline void storeColumn(std::uint8_t* b, std::uint32_t v) { std::memcpy(b, &v, sizeof v); }
+constexpr std::size_t kSboxByteOffset = 1;  // S(x) is bits 8–15 of kColumnTable[x]: byte 1 in memory
+#else
+inline std::uint32_t loadColumn(const std::uint8_t* b) {
   return std::uint32_t{b[0]} | (std::uint32_t{b[1]} << 8) | (std::uint32_t{b[2]} << 16) | (std::uint32_t{b[3]} << 24);
 }
+inline void storeColumn(std::uint8_t* b, std::uint32_t v) {
+  for (int r = 0; r < 4; ++r) b[r] = static_cast<std::uint8_t>(v >> (8 * r));
+}
+constexpr std::size_t kSboxByteOffset = 2;  // big endian: bits 8–15 are byte 2 in memory
+#endif
 
-// Word c holds column c, row r in byte r. A round: column c of the result takes row r from
-// column c + r (ShiftRows), each through S and MixColumns at once (kColumnTable); the last round
-// has no MixColumns (S alone).
-void tableEncrypt(const std::uint32_t* round_keys, const AesBlock& in, AesBlock& out) {
+void loadBlock(const std::uint8_t* bytes, std::uint32_t (&w)[4]) {
+  for (int c = 0; c < 4; ++c) w[c] = loadColumn(bytes + 4 * c);
+}
+void storeBlock(const std::uint32_t (&w)[4], std::uint8_t* bytes) {
+  for (int c = 0; c < 4; ++c) storeColumn(bytes + 4 * c, w[c]);
+}
+
+// One column of a middle round: row r from column c + r (ShiftRows), through S and MixColumns at
+// once (kColumnTable, rotated into row r), and the round key.
+inline __attribute__((always_inline)) std::uint32_t tableColumn(const std::uint32_t* t, std::uint32_t a,
+                                                                std::uint32_t b, std::uint32_t c, std::uint32_t d,
+                                                                std::uint32_t key) {
+  return t[a & 0xFFu] ^ rotl(t[(b >> 8) & 0xFFu], 8) ^ rotl(t[(c >> 16) & 0xFFu], 16) ^ rotl(t[d >> 24], 24) ^ key;
+}
+
+// One column of the last round (no MixColumns): the S-box bytes of the same table, read as bytes.
+inline __attribute__((always_inline)) std::uint32_t tableLastColumn(const std::uint8_t* sbox, std::uint32_t a,
+                                                                    std::uint32_t b, std::uint32_t c, std::uint32_t d,
+                                                                    std::uint32_t key) {
+  return (std::uint32_t{sbox[4 * (a & 0xFFu)]} | (std::uint32_t{sbox[4 * ((b >> 8) & 0xFFu)]} << 8) |
+          (std::uint32_t{sbox[4 * ((c >> 16) & 0xFFu)]} << 16) | (std::uint32_t{sbox[4 * (d >> 24)]} << 24)) ^
+         key;
+}
+
+// GCC: without the scheduling before register allocation, which hoists the next round's index
+// extractions and spills on a core with 13 registers (measured on the Cortex-M7: 576 instructions
+// a block with it, of which 34 spills, 543 without).
+#if defined(__GNUC__) && !defined(__clang__)
+#define ILVS_AES_NO_PRE_RA_SCHEDULING __attribute__((optimize("no-schedule-insns")))
+#else
+#define ILVS_AES_NO_PRE_RA_SCHEDULING
+#endif
+
+// Word c holds column c, row r in byte r; the state stays in four registers through all ten
+// rounds (unrolled: no loop, no moves between the rounds' registers). Every table index is a state
+// byte: constant time only where the table is read without a data cache (see aes_cmac.hpp).
+__attribute__((noinline)) ILVS_AES_NO_PRE_RA_SCHEDULING void tableEncrypt(const std::uint32_t* round_keys,
+                                                                          std::uint32_t (&state)[4]) {
   const std::uint32_t* t = kColumnTable.data();
-  std::uint32_t w[4];
-  for (int c = 0; c < 4; ++c) w[c] = loadColumn(&in[static_cast<std::size_t>(4 * c)]) ^ round_keys[c];
+  std::uint32_t w0 = state[0] ^ round_keys[0], w1 = state[1] ^ round_keys[1];
+  std::uint32_t w2 = state[2] ^ round_keys[2], w3 = state[3] ^ round_keys[3];
+#pragma GCC unroll 9
   for (int round = 1; round < 10; ++round) {
     const std::uint32_t* k = round_keys + 4 * round;
-    std::uint32_t n[4];
-    for (int c = 0; c < 4; ++c) {
-      n[c] = t[byteAt(w[c], 0)] ^ rotl(t[byteAt(w[(c + 1) & 3], 1)], 8) ^ rotl(t[byteAt(w[(c + 2) & 3], 2)], 16) ^
-             rotl(t[byteAt(w[(c + 3) & 3], 3)], 24) ^ k[c];
-    }
-    for (int c = 0; c < 4; ++c) w[c] = n[c];
+    const std::uint32_t n0 = tableColumn(t, w0, w1, w2, w3, k[0]);
+    const std::uint32_t n1 = tableColumn(t, w1, w2, w3, w0, k[1]);
+    const std::uint32_t n2 = tableColumn(t, w2, w3, w0, w1, k[2]);
+    const std::uint32_t n3 = tableColumn(t, w3, w0, w1, w2, k[3]);
+    w0 = n0, w1 = n1, w2 = n2, w3 = n3;
   }
+  const std::uint8_t* sbox = reinterpret_cast<const std::uint8_t*>(t) + kSboxByteOffset;
   const std::uint32_t* k = round_keys + 40;
-  for (int c = 0; c < 4; ++c) {
-    const std::uint32_t v = ((t[byteAt(w[c], 0)] >> 8) & 0xFFu) | (t[byteAt(w[(c + 1) & 3], 1)] & 0xFF00u) |
-                            ((t[byteAt(w[(c + 2) & 3], 2)] << 8) & 0xFF0000u) |
-                            ((t[byteAt(w[(c + 3) & 3], 3)] << 16) & 0xFF000000u);
-    const std::uint32_t o = v ^ k[c];
-    for (int r = 0; r < 4; ++r) out[static_cast<std::size_t>(4 * c + r)] = static_cast<std::uint8_t>(byteAt(o, r));
+  state[0] = tableLastColumn(sbox, w0, w1, w2, w3, k[0]);
+  state[1] = tableLastColumn(sbox, w1, w2, w3, w0, k[1]);
+  state[2] = tableLastColumn(sbox, w2, w3, w0, w1, k[2]);
+  state[3] = tableLastColumn(sbox, w3, w0, w1, w2, k[3]);
+}
+
+// FIPS 197 §5.2 in column words: w[i] = w[i−4] ⊕ (i mod 4 = 0 ? SubWord(RotWord(w[i−1])) ⊕ Rcon
+// : w[i−1]); RotWord of a little-endian word is a rotation right by 8 bits.
+void tableExpandKey(const AesKey& key, std::uint32_t* round_keys) {
+  for (int i = 0; i < 4; ++i) round_keys[i] = loadColumn(&key[static_cast<std::size_t>(4 * i)]);
+  for (int i = 4; i < 44; i += 4) {
+    const std::uint32_t last = round_keys[i - 1];
+    const std::uint32_t sub = std::uint32_t{tableSubByte(static_cast<std::uint8_t>(last >> 8))} |
+                              (std::uint32_t{tableSubByte(static_cast<std::uint8_t>(last >> 16))} << 8) |
+                              (std::uint32_t{tableSubByte(static_cast<std::uint8_t>(last >> 24))} << 16) |
+                              (std::uint32_t{tableSubByte(static_cast<std::uint8_t>(last))} << 24);
+    round_keys[i] = round_keys[i - 4] ^ sub ^ kRoundConstants[i / 4 - 1];
+    round_keys[i + 1] = round_keys[i - 3] ^ round_keys[i];
+    round_keys[i + 2] = round_keys[i - 2] ^ round_keys[i + 1];
+    round_keys[i + 3] = round_keys[i - 1] ^ round_keys[i + 2];
   }
 }
 
@@ -280,8 +347,7 @@ std::uint8_t aesSubByte(std::uint8_t x, AesImplementation implementation) {
 template <AesImplementation kImplementation>
 void Aes128T<kImplementation>::setKey(const AesKey& key) {
   if constexpr (kImplementation == AesImplementation::kLookupTable) {
-    const std::array<std::uint8_t, 176> bytes = expandKey(key, tableSubByte);
-    for (std::size_t i = 0; i < 44; ++i) round_keys_[i] = loadColumn(&bytes[4 * i]);
+    tableExpandKey(key, round_keys_.data());
   } else {
     std::array<std::uint8_t, 176> bytes = expandKey(key, planesSubByte);
     instructions_ = aesInstructionsInUse();
@@ -299,9 +365,32 @@ void Aes128T<kImplementation>::setKey(const AesKey& key) {
 }
 
 template <AesImplementation kImplementation>
+void Aes128T<kImplementation>::encryptWords(std::uint32_t (&state)[4]) const {
+  if constexpr (kImplementation == AesImplementation::kLookupTable) {
+    tableEncrypt(round_keys_.data(), state);
+  } else {
+    AesBlock block;
+    storeBlock(state, block.data());
+#if defined(__x86_64__)
+    if (instructions_) {
+      instructionsEncrypt(round_keys_.data(), block, block);
+    } else {
+      planesEncrypt(round_keys_.data(), block, block);
+    }
+#else
+    planesEncrypt(round_keys_.data(), block, block);
+#endif
+    loadBlock(block.data(), state);
+  }
+}
+
+template <AesImplementation kImplementation>
 void Aes128T<kImplementation>::encrypt(const AesBlock& in, AesBlock& out) const {
   if constexpr (kImplementation == AesImplementation::kLookupTable) {
-    tableEncrypt(round_keys_.data(), in, out);
+    std::uint32_t state[4];
+    loadBlock(in.data(), state);
+    tableEncrypt(round_keys_.data(), state);
+    storeBlock(state, out.data());
   } else {
 #if defined(__x86_64__)
     if (instructions_) return instructionsEncrypt(round_keys_.data(), in, out);
@@ -315,45 +404,102 @@ void CmacT<kImplementation>::setKey(const AesKey& key) {
   aes_.setKey(key);
   AesBlock l{};
   aes_.encrypt(l, l);  // L = E_K(0¹²⁸)
-  k1_ = doubled(l);
-  k2_ = doubled(k1_);
+  const AesBlock k1 = doubled(l);
+  const AesBlock k2 = doubled(k1);
+  loadBlock(k1.data(), k1_);
+  loadBlock(k2.data(), k2_);
+}
+
+namespace {
+
+// Word j (bytes 4j..4j+3, little-endian) of CMAC's padded last block (RFC 4493 §2.4: the `rest`
+// bytes left of the message, 0 ≤ rest < 16, then 0x80, then zeros), reading no byte past the
+// message. The branches depend on the length alone, never on the bytes.
+inline std::uint32_t paddedWord(const std::uint8_t* last, std::size_t rest, std::size_t j) {
+  const std::size_t at = 4 * j;
+  if (at + 4 <= rest) return loadColumn(last + at);
+  if (at > rest) return 0;
+  std::uint32_t w = 0;
+  const std::size_t n = rest - at;  // 0..3 message bytes in this word, then the 0x80
+  for (std::size_t k = 0; k < n; ++k) w |= std::uint32_t{last[at + k]} << (8 * k);
+  return w | (0x80u << (8 * n));
+}
+
+}  // namespace
+
+template <AesImplementation kImplementation>
+void CmacT<kImplementation>::chain(const std::uint8_t* message, std::size_t length, bool padded,
+                                   std::uint32_t (&x)[4]) const {
+  // RFC 4493 §2.4: every block but the last chained through E_K; the last one XORed with K1 when
+  // it is complete, else padded with 10…0 and XORed with K2 (an empty message is one padded block).
+  // The chaining value stays in column words from the first block to the MAC. Every branch here
+  // depends on the length alone.
+  const std::size_t full = length == 0 ? 0 : (length - 1) / kAesBlockBytes;  // the blocks before the last
+  const std::uint8_t* block = message + full * kAesBlockBytes;
+  const std::size_t rest = length - full * kAesBlockBytes;  // 1..16, 0 for the empty message
+  std::uint32_t last[4];
+  if (rest == kAesBlockBytes) {
+    for (int c = 0; c < 4; ++c) last[c] = loadColumn(block + 4 * c) ^ k1_[c];
+  } else if (padded) {  // zeros after the message: the 0x80 written in place, the block read as words
+    const_cast<std::uint8_t*>(block)[rest] = 0x80;
+    for (int c = 0; c < 4; ++c) last[c] = loadColumn(block + 4 * c) ^ k2_[c];
+  } else {
+    for (int c = 0; c < 4; ++c) last[c] = paddedWord(block, rest, static_cast<std::size_t>(c)) ^ k2_[c];
+  }
+  // x = 0 ⊕ the first block, then E_K and the next block for each further one.
+  if (full == 0) {
+    for (int c = 0; c < 4; ++c) x[c] = last[c];
+  } else {
+    for (int c = 0; c < 4; ++c) x[c] = loadColumn(message + 4 * c);
+    for (std::size_t n = 1; n < full; ++n) {
+      aes_.encryptWords(x);
+      for (int c = 0; c < 4; ++c) x[c] ^= loadColumn(message + n * kAesBlockBytes + 4 * c);
+    }
+    aes_.encryptWords(x);
+    for (int c = 0; c < 4; ++c) x[c] ^= last[c];
+  }
+  aes_.encryptWords(x);
+}
+
+// The first `tag_bytes` of the MAC against `tag`: every byte read whatever differs (no early exit).
+template <AesImplementation kImplementation>
+bool CmacT<kImplementation>::tagMatches(const std::uint32_t (&x)[4], const std::uint8_t* tag,
+                                        std::size_t tag_bytes) const {
+  std::uint32_t difference = 0;
+  for (std::size_t i = 0; i < tag_bytes; ++i) difference |= ((x[i / 4] >> (8 * (i % 4))) & 0xFFu) ^ tag[i];
+  return difference == 0;
 }
 
 template <AesImplementation kImplementation>
 void CmacT<kImplementation>::compute(const std::uint8_t* message, std::size_t length, AesBlock& mac) const {
-  // RFC 4493 §2.4: every block but the last chained through E_K; the last one XORed with K1 when
-  // it is complete, else padded with 10…0 and XORed with K2 (an empty message is one padded block).
-  const std::size_t blocks = length == 0 ? 1 : (length + kAesBlockBytes - 1) / kAesBlockBytes;
-  const bool last_complete = length != 0 && length % kAesBlockBytes == 0;
-  AesBlock x{};
-  for (std::size_t n = 0; n + 1 < blocks; ++n) {
-    for (std::size_t i = 0; i < kAesBlockBytes; ++i) x[i] = static_cast<std::uint8_t>(x[i] ^ message[n * kAesBlockBytes + i]);
-    aes_.encrypt(x, x);
-  }
-  const std::size_t start = (blocks - 1) * kAesBlockBytes;
-  const std::size_t rest = length - start;
-  const AesBlock& subkey = last_complete ? k1_ : k2_;
-  for (std::size_t i = 0; i < kAesBlockBytes; ++i) {
-    std::uint8_t m = 0;
-    if (i < rest) {
-      m = message[start + i];
-    } else if (i == rest) {
-      m = 0x80;
-    }
-    x[i] = static_cast<std::uint8_t>(x[i] ^ m ^ subkey[i]);
-  }
-  aes_.encrypt(x, mac);
+  std::uint32_t x[4];
+  chain(message, length, false, x);
+  storeBlock(x, mac.data());
+}
+
+template <AesImplementation kImplementation>
+void CmacT<kImplementation>::computeZeroPadded(std::uint8_t* buffer, std::size_t length, AesBlock& mac) const {
+  std::uint32_t x[4];
+  chain(buffer, length, true, x);
+  storeBlock(x, mac.data());
 }
 
 template <AesImplementation kImplementation>
 bool CmacT<kImplementation>::verify(const std::uint8_t* message, std::size_t length, const std::uint8_t* tag,
                                     std::size_t tag_bytes) const {
   if (tag_bytes == 0 || tag_bytes > kAesBlockBytes) return false;
-  AesBlock mac;
-  compute(message, length, mac);
-  std::uint8_t difference = 0;
-  for (std::size_t i = 0; i < tag_bytes; ++i) difference = static_cast<std::uint8_t>(difference | (mac[i] ^ tag[i]));
-  return difference == 0;
+  std::uint32_t x[4];
+  chain(message, length, false, x);
+  return tagMatches(x, tag, tag_bytes);
+}
+
+template <AesImplementation kImplementation>
+bool CmacT<kImplementation>::verifyZeroPadded(std::uint8_t* buffer, std::size_t length, const std::uint8_t* tag,
+                                              std::size_t tag_bytes) const {
+  if (tag_bytes == 0 || tag_bytes > kAesBlockBytes) return false;
+  std::uint32_t x[4];
+  chain(buffer, length, true, x);
+  return tagMatches(x, tag, tag_bytes);
 }
 
 template class Aes128T<AesImplementation::kBitPlanes>;

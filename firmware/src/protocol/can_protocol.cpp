@@ -143,24 +143,75 @@ FrameCheck decodeSession(const CanFrame& frame, SessionAnnouncement& out) {
   return (frame.data[1] & 0xE0u) == 0 ? FrameCheck::kOk : FrameCheck::kOutOfRange;  // bits 13–15: reserved, 0
 }
 
-bool isCornerId(std::uint32_t id) { return id >= kIdFeatureCorner0 && id < featureCornerId(kCorners); }
+constexpr bool isCornerId(std::uint32_t id) { return id >= kIdFeatureCorner0 && id < featureCornerId(kCorners); }
 
-// Authenticated mode: the messages whose freshness replaces the alive counter.
-bool isAuthenticatedData(std::uint32_t id) {
+// Authenticated mode: the messages whose alive counter is not judged. For the authenticated
+// groups their freshness does its work; a Session frame is not authenticated, and a repeated one
+// changes nothing, while the first of a restarted peer (its counter starting again at 0) must not be
+// lost to the counter rule.
+constexpr bool skipsAliveCounter(std::uint32_t id) {
   return id == kIdSync || id == kIdHostCommand || isCornerId(id) || id == kIdTwistLinear || id == kIdTwistAngular ||
-         id == kIdSyncAuth || id == kIdHostCommandAuth || id == kIdFeatureAuth || id == kIdTwistAuth;
+         id == kIdSyncAuth || id == kIdHostCommandAuth || id == kIdFeatureAuth || id == kIdTwistAuth ||
+         id == kIdHostSession || id == kIdFirmwareSession;
 }
+// The firmware receives nothing else: ControllerRx judges the counter exactly when unauthenticated.
+constexpr bool firmwareRxSkipsAliveCounter() {
+  for (std::uint32_t id : kFirmwareRxIds) {
+    if (!skipsAliveCounter(id)) return false;
+  }
+  return true;
+}
+static_assert(firmwareRxSkipsAliveCounter(), "ControllerRx::accept relies on it");
+// The host receives two unauthenticated messages: their counters are judged either way.
+static_assert(!skipsAliveCounter(kIdStatus) && !skipsAliveCounter(kIdRejectCounters), "HostRx::accept relies on it");
 
 // ---- Steps 2–4 of the receive order, shared by both receivers. ----
 
-// DLC, CRC and alive counter. A jumped counter resynchronises `state` here; an accepted one is
-// committed by the caller only once the fields are valid too. Without `judge_counter` (the
-// authenticated messages of an authenticated link) only the never-sent value 15 is rejected.
-FrameCheck checkE2e(const CanFrame& frame, CounterState& state, bool judge_counter = true) {
+// The CRC register after a message's two data-ID bytes (crcOf's first two steps), per message
+// index: a receiver knows the index, and starts from there.
+constexpr std::array<std::uint8_t, kMessageCount> makeCrcSeeds() {
+  std::array<std::uint8_t, kMessageCount> seeds{};
+  auto seed = [&seeds](std::uint32_t id) {
+    const std::uint16_t data_id = dataIdOf(id);
+    const std::uint8_t id_bytes[2] = {static_cast<std::uint8_t>(data_id & 0xFFu), static_cast<std::uint8_t>(data_id >> 8)};
+    seeds[static_cast<std::size_t>(messageIndex(id))] = crc8J1850Update(kCrc8Init, id_bytes, 2);
+  };
+  for (std::uint32_t id : kFirmwareRxIds) seed(id);
+  for (std::uint32_t id : kHostRxIds) seed(id);
+  return seeds;
+}
+constexpr std::array<std::uint8_t, kMessageCount> kCrcSeeds = makeCrcSeeds();
+static_assert(sizeof(kFirmwareRxIds) / sizeof(kFirmwareRxIds[0]) + sizeof(kHostRxIds) / sizeof(kHostRxIds[0]) ==
+                  static_cast<std::size_t>(kMessageCount),
+              "every message is received by one side: each index has its seed");
+
+// crcOf(frame) for the message at `index` (frame.id's).
+constexpr std::uint8_t crcAt(const CanFrame& frame, int index) {
+  return static_cast<std::uint8_t>(crc8J1850Update(kCrcSeeds[static_cast<std::size_t>(index)], &frame.data[1], 7) ^
+                                   kCrc8XorOut);
+}
+constexpr bool crcAtIsCrcOf() {
+  for (const auto* ids : {&kFirmwareRxIds[0], &kHostRxIds[0]}) {
+    const std::size_t count = ids == &kFirmwareRxIds[0] ? sizeof(kFirmwareRxIds) / sizeof(kFirmwareRxIds[0])
+                                                         : sizeof(kHostRxIds) / sizeof(kHostRxIds[0]);
+    for (std::size_t i = 0; i < count; ++i) {
+      const CanFrame frame{ids[i], kDlc, {0, 0x5A, 0x01, 0x80, 0xFF, 0x33, 0xC4, 0x0E}};
+      if (crcAt(frame, messageIndex(ids[i])) != crcOf(frame)) return false;
+    }
+  }
+  return true;
+}
+static_assert(crcAtIsCrcOf(), "a seeded CRC is the frame's CRC");
+
+// DLC, CRC and alive counter for the message at `index` (frame.id's). A jumped counter
+// resynchronises `state` here; an accepted one is committed by the caller only once the fields are
+// valid too. Without `judge_counter` (the authenticated messages of an authenticated link) only the
+// never-sent value 15 is rejected.
+FrameCheck checkE2e(const CanFrame& frame, int index, CounterState& state, bool judge_counter = true) {
   // 2. Every ilvs message is exactly 8 bytes.
   if (frame.dlc != kDlc) return FrameCheck::kWrongDlc;
   // 3. CRC over data ID and bytes 1..7: a corrupted frame, or one sent under another ID.
-  if (frame.data[0] != crcOf(frame)) return FrameCheck::kBadCrc;
+  if (frame.data[0] != crcAt(frame, index)) return FrameCheck::kBadCrc;
   if (!judge_counter) return counterOf(frame) < kCounterModulo ? FrameCheck::kOk : FrameCheck::kOutOfRange;
   // 4. Alive counter, judged only on frames whose CRC is good.
   switch (checkCounter(state, counterOf(frame))) {
@@ -200,14 +251,7 @@ FrameCheck countReject(FrameCheck check, RejectCounters& rejects) {
 // ---------------------------------------------------------------------------------------------
 // Sender
 
-std::uint8_t E2eSender::next(std::uint32_t id) {
-  const int index = messageIndex(id);
-  assert(index >= 0 && "E2eSender: not an ilvs CAN ID");
-  if (index < 0) return 0;
-  const std::uint8_t counter = next_[index];
-  next_[index] = static_cast<std::uint8_t>((counter + 1u) % kCounterModulo);
-  return counter;
-}
+// E2eSender::next is inline (can_protocol.hpp): with a constant ID its index folds.
 
 std::array<CanFrame, kCorners> encodeFeatureSet(const FeatureSet& set, E2eSender& tx) {
   std::array<CanFrame, kCorners> frames{};
@@ -225,15 +269,27 @@ std::array<CanFrame, kCorners> encodeFeatureSet(const FeatureSet& set, E2eSender
   return frames;
 }
 
+namespace {
+// One half of a twist pair, inlined with its ID a constant: its message index and the data-ID
+// bytes of its CRC fold at compile time.
+inline __attribute__((always_inline)) void encodeTwistHalf(CanFrame& frame, std::uint32_t id, std::uint8_t pair_sequence,
+                                                           const float* values, E2eSender& tx) {
+  frame.id = id;
+  frame.dlc = kDlc;  // data[0] is the CRC: protect() writes it
+  frame.data[1] = static_cast<std::uint8_t>((pair_sequence & 0x0Fu) << 4);
+  for (int k = 0; k < 3; ++k) putI16(frame, 2 + 2 * k, quantizeTwist(values[k]));
+  protect(frame, tx.next(id));
+}
+}  // namespace
+
+void encodeTwist(const float (&twist)[kTwistDim], std::uint8_t pair_sequence, E2eSender& tx, CanFrame* out) {
+  encodeTwistHalf(out[0], kIdTwistLinear, pair_sequence, &twist[0], tx);
+  encodeTwistHalf(out[1], kIdTwistAngular, pair_sequence, &twist[3], tx);
+}
+
 std::array<CanFrame, 2> encodeTwist(const float (&twist)[kTwistDim], std::uint8_t pair_sequence, E2eSender& tx) {
   std::array<CanFrame, 2> frames{};
-  for (int half = 0; half < 2; ++half) {
-    CanFrame& frame = frames[static_cast<std::size_t>(half)];
-    frame = emptyFrame(half == 0 ? kIdTwistLinear : kIdTwistAngular);
-    frame.data[1] = static_cast<std::uint8_t>((pair_sequence & 0x0Fu) << 4);
-    for (int k = 0; k < 3; ++k) putI16(frame, 2 + 2 * k, quantizeTwist(twist[3 * half + k]));
-    protect(frame, tx.next(frame.id));
-  }
+  encodeTwist(twist, pair_sequence, tx, frames.data());
   return frames;
 }
 
@@ -295,6 +351,14 @@ bool encodeAuthenticator(AuthGroup group, const std::uint8_t* fields, std::size_
   return true;
 }
 
+bool encodeAuthenticator(AuthGroup group, MacInput& input, SessionAuth& auth, E2eSender& tx, CanFrame& out) {
+  CanFrame frame = emptyFrame(authenticatorIdOf(group));
+  if (!auth.signPrepared(group, input, frame)) return false;
+  protect(frame, tx.next(frame.id));
+  out = frame;
+  return true;
+}
+
 std::size_t encodeFeatureSetAuthenticated(const FeatureSet& set, E2eSender& tx, SessionAuth& auth,
                                           CanFrame (&out)[kCorners + 1]) {
   if (!auth.canSend()) return 0;
@@ -337,95 +401,141 @@ ControllerRx::ControllerRx(std::uint16_t image_width_px, std::uint16_t image_hei
     : u_limit_raw_(static_cast<std::uint32_t>(image_width_px) * 32u),
       v_limit_raw_(static_cast<std::uint32_t>(image_height_px) * 32u) {}
 
+namespace {
+// What ControllerRx takes a frame for (rule 1), decided once per frame.
+enum class FirmwareRx : std::uint8_t { kCorner, kSync, kCommand, kAuthenticator, kSession };
+constexpr int kCorner0Index = messageIndex(kIdFeatureCorner0);
+static_assert(messageIndex(featureCornerId(1)) == kCorner0Index + 1 && messageIndex(featureCornerId(2)) == kCorner0Index + 2 &&
+                  messageIndex(featureCornerId(3)) == kCorner0Index + 3,
+              "the corners' message indices are consecutive");
+}  // namespace
+
 FrameCheck ControllerRx::accept(const CanFrame& frame, RxEvent& out) {
   out.has_features = false;
   out.has_command = false;
   out.has_sync = false;
   out.announce_session = false;
   const bool authenticated = auth_ != nullptr;
-  const bool is_sync = frame.id == kIdSync;
-  const bool is_command = frame.id == kIdHostCommand;
-  const bool is_corner = isCornerId(frame.id);
-  const bool is_auth = authenticated && (frame.id == kIdSyncAuth || frame.id == kIdHostCommandAuth ||
-                                         frame.id == kIdFeatureAuth);
-  const bool is_session = authenticated && frame.id == kIdHostSession;
-  // 1. Not one of ours: other traffic on the bus is normal, ignore it and count nothing.
-  const int index = messageIndex(frame.id);
-  if ((!is_sync && !is_command && !is_corner && !is_auth && !is_session) || index < 0) return FrameCheck::kNotOurs;
-  CounterState& counter = counters_[index];
-  // 2.–4. DLC, CRC, alive counter.
-  FrameCheck check = checkE2e(frame, counter, !(authenticated && isAuthenticatedData(frame.id)));
-  // 5. Field ranges and reserved bits.
-  HostCommand command{};
-  Corner corner{};
-  std::uint32_t sync_time_us = 0;
-  SessionAnnouncement session{};
-  if (check == FrameCheck::kOk) {
-    check = is_sync      ? decodeSync(frame, sync_time_us)
-            : is_command ? decodeHostCommand(frame, command)
-            : is_auth    ? decodeAuthenticator(frame)
-            : is_session ? decodeSession(frame, session)
-                         : decodeCorner(frame, u_limit_raw_, v_limit_raw_, corner);
-  }
-  if (check != FrameCheck::kOk) return countReject(check, rejects_);
-  // The frame is accepted as a frame: only now does its counter move.
-  commitCounter(counter, counterOf(frame));
-  // 6. Content rules. Authenticated: a group's data waits for its authenticator (a newer one
-  // replaces it, counted), and only an authentic authenticator releases it.
-  if (is_session) {
-    out.announce_session = auth_->onPeerAnnouncement(session);
-  } else if (is_auth) {
-    acceptAuthenticator(frame, out);
-  } else if (is_sync) {
-    if (authenticated) {
-      if (held_sync_valid_ && !held_sync_counted_) ++rejects_.unauthenticated;
-      held_sync_valid_ = true;
-      held_sync_counted_ = false;
-      held_sync_us_ = sync_time_us;
-    } else {
-      out.has_sync = true;
-      out.sync_time_us = sync_time_us;
-    }
-  } else if (is_command) {
-    if (authenticated) {
-      if (held_command_valid_ && !held_command_counted_) ++rejects_.unauthenticated;
-      held_command_valid_ = true;
-      held_command_counted_ = false;
-      held_command_ = command;
-    } else {
-      out.has_command = true;
-      out.command = command;
-    }
+  // 1. Not one of ours: other traffic on the bus is normal, ignore it and count nothing. The
+  // authenticator and Session frames are ours only when authenticated. Corners first: four of the
+  // five frames of an authenticated feature set.
+  const std::uint32_t id = frame.id;
+  const std::uint32_t corner = id - kIdFeatureCorner0;
+  FirmwareRx kind;
+  int index;
+  if (corner < static_cast<std::uint32_t>(kCorners)) {
+    kind = FirmwareRx::kCorner;
+    index = kCorner0Index + static_cast<int>(corner);
+  } else if (id == kIdSync) {
+    kind = FirmwareRx::kSync;
+    index = messageIndex(kIdSync);
+  } else if (id == kIdHostCommand) {
+    kind = FirmwareRx::kCommand;
+    index = messageIndex(kIdHostCommand);
+  } else if (!authenticated) {
+    return FrameCheck::kNotOurs;
+  } else if (id == kIdFeatureAuth || id == kIdSyncAuth || id == kIdHostCommandAuth) {
+    kind = FirmwareRx::kAuthenticator;
+    index = messageIndex(id);
+  } else if (id == kIdHostSession) {
+    kind = FirmwareRx::kSession;
+    index = messageIndex(kIdHostSession);
   } else {
-    assembleCorner(static_cast<int>(frame.id - kIdFeatureCorner0), corner.sequence, corner.camera_time_ms,
-                   corner.u_raw, corner.v_raw, out);
+    return FrameCheck::kNotOurs;
+  }
+  CounterState& counter = counters_[index];
+  // 2.–4. DLC, CRC, alive counter. Authenticated, no message the firmware receives has its alive
+  // counter judged (skipsAliveCounter; asserted above).
+  FrameCheck check = checkE2e(frame, index, counter, !authenticated);
+  if (check != FrameCheck::kOk) return countReject(check, rejects_);
+  // 5. Field ranges and reserved bits; then, the frame accepted as a frame, its counter moves
+  // (only now); then 6., the content rules. Authenticated: a group's data waits for its
+  // authenticator (a newer one replaces it, counted), and only an authentic authenticator releases it.
+  switch (kind) {
+    case FirmwareRx::kCorner: {
+      Corner decoded;
+      if (decodeCorner(frame, u_limit_raw_, v_limit_raw_, decoded) != FrameCheck::kOk) {
+        return countReject(FrameCheck::kOutOfRange, rejects_);
+      }
+      commitCounter(counter, counterOf(frame));
+      assembleCorner(static_cast<int>(corner), decoded.sequence, decoded.camera_time_ms, decoded.u_raw, decoded.v_raw,
+                     out);
+      break;
+    }
+    case FirmwareRx::kSync: {
+      std::uint32_t sync_time_us;
+      if (decodeSync(frame, sync_time_us) != FrameCheck::kOk) return countReject(FrameCheck::kOutOfRange, rejects_);
+      commitCounter(counter, counterOf(frame));
+      if (authenticated) {
+        if (held_sync_valid_ && !held_sync_counted_) ++rejects_.unauthenticated;
+        held_sync_valid_ = true;
+        held_sync_counted_ = false;
+        held_sync_us_ = sync_time_us;
+      } else {
+        out.has_sync = true;
+        out.sync_time_us = sync_time_us;
+      }
+      break;
+    }
+    case FirmwareRx::kCommand: {
+      HostCommand command;
+      if (decodeHostCommand(frame, command) != FrameCheck::kOk) return countReject(FrameCheck::kOutOfRange, rejects_);
+      commitCounter(counter, counterOf(frame));
+      if (authenticated) {
+        if (held_command_valid_ && !held_command_counted_) ++rejects_.unauthenticated;
+        held_command_valid_ = true;
+        held_command_counted_ = false;
+        held_command_ = command;
+      } else {
+        out.has_command = true;
+        out.command = command;
+      }
+      break;
+    }
+    case FirmwareRx::kAuthenticator:
+      if (decodeAuthenticator(frame) != FrameCheck::kOk) return countReject(FrameCheck::kOutOfRange, rejects_);
+      commitCounter(counter, counterOf(frame));
+      acceptAuthenticator(frame, out);
+      break;
+    case FirmwareRx::kSession: {
+      SessionAnnouncement session;
+      if (decodeSession(frame, session) != FrameCheck::kOk) return countReject(FrameCheck::kOutOfRange, rejects_);
+      commitCounter(counter, counterOf(frame));
+      // Every host Session frame is answered: the firmware's own reply may have been lost, and a
+      // bus-synchronous node sends nothing else until the host can sign a Sync.
+      auth_->onPeerAnnouncement(session);
+      out.announce_session = true;
+      break;
+    }
   }
   return FrameCheck::kOk;
 }
 
 void ControllerRx::acceptAuthenticator(const CanFrame& frame, RxEvent& out) {
-  std::uint8_t fields[kMaxAuthFieldBytes];
-  std::size_t length = 0;
+  // The held data's fields laid out as the MAC input, in place (no copy of them).
+  MacInput input;
   AuthGroup group = AuthGroup::kFeatureSet;
   bool held = false;
   bool* counted = &held_set_counted_;
   if (frame.id == kIdFeatureAuth) {
     held = held_set_valid_;
-    if (held) length = featureSetAuthFields(held_set_.sequence, held_set_.camera_time_ms, held_set_.raw_px, fields);
+    if (held) featureSetAuthFields(held_set_.sequence, held_set_.camera_time_ms, held_set_.raw_px, input);
   } else if (frame.id == kIdHostCommandAuth) {
     group = AuthGroup::kHostCommand;
     held = held_command_valid_;
     counted = &held_command_counted_;
-    if (held) length = hostCommandAuthFields(held_command_, fields);
+    if (held) hostCommandAuthFields(held_command_, input);
   } else {
     group = AuthGroup::kSync;
     held = held_sync_valid_;
     counted = &held_sync_counted_;
-    if (held) length = syncAuthFields(held_sync_us_, fields);
+    if (held) syncAuthFields(held_sync_us_, input);
   }
   // Nothing to authenticate, or a MAC that fails: counted; what is held stays (its own
   // authenticator may still come), counted already.
-  if (!held || auth_->verify(group, fields, length, frame) != AuthVerdict::kAuthentic) {
+  const AuthVerdict verdict = held ? auth_->verifyPrepared(group, input, frame) : AuthVerdict::kBadMac;
+  if (verdict == AuthVerdict::kStaleSender) out.announce_session = true;  // a new receive session
+  if (verdict != AuthVerdict::kAuthentic) {
     if (!held || !*counted) ++rejects_.unauthenticated;
     if (held) *counted = true;
     return;
@@ -463,11 +573,14 @@ void ControllerRx::assembleCorner(int corner, std::uint8_t sequence, std::uint16
     // Another sequence while a set is partially filled: that set can no longer complete. The
     // receiver's very first set may have begun before it listened: that one is not counted.
     if (pending_.active && !pending_.poisoned && !pending_.first) ++rejects_.incomplete_set;
-    pending_ = PendingSet{};
+    // A new pending set (raw_px needs no clearing: the set completes only once each corner of it
+    // has written its two values).
     pending_.active = true;
+    pending_.poisoned = false;
     pending_.first = !any_corner_;
     pending_.sequence = sequence;
     pending_.camera_time_ms = camera_time_ms;
+    pending_.mask = 0;
     any_corner_ = true;
   }
   pending_.mask = static_cast<std::uint8_t>(pending_.mask | bit);
@@ -475,17 +588,17 @@ void ControllerRx::assembleCorner(int corner, std::uint8_t sequence, std::uint16
   pending_.raw_px[2 * corner + 1] = v_raw;
   if (pending_.mask != kAllCorners) return;
 
-  // Complete. It leaves nothing pending; authenticated, it waits for its authenticator.
-  const PendingSet set = pending_;
-  pending_ = PendingSet{};
+  // Complete. It leaves nothing pending (an inactive pending set is never read); authenticated, it
+  // waits for its authenticator.
+  pending_.active = false;
   if (auth_ != nullptr) {
     if (held_set_valid_ && !held_set_counted_) ++rejects_.unauthenticated;
     held_set_valid_ = true;
     held_set_counted_ = false;
-    held_set_ = set;
+    held_set_ = pending_;
     return;
   }
-  emitSet(set, out);
+  emitSet(pending_, out);
 }
 
 // A complete (and, authenticated, authentic) set is emitted only if newer than the last emitted one.
@@ -520,7 +633,7 @@ FrameCheck HostRx::accept(const CanFrame& frame, HostRxEvent& out) {
   if ((!is_twist && !is_status && !is_rejects && !is_auth && !is_session) || index < 0) return FrameCheck::kNotOurs;
   CounterState& counter = counters_[index];
   // 2.–4. DLC, CRC, alive counter.
-  FrameCheck check = checkE2e(frame, counter, !(authenticated && isAuthenticatedData(frame.id)));
+  FrameCheck check = checkE2e(frame, index, counter, !(authenticated && skipsAliveCounter(frame.id)));
   // 5. Field ranges and reserved bits.
   TwistHalf half{};
   ControllerStatus status{};
@@ -541,9 +654,12 @@ FrameCheck HostRx::accept(const CanFrame& frame, HostRxEvent& out) {
     out.has_session = true;
     out.announce_session = auth_->onPeerAnnouncement(session);
   } else if (is_auth) {
-    std::uint8_t fields[kMaxAuthFieldBytes];
-    const std::size_t length = held_pair_valid_ ? twistPairAuthFields(held_raw_, fields) : 0;
-    if (!held_pair_valid_ || auth_->verify(AuthGroup::kTwistPair, fields, length, frame) != AuthVerdict::kAuthentic) {
+    MacInput input;
+    if (held_pair_valid_) twistPairAuthFields(held_raw_, input);
+    const AuthVerdict verdict =
+        held_pair_valid_ ? auth_->verifyPrepared(AuthGroup::kTwistPair, input, frame) : AuthVerdict::kBadMac;
+    if (verdict == AuthVerdict::kStaleSender) out.announce_session = true;  // a new receive session
+    if (verdict != AuthVerdict::kAuthentic) {
       // Counted once; what is held stays: its own authenticator may still come.
       if (!held_pair_valid_ || !held_pair_counted_) ++rejects_.unauthenticated;
       if (held_pair_valid_) held_pair_counted_ = true;

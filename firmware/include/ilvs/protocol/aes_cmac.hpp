@@ -44,6 +44,12 @@ class Aes128T {
   void encrypt(const AesBlock& in, AesBlock& out) const;
 
  private:
+  template <AesImplementation>
+  friend class CmacT;
+  // The block as 4 little-endian column words (word c = bytes 4c..4c+3), encrypted in place: CMAC
+  // chains its blocks in this form, without converting to bytes and back between them.
+  void encryptWords(std::uint32_t (&state)[4]) const;
+
   // The 11 round keys: as 44 little-endian column words (lookup table, AES instructions) or as
   // 11 × 8 bit planes.
   std::array<std::uint32_t, kImplementation == AesImplementation::kLookupTable ? 44 : 88> round_keys_{};
@@ -59,10 +65,20 @@ class CmacT {
   // The MAC of `message`, truncated to its first `tag_bytes` (1..16), equals `tag`. The compare
   // reads every byte whatever differs (no early exit).
   bool verify(const std::uint8_t* message, std::size_t length, const std::uint8_t* tag, std::size_t tag_bytes) const;
+  // The same MACs for a message in a buffer that may be padded in place: `buffer` holds the
+  // `length` bytes of the message, then zeros to the end of its last 16-byte block (when `length`
+  // is not a whole number of blocks, or is 0: at least one, where the padding's 0x80 is written).
+  // Every block is then read as words, none byte by byte.
+  void computeZeroPadded(std::uint8_t* buffer, std::size_t length, AesBlock& mac) const;
+  bool verifyZeroPadded(std::uint8_t* buffer, std::size_t length, const std::uint8_t* tag, std::size_t tag_bytes) const;
 
  private:
+  // RFC 4493 §2.4 into `x` (the MAC as column words); `padded`: the buffer form above.
+  void chain(const std::uint8_t* message, std::size_t length, bool padded, std::uint32_t (&x)[4]) const;
+  bool tagMatches(const std::uint32_t (&x)[4], const std::uint8_t* tag, std::size_t tag_bytes) const;
+
   Aes128T<kImplementation> aes_;
-  AesBlock k1_{}, k2_{};
+  std::uint32_t k1_[4] = {}, k2_[4] = {};  // the subkeys as little-endian words, as the state
 };
 
 // The target's implementation; the other one is only linked where a test names it.

@@ -60,6 +60,26 @@ std::size_t syncAuthFields(std::uint32_t host_time_us, std::uint8_t (&out)[kMaxA
 // Twist pair: vx vy vz ωx ωy ωz raw (12) = 12 bytes.
 std::size_t twistPairAuthFields(const std::int16_t (&raw)[kTwistDim], std::uint8_t (&out)[kMaxAuthFieldBytes]);
 
+// A group's MAC input laid out in place: the fields in bytes [0, length) (the layouts above), and
+// after them the 4 bytes of freshness that SessionAuth::signPrepared / verifyPrepared write and
+// CMAC's padding (Cmac::computeZeroPadded): whole AES blocks, zero as constructed. The real-time
+// path lays the fields out there once (sign and verify copy theirs in). One use per MacInput.
+inline constexpr std::size_t kFreshnessBytes = 4;
+inline constexpr std::size_t kMaxMacInputBytes = kMaxAuthFieldBytes + kFreshnessBytes;
+struct MacInput {
+  std::uint8_t bytes[(kMaxMacInputBytes / crypto::kAesBlockBytes + 1) * crypto::kAesBlockBytes] = {};
+  std::size_t length = 0;  // field bytes
+};
+// The same fields into a MacInput (each sets out.length and returns it).
+std::size_t featureSetAuthFields(std::uint8_t sequence, std::uint16_t camera_time_ms, const std::uint16_t (&raw_px)[kFeatureDim],
+                                 MacInput& out);
+std::size_t hostCommandAuthFields(const HostCommand& command, MacInput& out);
+std::size_t syncAuthFields(std::uint32_t host_time_us, MacInput& out);
+std::size_t twistPairAuthFields(const std::int16_t (&raw)[kTwistDim], MacInput& out);
+// A twist pair's fields from its two encoded frames (TwistLinear, TwistAngular): their bytes 2–7
+// are the raw values, little-endian, as the layout above.
+std::size_t twistPairAuthFields(const CanFrame& linear, const CanFrame& angular, MacInput& out);
+
 // Which side of the link a node is: it receives the other side's groups and signs its own.
 enum class AuthRole : std::uint8_t { kFirmware, kHost };
 constexpr bool sentBy(AuthRole role, AuthGroup group) {
@@ -75,6 +95,7 @@ struct SessionAnnouncement {
 enum class AuthVerdict : std::uint8_t {
   kAuthentic,  // MAC good at a freshness above the last accepted one: committed
   kBadMac,     // MAC or freshness wrong (forged, replayed, reordered, or another session's)
+  kStaleSender,  // genuine, but behind the last accepted freshness: the node redrew its nonce (announce it)
   kNotKeyed,   // the group is not this node's to verify, or no session is running
 };
 
@@ -89,7 +110,8 @@ class SessionAuth {
 
   // The peer's Session frame. A new peer nonce keys the groups this node sends (freshness from 1);
   // a new boot nonce of the peer also makes this node redraw its own nonce if it has accepted
-  // anything under it. Returns true if it redrew (the node should announce at once).
+  // anything under it. Returns true if the node should announce its nonce at once: it redrew, or
+  // the peer's nonce is new to it (that peer may have missed the earlier announcements).
   bool onPeerAnnouncement(const SessionAnnouncement& peer);
 
   // The peer's nonce is known: this node's groups can be signed.
@@ -104,12 +126,15 @@ class SessionAuth {
   // differs.
   AuthVerdict verify(AuthGroup group, const std::uint8_t* fields, std::size_t length, const CanFrame& authenticator);
 
+  // The same with the fields already in `input` (its freshness bytes are written here): no copy.
+  bool signPrepared(AuthGroup group, MacInput& input, CanFrame& authenticator);
+  AuthVerdict verifyPrepared(AuthGroup group, MacInput& input, const CanFrame& authenticator);
+
  private:
   void drawOwnNonce();
   void keyGroup(AuthGroup group, std::uint64_t receiver_nonce);
-  // CMAC input: fields ‖ freshness (LE 32).
-  static std::size_t macInput(const std::uint8_t* fields, std::size_t length, std::uint32_t freshness,
-                              std::uint8_t (&out)[kMaxAuthFieldBytes + 4]);
+  // Copies `fields` (at most kMaxAuthFieldBytes) into `input`.
+  static void prepare(const std::uint8_t* fields, std::size_t length, MacInput& input);
 
   bool started_ = false;
   AuthRole role_ = AuthRole::kFirmware;
@@ -132,6 +157,8 @@ CanFrame encodeSession(std::uint32_t id, const SessionAnnouncement& announcement
 // An authenticator frame of `group` signed by `auth`; false if `auth` cannot send yet.
 bool encodeAuthenticator(AuthGroup group, const std::uint8_t* fields, std::size_t length, SessionAuth& auth,
                          E2eSender& tx, CanFrame& out);
+// The same for fields already laid out in `input` (SessionAuth::signPrepared).
+bool encodeAuthenticator(AuthGroup group, MacInput& input, SessionAuth& auth, E2eSender& tx, CanFrame& out);
 
 // A host's authenticated groups as they go on the bus: the data frames, then their authenticator.
 // Each returns the number of frames written, 0 if `auth` cannot send yet (nothing unauthenticated

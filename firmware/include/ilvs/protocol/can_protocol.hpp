@@ -17,6 +17,7 @@
 #pragma once
 
 #include <array>
+#include <cassert>
 #include <cstdint>
 
 #include "ilvs/crc.hpp"
@@ -140,7 +141,14 @@ constexpr void protect(CanFrame& frame, std::uint8_t counter) {
 class E2eSender {
  public:
   // Counter for the next frame with `id`, then advances it. `id` must be an ilvs ID (assert).
-  std::uint8_t next(std::uint32_t id);
+  std::uint8_t next(std::uint32_t id) {
+    const int index = messageIndex(id);
+    assert(index >= 0 && "E2eSender: not an ilvs CAN ID");
+    if (index < 0) return 0;
+    const std::uint8_t counter = next_[index];
+    next_[index] = static_cast<std::uint8_t>(counter + 1u < kCounterModulo ? counter + 1u : 0u);  // 0..14
+    return counter;
+  }
 
  private:
   std::uint8_t next_[kMessageCount] = {};
@@ -163,7 +171,10 @@ enum class CounterVerdict : std::uint8_t {
 constexpr CounterVerdict checkCounter(const CounterState& state, std::uint8_t counter) {
   if (counter >= kCounterModulo) return CounterVerdict::kInvalid;
   if (!state.seen) return CounterVerdict::kAccept;
-  const int delta = (counter - state.last + kCounterModulo) % kCounterModulo;
+  // (counter − last) mod 15: both are 0..14 (a stored counter passed the check above), so one
+  // conditional add replaces the division.
+  int delta = counter - state.last;
+  if (delta < 0) delta += kCounterModulo;
   if (delta == 0) return CounterVerdict::kRepeated;
   if (delta <= kMaxCounterDelta) return CounterVerdict::kAccept;
   return CounterVerdict::kJumped;
@@ -197,7 +208,8 @@ constexpr std::uint16_t quantizePx(float value_px) {
   if (lsb >= static_cast<double>(kPxRawMax)) return kPxRawMax;
   return static_cast<std::uint16_t>(lsb + 0.5);
 }
-constexpr float pxFromRaw(std::uint16_t raw) { return static_cast<float>(raw * kPxPerLsb); }
+// raw / 32 in float: exact (16 significant bits, a power-of-two scale), so the same value as in double.
+constexpr float pxFromRaw(std::uint16_t raw) { return static_cast<float>(raw) * static_cast<float>(kPxPerLsb); }
 
 // Twist component [m/s or rad/s] → raw i16: nearest 1e-4, clamped to ±kTwistRawMax.
 // NaN → kTwistRawInvalid (the receiver rejects the frame as out_of_range).
@@ -219,6 +231,8 @@ std::array<CanFrame, kCorners> encodeFeatureSet(const FeatureSet& set, E2eSender
 // 2 frames {TwistLinear, TwistAngular}; twist = (vx vy vz ωx ωy ωz) [m/s, rad/s];
 // the low 4 bits of pair_sequence tag both frames of one command.
 std::array<CanFrame, 2> encodeTwist(const float (&twist)[kTwistDim], std::uint8_t pair_sequence, E2eSender& tx);
+// The same two frames written to out[0] and out[1] (a transmit buffer with room for both).
+void encodeTwist(const float (&twist)[kTwistDim], std::uint8_t pair_sequence, E2eSender& tx, CanFrame* out);
 
 template <typename T>
 std::array<CanFrame, 2> encodeTwist(const TwistT<T>& twist, std::uint8_t pair_sequence, E2eSender& tx) {
@@ -226,6 +240,13 @@ std::array<CanFrame, 2> encodeTwist(const TwistT<T>& twist, std::uint8_t pair_se
                                    static_cast<float>(twist(2)), static_cast<float>(twist(3)),
                                    static_cast<float>(twist(4)), static_cast<float>(twist(5))};
   return encodeTwist(values, pair_sequence, tx);
+}
+template <typename T>
+void encodeTwist(const TwistT<T>& twist, std::uint8_t pair_sequence, E2eSender& tx, CanFrame* out) {
+  const float values[kTwistDim] = {static_cast<float>(twist(0)), static_cast<float>(twist(1)),
+                                   static_cast<float>(twist(2)), static_cast<float>(twist(3)),
+                                   static_cast<float>(twist(4)), static_cast<float>(twist(5))};
+  encodeTwist(values, pair_sequence, tx, out);
 }
 
 // rejected_frames is sent modulo 2^16, overruns modulo 2^8, fault bits masked with kFaultBitsMask;
@@ -259,18 +280,19 @@ enum class FrameCheck : std::uint8_t {
   kOutOfRange,  // RejectCounters::out_of_range (counter 15, a field or a reserved bit)
 };
 
-// What one frame produced on the firmware side.
-// What one accepted frame produced. accept() resets the three flags, not the payloads: a payload is
-// meaningful only under its flag (resetting the feature set for every frame would cost more than
-// the decoding).
+// What one accepted frame produced on the firmware side. accept() resets the flags, not the
+// payloads: a payload is meaningful only under its flag (resetting the feature set for every frame
+// would cost more than the decoding), and is written only when its flag is set, so `features`
+// keeps the last set emitted into this event until a newer one is. The flags side by side: one
+// word to reset.
 struct RxEvent {
   bool has_features = false;  // a complete, newer feature set (corners decoded to px)
-  FeatureSet features{};
   bool has_command = false;
-  HostCommand command{};
   bool has_sync = false;
+  bool announce_session = false;  // authenticated: a host Session frame, to be answered with the node's own
+  FeatureSet features{};
+  HostCommand command{};
   std::uint32_t sync_time_us = 0;  // the host's step time, modulo 2^32
-  bool announce_session = false;   // authenticated: the host's restart made this node draw a new nonce
 };
 
 // Firmware-side receiver: Sync, HostCommand and FeatureCorner0..3.
@@ -354,7 +376,7 @@ struct HostRxEvent {
   bool has_controller_rejects = false;
   BusRejectCounters controller_rejects{};
   bool has_session = false;        // authenticated: a firmware Session frame arrived
-  bool announce_session = false;   // authenticated: the firmware's restart made this node draw a new nonce
+  bool announce_session = false;   // authenticated: announce this node's nonce now (a new firmware nonce, or a redraw)
 };
 
 // Host-side receiver: TwistLinear/TwistAngular, Status, RejectCounters.
