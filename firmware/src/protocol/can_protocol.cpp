@@ -190,14 +190,18 @@ constexpr std::uint8_t crcAt(const CanFrame& frame, int index) {
   return static_cast<std::uint8_t>(crc8J1850Update(kCrcSeeds[static_cast<std::size_t>(index)], &frame.data[1], 7) ^
                                    kCrc8XorOut);
 }
+// (Each list in its own loop: comparing the two arrays' addresses is no constant expression under
+// GCC's -fsanitize=undefined.)
+constexpr bool crcAtIsCrcOf(std::uint32_t id) {
+  const CanFrame frame{id, kDlc, {0, 0x5A, 0x01, 0x80, 0xFF, 0x33, 0xC4, 0x0E}};
+  return crcAt(frame, messageIndex(id)) == crcOf(frame);
+}
 constexpr bool crcAtIsCrcOf() {
-  for (const auto* ids : {&kFirmwareRxIds[0], &kHostRxIds[0]}) {
-    const std::size_t count = ids == &kFirmwareRxIds[0] ? sizeof(kFirmwareRxIds) / sizeof(kFirmwareRxIds[0])
-                                                         : sizeof(kHostRxIds) / sizeof(kHostRxIds[0]);
-    for (std::size_t i = 0; i < count; ++i) {
-      const CanFrame frame{ids[i], kDlc, {0, 0x5A, 0x01, 0x80, 0xFF, 0x33, 0xC4, 0x0E}};
-      if (crcAt(frame, messageIndex(ids[i])) != crcOf(frame)) return false;
-    }
+  for (std::uint32_t id : kFirmwareRxIds) {
+    if (!crcAtIsCrcOf(id)) return false;
+  }
+  for (std::uint32_t id : kHostRxIds) {
+    if (!crcAtIsCrcOf(id)) return false;
   }
   return true;
 }
