@@ -385,7 +385,9 @@ class Harness {
       FUZZ_CHECK(static_cast<std::uint8_t>(event.status.mode) < kCompensationModeCount);
     }
     FUZZ_CHECK(!event.has_session || (authenticated_rx && frame.id == can::kIdFirmwareSession));
-    FUZZ_CHECK(!event.announce_session || event.has_session);
+    // A new firmware nonce or a redraw is announced, and a twist authenticator genuine but behind
+    // the count starts a new session.
+    FUZZ_CHECK(!event.announce_session || event.has_session || (authenticated_rx && frame.id == can::kIdTwistAuth));
   }
 
   // The genuine host's receiver (the node's frames, and forged ones when under attack). Returns
@@ -442,7 +444,12 @@ class Harness {
       if (event.has_command) FUZZ_CHECK(frame.id == can::kIdHostCommandAuth);
       if (event.has_sync) FUZZ_CHECK(frame.id == can::kIdSyncAuth);
       if (taken.released) FUZZ_CHECK(reference_rx_.rejects().unauthenticated == before.unauthenticated);
-      if (event.announce_session) FUZZ_CHECK(frame.id == can::kIdHostSession);
+      // A host Session frame is answered; an authenticator genuine but behind the count (a replay,
+      // or a signer that re-keyed back) starts a new session, to be announced too.
+      if (event.announce_session) {
+        FUZZ_CHECK(frame.id == can::kIdHostSession || frame.id == can::kIdFeatureAuth ||
+                   frame.id == can::kIdHostCommandAuth || frame.id == can::kIdSyncAuth);
+      }
       if (frame.id == can::kIdHostSession) {
         const std::uint64_t nonce = sessionNonce(frame);
         if (!fw_keys_.known() || nonce != fw_keys_.nonce()) fw_keys_.rekey(nonce);
