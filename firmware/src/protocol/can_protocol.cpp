@@ -238,6 +238,14 @@ void commitCounter(CounterState& state, std::uint8_t counter) {
   state.last = counter;
 }
 
+// Authenticated: new data of a group takes the hold. What it replaces never verified: counted,
+// unless its failed authenticator counted it already.
+void replaceHeld(bool& valid, bool& counted, RejectCounters& rejects) {
+  if (valid && !counted) ++rejects.unauthenticated;
+  valid = true;
+  counted = false;
+}
+
 FrameCheck countReject(FrameCheck check, RejectCounters& rejects) {
   switch (check) {
     case FrameCheck::kWrongDlc: ++rejects.wrong_dlc; break;
@@ -471,9 +479,7 @@ FrameCheck ControllerRx::accept(const CanFrame& frame, RxEvent& out) {
       if (decodeSync(frame, sync_time_us) != FrameCheck::kOk) return countReject(FrameCheck::kOutOfRange, rejects_);
       commitCounter(counter, counterOf(frame));
       if (authenticated) {
-        if (held_sync_valid_ && !held_sync_counted_) ++rejects_.unauthenticated;
-        held_sync_valid_ = true;
-        held_sync_counted_ = false;
+        replaceHeld(held_sync_valid_, held_sync_counted_, rejects_);
         held_sync_us_ = sync_time_us;
       } else {
         out.has_sync = true;
@@ -486,9 +492,7 @@ FrameCheck ControllerRx::accept(const CanFrame& frame, RxEvent& out) {
       if (decodeHostCommand(frame, command) != FrameCheck::kOk) return countReject(FrameCheck::kOutOfRange, rejects_);
       commitCounter(counter, counterOf(frame));
       if (authenticated) {
-        if (held_command_valid_ && !held_command_counted_) ++rejects_.unauthenticated;
-        held_command_valid_ = true;
-        held_command_counted_ = false;
+        replaceHeld(held_command_valid_, held_command_counted_, rejects_);
         held_command_ = command;
       } else {
         out.has_command = true;
@@ -596,9 +600,7 @@ void ControllerRx::assembleCorner(int corner, std::uint8_t sequence, std::uint16
   // waits for its authenticator.
   pending_.active = false;
   if (auth_ != nullptr) {
-    if (held_set_valid_ && !held_set_counted_) ++rejects_.unauthenticated;
-    held_set_valid_ = true;
-    held_set_counted_ = false;
+    replaceHeld(held_set_valid_, held_set_counted_, rejects_);
     held_set_ = pending_;
     return;
   }
@@ -696,9 +698,7 @@ FrameCheck HostRx::accept(const CanFrame& frame, HostRxEvent& out) {
     for (int k = 0; k < 3; ++k) pending_raw_[first + k] = half.raw[k];
     if (pending_halves_ == (kLinearHalf | kAngularHalf) && authenticated) {
       pending_halves_ = 0;  // authenticated: the pair waits for its authenticator
-      if (held_pair_valid_ && !held_pair_counted_) ++rejects_.unauthenticated;
-      held_pair_valid_ = true;
-      held_pair_counted_ = false;
+      replaceHeld(held_pair_valid_, held_pair_counted_, rejects_);
       held_sequence_ = pending_sequence_;
       for (int i = 0; i < kTwistDim; ++i) held_raw_[i] = pending_raw_[i];
     } else if (pending_halves_ == (kLinearHalf | kAngularHalf)) {
