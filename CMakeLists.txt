@@ -50,6 +50,12 @@ if(ILVS_BUILD_HOST)
   find_package(urdfdom REQUIRED)
   find_package(apriltag REQUIRED)
   find_package(tomlplusplus REQUIRED)
+  # ViSP: the peer controller and the cross-checks (host only; never in the firmware).
+  find_package(VISP QUIET COMPONENTS visp_core visp_vs visp_visual_features visp_detection)
+  if(NOT VISP_FOUND)
+    message(FATAL_ERROR "ViSP 3.5 (Debian's libvisp-dev, with its CMake package) is missing: "
+                        "install it with `bash toolchain/install-deps.sh`")
+  endif()
 endif()
 
 add_subdirectory(firmware)

@@ -8,6 +8,8 @@ include(kinematic/plant.cmake)
 add_library(ilvs_kinematic_sim STATIC kinematic/oracle_demos.cpp)
 target_link_libraries(ilvs_kinematic_sim PUBLIC ilvs_kinematic_plant ilvs_export)
 
+include(visp/visp.cmake)  # ViSP's servo law: the peer controller (kind = "visp") and the cross-checks' reference
+
 # CAN fault injection (drops, delay, corruption, replay, foreign frames, floods): no bus, no clock
 # of its own, for in-process tests and a proxy between two interfaces.
 add_library(ilvs_bus_faults STATIC link/bus_faults.cpp)
@@ -26,7 +28,7 @@ add_library(ilvs_sim_scene STATIC sim/scenario.cpp sim/arm_scene.cpp sim/run_log
                                link/firmware_process.cpp)
 target_include_directories(ilvs_sim_scene PUBLIC sim link)
 target_link_libraries(ilvs_sim_scene PUBLIC ilvs_kinematic_sim ilvs_sim_arm ilvs_sim_camera ilvs_export
-                      ilvs::port_linux ilvs::port_replay tomlplusplus::tomlplusplus)
+                      ilvs_visp_controller ilvs::port_linux ilvs::port_replay tomlplusplus::tomlplusplus)
 
 add_executable(ilvs-sim apps/ilvs_sim.cpp)
 target_link_libraries(ilvs-sim PRIVATE ilvs_sim_scene ilvs::default_model CLI11::CLI11)

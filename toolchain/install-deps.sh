@@ -12,6 +12,9 @@ packages=(
   nlohmann-json3-dev libcli11-dev libssl-dev
   # hostsim: multibody dynamics, URDF, AprilTag detection, scenario files
   libsimbody-dev liburdfdom-dev libapriltag-dev libtomlplusplus-dev
+  # ViSP 3.5: the peer controller and the cross-checks (hostsim/visp, tests/visp). The metapackage
+  # brings the CMake package; its four modules alone pull in 307 of its 333 packages (OpenCV's).
+  libvisp-dev
   # Python peers used through /usr/bin/python3: DBC reader (protocol cross-check),
   # scikit-learn (GMM cross-check, model import), numpy
   python3 python3-canmatrix python3-sklearn python3-numpy python3-matplotlib

@@ -52,7 +52,7 @@ int main(int argc, char** argv) {
   app.add_flag("--envelope-only", options.envelope_only, "experiment 7 alone");
   app.add_option("--envelope-cases", options.envelope_cases, "random cases in experiment 7")->check(CLI::Range(1, 100000))->capture_default_str();
   app.add_option("--envelope-rows", options.envelope_rows,
-                 "the first N controllers of experiment 7 only (oracle, ILVS+, Kalman, ILVS, PI, then the ablation; 0: all; "
+                 "the first N controllers of experiment 7 only (oracle, ILVS+, Kalman, ILVS, PI, ViSP, then the ablation; 0: all; "
                  "at least 3: ILVS+ is judged against the oracle and Kalman)")
       ->check(CLI::Validator(
           [](std::string& value) -> std::string {

@@ -189,7 +189,9 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
       {"ILVS+", "everything below together", ControllerKind::kIlvsPlus, &model},
       {"Kalman feedforward", "one filter's estimate fed forward (experiment 5's)", ControllerKind::kKalman, &model},
       {kPaperIlvsRow, "ρ̂(ε), 3 demonstrations", ControllerKind::kIlvs, &model},
-      {"PI (k_i = 1)", "integral action", ControllerKind::kIntegral, &model}};
+      {"PI (k_i = 1)", "integral action", ControllerKind::kIntegral, &model},
+      {"ViSP (vpServo, adaptive gain)", "ViSP's IBVS, its adaptive gain (docs/visp.md): no estimate of the target's motion",
+       ControllerKind::kVisp, &model}};
   if (!options.quick_envelope) {
     if (envelope_ilvs) {
       // Every 4th case: it keeps the tag with errors of tens of pixels, so its runs go to the end

@@ -57,7 +57,8 @@ void monteCarloExperiment(Runner& runner, std::ostream& md) {
                                       std::tuple{"ILVS", ControllerKind::kIlvs, 2.0},
                                       std::tuple{"PI", ControllerKind::kIntegral, 2.0},
                                       std::tuple{"Kalman feedforward", ControllerKind::kKalman, 2.0},
-                                      std::tuple{"plain VS, λ = 5", ControllerKind::kIbvs, 5.0}}) {
+                                      std::tuple{"plain VS, λ = 5", ControllerKind::kIbvs, 5.0},
+                                      std::tuple{"ViSP (vpServo, adaptive gain)", ControllerKind::kVisp, 2.0}}) {
       tasks.push_back(Task{&e, name, kind, lambda, {}, {}, {}, {}});
     }
   }
@@ -124,7 +125,8 @@ void monteCarloExperiment(Runner& runner, std::ostream& md) {
        << " |\n";
   }
   md << "\nPlain VS with λ = 5 keeps its constant offset of about V/λ (see experiment 1), so it never meets the "
-     << "5 px criterion. A static map ρ̂(ε) only knows what the demonstrations showed: starts yawed away from "
+     << "5 px criterion; ViSP's law is proportional too, with a gain that grows near s* (experiment 1): its offset is "
+     << "V/λ(0). A static map ρ̂(ε) only knows what the demonstrations showed: starts yawed away from "
      << "the demonstrated orientation put ε where the demonstrations never went, and the GMR's local linear "
      << "models extrapolate there; compare the two envelopes. The paper makes the same point for belt speeds "
      << "(re-training needed); experiment 7 takes ILVS past it.\n\n";

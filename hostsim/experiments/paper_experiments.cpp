@@ -7,6 +7,7 @@
 #include <utility>
 
 #include "parallel.hpp"
+#include "visp_controller.hpp"
 #include "report_kit.hpp"
 
 namespace ilvs::sim {
@@ -75,6 +76,17 @@ void runJobs(Runner& runner, std::vector<Job>& jobs, SharedRuns& shared) {
   }
 }
 
+// ViSP's servo law (hostsim/visp, docs/visp.md): the peer row of every table.
+constexpr const char* kVispName = "ViSP (vpServo, adaptive gain)";
+
+std::string vispNote(const TrackingOutcome& visp, const TrackingOutcome& vs5) {
+  const AdaptiveGain g = defaultVispAdaptiveGain();
+  return "ViSP's own law (vpServo, eye-in-hand, the desired interaction matrix; docs/visp.md) with its adaptive gain " +
+         fmt("λ(0) = %.0f, λ(∞) = %.0f, λ'(0) = %.0f", g.at_zero, g.at_infinity, g.slope_at_zero) +
+         ": a proportional law too, so it lags the box by about V/λ(0), and " + describe(visp) +
+         " against plain VS λ = 5's " + describe(vs5) + ". It has no estimate of the target's motion to feed forward.";
+}
+
 std::string fiveAt(const TrackingOutcome& o) {
   return o.first_below_5px_s >= 0 ? fmt("%.2f s", o.first_below_5px_s) : "never";
 }
@@ -90,13 +102,15 @@ void experiment1(Runner& runner, std::ostream& md, ExperimentReport& report, Sha
   const std::vector<Entry> entries = {{"plain VS, λ = 1", ControllerKind::kIbvs, 1},
                                       {"plain VS, λ = 2", ControllerKind::kIbvs, 2},
                                       {"plain VS, λ = 5", ControllerKind::kIbvs, 5},
-                                      {"ILVS, λ = 2", ControllerKind::kIlvs, 2}};
+                                      {"ILVS, λ = 2", ControllerKind::kIlvs, 2},
+                                      {kVispName, ControllerKind::kVisp, 2}};
   std::vector<Job> jobs;
   for (const Entry& e : entries) {
-    jobs.push_back(fileJob(runner, "similar_start.toml", e.kind, e.lambda,
-                           std::string("exp1_") + (e.kind == ControllerKind::kIlvs ? "ilvs" : "vs") + "_lambda" +
-                               std::to_string(static_cast<int>(e.lambda)),
-                           figures));
+    const std::string tag = e.kind == ControllerKind::kVisp
+                                ? std::string("exp1_visp")
+                                : std::string("exp1_") + (e.kind == ControllerKind::kIlvs ? "ilvs" : "vs") + "_lambda" +
+                                      std::to_string(static_cast<int>(e.lambda));
+    jobs.push_back(fileJob(runner, "similar_start.toml", e.kind, e.lambda, tag, figures));
   }
   runJobs(runner, jobs, shared);
   md << "## 1. Plain VS against ILVS (paper Fig. 3)\n\nFrom the similar start (`similar_start.toml`).\n\n"
@@ -104,8 +118,10 @@ void experiment1(Runner& runner, std::ostream& md, ExperimentReport& report, Sha
   std::vector<TrackingOutcome> outcome;
   for (std::size_t i = 0; i < entries.size(); ++i) {
     outcome.push_back(outcomeOf(jobs[i].result, jobs[i].scenario.duration_s));
+    const ControllerKind kind = entries[i].kind;
     md << "| " << entries[i].name << " | " << describe(outcome[i]) << " | " << fiveAt(outcome[i]) << " | "
-       << (entries[i].kind == ControllerKind::kIlvs ? "≈ 0 (converges)" : "constant non-zero error") << " |\n";
+       << (kind == ControllerKind::kIlvs ? "≈ 0 (converges)" : kind == ControllerKind::kVisp ? "—" : "constant non-zero error")
+       << " |\n";
   }
   const TrackingOutcome &vs1 = outcome[0], &vs2 = outcome[1], &vs5 = outcome[2], &ilvs = outcome[3];
   const bool ilvs_ok = !ilvs.lost && ilvs.steady_state_px < 2.0;
@@ -115,8 +131,9 @@ void experiment1(Runner& runner, std::ostream& md, ExperimentReport& report, Sha
      << (ilvs_ok && order_ok ? "holds" : "violated") << "**. Plain VS lags the box by about V/λ: 10, 5 and 2 cm for "
      << "λ = 1, 2, 5; at Z* the view is only 12.4 cm × 6.9 cm, so λ = 1 and 2 lose the tag (as reported above) "
      << "while λ = 5 keeps it at a constant offset. The paper's Fig. 3 shows all three keeping the tag in "
-     << "view; with this camera at Z*, the lag of λ ≤ 2 does not fit in the image.\n\n";
-  if (figures) md << runner.figureLinks("exp1_vs_lambda5") << runner.figureLinks("exp1_ilvs_lambda2");
+     << "view; with this camera at Z*, the lag of λ ≤ 2 does not fit in the image.\n\n"
+     << vispNote(outcome[4], vs5) << "\n\n";
+  if (figures) md << runner.figureLinks("exp1_vs_lambda5") << runner.figureLinks("exp1_ilvs_lambda2") << runner.figureLinks("exp1_visp");
 }
 
 void experiment2(Runner& runner, std::ostream& md, SharedRuns& shared) {
@@ -213,7 +230,8 @@ void experiment4(Runner& runner, std::ostream& md, SharedRuns& shared) {
 void experiment5(Runner& runner, std::ostream& md, SharedRuns& shared) {
   runner.say("Experiment 5: PI and Kalman-filter feedforward on the same scenarios\n");
   const std::vector<std::pair<ControllerKind, double>> controllers = {
-      {ControllerKind::kIlvs, 2.0}, {ControllerKind::kIntegral, 2.0}, {ControllerKind::kKalman, 2.0}, {ControllerKind::kIbvs, 5.0}};
+      {ControllerKind::kIlvs, 2.0}, {ControllerKind::kIntegral, 2.0}, {ControllerKind::kKalman, 2.0}, {ControllerKind::kIbvs, 5.0},
+      {ControllerKind::kVisp, 2.0}};
   std::vector<Job> jobs;
   for (const char* file : {"similar_start.toml", "unseen_position.toml", "unseen_position_orientation.toml",
                            "sudden_displacement.toml"}) {
@@ -225,7 +243,8 @@ void experiment5(Runner& runner, std::ostream& md, SharedRuns& shared) {
   runJobs(runner, jobs, shared);
   md << "## 5. Classic compensations on the same scenarios\n\nThe paper cites integral action and a Kalman-filter "
      << "feedforward (constant-velocity target model) without running them; here they are, in the same firmware "
-     << "and on the same starts.\n\n| scenario | ILVS | PI (k_i = 1) | Kalman feedforward | plain VS λ = 5 |\n|---|---|---|---|---|\n";
+     << "and on the same starts, with ViSP's law beside them.\n\n| scenario | ILVS | PI (k_i = 1) | Kalman feedforward | plain VS λ = 5 | "
+     << kVispName << " |\n|---|---|---|---|---|---|\n";
   for (std::size_t i = 0; i < jobs.size(); ++i) {
     if (i % controllers.size() == 0) md << "| " << jobs[i].scenario.name;
     const TrackingOutcome o = outcomeOf(jobs[i].result, jobs[i].scenario.duration_s);

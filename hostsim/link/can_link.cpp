@@ -327,7 +327,7 @@ namespace ilvs::sim {
 
 RunResult runOverLink(ArmScene& scene, const Scenario& scenario, const ModelView& model, const LinkOptions& link,
                       const JointVector& q0) {
-  if (scenario.controller.kind == ControllerKind::kOracle) {
+  if (runsInSimulation(scenario.controller.kind)) {
     scene.setExternalController(nullptr);
     return scene.run(q0);
   }

@@ -11,6 +11,7 @@
 #include "tag_detector.hpp"
 #include "tag_projection.hpp"
 #include "tag_renderer.hpp"
+#include "visp_controller.hpp"
 
 namespace ilvs::sim {
 
@@ -82,11 +83,15 @@ RunResult ArmScene::run(const JointVector& q0) {
   };
   Controller controller;
   Policy policy;
-  ExternalController* external = sc.controller.kind == ControllerKind::kOracle ? nullptr : external_;
+  ExternalController* external = runsInSimulation(sc.controller.kind) ? nullptr : external_;
   if (external != nullptr) {
     external->beginRun(sc);
   } else if (sc.controller.kind == ControllerKind::kOracle) {
     policy = oraclePolicy(target_feature_rate, s.model, sc.controller.lambda, sc.controller.rate_hz);
+  } else if (sc.controller.kind == ControllerKind::kVisp) {
+    AdaptiveGain gain = defaultVispAdaptiveGain();
+    if (const auto& g = sc.controller.adaptive_gain) gain = {(*g)[0], (*g)[1], (*g)[2]};
+    policy = vispPolicy(makeVispServo(vispServoConfig(*s.model.geometry, gain)), sc.controller.rate_hz);
   } else {
     ControllerConfig config;
     config.rate_hz = static_cast<Scalar>(sc.controller.rate_hz);

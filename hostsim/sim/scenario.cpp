@@ -112,6 +112,7 @@ const char* toString(ControllerKind kind) {
     case ControllerKind::kIlvs: return "ilvs";
     case ControllerKind::kKalman: return "kf";
     case ControllerKind::kIlvsPlus: return "ilvs-plus";
+    case ControllerKind::kVisp: return "visp";
   }
   return "unknown";
 }
@@ -122,11 +123,14 @@ CompensationMode compensationModeOf(ControllerKind kind) {
     case ControllerKind::kIntegral: return CompensationMode::kIntegral;
     case ControllerKind::kKalman: return CompensationMode::kKalman;
     case ControllerKind::kIlvsPlus: return CompensationMode::kIlvsPlus;
+    case ControllerKind::kVisp: return CompensationMode::kNone;
     case ControllerKind::kIlvs:
     case ControllerKind::kOracle: break;
   }
   return CompensationMode::kGmr;
 }
+
+bool runsInSimulation(ControllerKind kind) { return kind == ControllerKind::kOracle || kind == ControllerKind::kVisp; }
 
 Scenario parseScenario(const std::string& text, const std::string& name) {
   toml::table document;
@@ -203,7 +207,7 @@ Scenario parseScenario(const std::string& text, const std::string& name) {
   s.camera.supersample = static_cast<int>(camera.integer("supersample", s.camera.supersample, 1, 16));
 
   const Table controller = root.sub("controller");
-  controller.allowOnly({"kind", "lambda", "integral_gain", "rate_hz"});
+  controller.allowOnly({"kind", "lambda", "integral_gain", "rate_hz", "adaptive_gain"});
   const std::string kind = controller.text("kind", "ilvs");
   if (kind == "oracle") {
     s.controller.kind = ControllerKind::kOracle;
@@ -217,12 +221,25 @@ Scenario parseScenario(const std::string& text, const std::string& name) {
     s.controller.kind = ControllerKind::kKalman;
   } else if (kind == "ilvs-plus") {
     s.controller.kind = ControllerKind::kIlvsPlus;
+  } else if (kind == "visp") {
+    s.controller.kind = ControllerKind::kVisp;
   } else {
-    throw ScenarioError(name + ": controller.kind: '" + kind + "' is not one of oracle, ibvs, pi, kf, ilvs, ilvs-plus");
+    throw ScenarioError(name + ": controller.kind: '" + kind +
+                        "' is not one of oracle, ibvs, pi, kf, ilvs, ilvs-plus, visp");
   }
   s.controller.lambda = controller.number("lambda", s.controller.lambda, true);
   s.controller.integral_gain = controller.number("integral_gain", s.controller.integral_gain, true);
   s.controller.rate_hz = controller.number("rate_hz", s.controller.rate_hz, true);
+  if (controller.has("adaptive_gain")) {
+    const std::string key = name + ": controller.adaptive_gain: ";
+    if (s.controller.kind != ControllerKind::kVisp) throw ScenarioError(key + "only the ViSP controller (kind = \"visp\") has one");
+    const Eigen::Vector3d gain = controller.vector<3>("adaptive_gain", Eigen::Vector3d::Zero());
+    if (!(gain(1) > 0) || !(gain(0) >= gain(1)) || !(gain(2) >= 0)) {
+      throw ScenarioError(key + "expected [gain at zero, gain at infinity, slope at zero] with 0 < the second <= the first "
+                                "and the slope >= 0");
+    }
+    s.controller.adaptive_gain = std::array<double, 3>{gain(0), gain(1), gain(2)};
+  }
 
   if (const toml::array* starts = root.array("demonstrations")) {
     for (const toml::node& node : *starts) {

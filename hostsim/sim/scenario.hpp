@@ -5,7 +5,9 @@
 // typo never silently falls back to a default.
 #pragma once
 
+#include <array>
 #include <cstdint>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -23,10 +25,13 @@ class ScenarioError : public std::runtime_error {
 };
 
 enum class FeatureSource { kIdeal, kRendered };
-enum class ControllerKind { kOracle, kIbvs, kIntegral, kIlvs, kKalman, kIlvsPlus };
+enum class ControllerKind { kOracle, kIbvs, kIntegral, kIlvs, kKalman, kIlvsPlus, kVisp };
 const char* toString(ControllerKind kind);
-// The firmware mode a controller kind runs (the oracle: none, it runs in the simulation).
+// The firmware mode a controller kind runs (the oracle and ViSP's: none, they run in the simulation).
 CompensationMode compensationModeOf(ControllerKind kind);
+// The oracle (it needs the simulation's truth) and ViSP's law (hostsim/visp) run in the simulation's
+// process, never behind the bus.
+bool runsInSimulation(ControllerKind kind);
 
 struct CameraSettings {
   double rate_hz = 30;
@@ -43,6 +48,8 @@ struct ControllerSettings {
   double lambda = 2;
   double integral_gain = 1;       // PI only [1/s²]
   double rate_hz = 500;
+  // ViSP only: vpAdaptiveGain's (λ₀, λ∞, λ'₀) (hostsim/visp/visp_servo.hpp); unset: its default.
+  std::optional<std::array<double, 3>> adaptive_gain;
 };
 
 using JointVector = Eigen::Matrix<double, 7, 1>;
