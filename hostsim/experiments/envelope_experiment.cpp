@@ -26,6 +26,7 @@ constexpr double kErrorRatio = 1.5, kErrorSlackPx = 0.1;
 // Rows the report compares by name.
 constexpr const char* kPaperIlvsRow = "ILVS (paper)";
 constexpr const char* kEnvelopeIlvsRow = "ILVS (paper), envelope demonstrations";
+constexpr const char* kVispRow = "ViSP (vpServo, adaptive gain)";
 
 // A controller of the table: a kind and the model it runs (ILVS+ variants differ in their tables).
 struct Row {
@@ -190,8 +191,9 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
       {"Kalman feedforward", "one filter's estimate fed forward (experiment 5's)", ControllerKind::kKalman, &model},
       {kPaperIlvsRow, "ρ̂(ε), 3 demonstrations", ControllerKind::kIlvs, &model},
       {"PI (k_i = 1)", "integral action", ControllerKind::kIntegral, &model},
-      {"ViSP (vpServo, adaptive gain)", "ViSP's IBVS, its adaptive gain (docs/visp.md): no estimate of the target's motion",
+      {kVispRow, "ViSP's IBVS, its adaptive gain (docs/visp.md): no estimate of the target's motion",
        ControllerKind::kVisp, &model}};
+  const std::size_t base_rows = rows.size();  // the ablation's rows come after these
   if (!options.quick_envelope) {
     if (envelope_ilvs) {
       // Every 4th case: it keeps the tag with errors of tens of pixels, so its runs go to the end
@@ -325,7 +327,24 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
        << without->within_ratio << ", speed steps recovered " << w.steps_recovered << " against "
        << without->steps_recovered << ".\n";
   };
-  if (rows.size() > 5) {
+  // ViSP's law is proportional: it cannot reach 5 px on a moving box, so its success says little;
+  // how often it kept the tag, and the error it kept it at, say what it does.
+  if (const std::size_t v = indexOf(kVispRow); v < rows.size()) {
+    int kept = 0;
+    std::vector<double> errors;
+    for (std::size_t i = 0; i < cases.size(); ++i) {
+      if (!feasible[i] || runs[v][i].outcome.lost) continue;
+      ++kept;
+      if (cases[i].scenario.camera.source == FeatureSource::kIdeal) errors.push_back(runs[v][i].outcome.steady_state_px);
+    }
+    md << "\n" << kVispRow << " kept the tag in " << kept << " of the " << oracle.feasible << " feasible cases, "
+       << (errors.empty() ? std::string("none of them with ideal features")
+                          : fmt("at a steady-state error of %.1f px median (p90 %.1f px) over those with ideal features",
+                                percentile(errors, 0.5), percentile(errors, 0.9)))
+       << ": a proportional law's lag of about V/λ(0), where the Kalman feedforward and ILVS+ estimate the belt's "
+          "motion and cancel it.\n";
+  }
+  if (rows.size() > base_rows) {
     md << "\nWhat each part earned (ILVS+ against the row without that part):\n\n";
     const std::size_t r = indexOf(kEnvelopeIlvsRow), paper_row = indexOf(kPaperIlvsRow);
     if (r < rows.size() && paper_row < rows.size()) {

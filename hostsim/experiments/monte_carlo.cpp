@@ -50,6 +50,8 @@ void monteCarloExperiment(Runner& runner, std::ostream& md) {
     std::vector<bool> succeeded;  // per start
     std::vector<bool> seen_at_start;
     std::vector<double> times, errors;
+    int kept = 0;                     // starts that kept the tag to the end (success or not)
+    std::vector<double> kept_errors;  // their steady-state errors
   };
   std::vector<Task> tasks;
   for (const Envelope& e : envelopes) {
@@ -59,7 +61,7 @@ void monteCarloExperiment(Runner& runner, std::ostream& md) {
                                       std::tuple{"Kalman feedforward", ControllerKind::kKalman, 2.0},
                                       std::tuple{"plain VS, λ = 5", ControllerKind::kIbvs, 5.0},
                                       std::tuple{"ViSP (vpServo, adaptive gain)", ControllerKind::kVisp, 2.0}}) {
-      tasks.push_back(Task{&e, name, kind, lambda, {}, {}, {}, {}});
+      tasks.push_back(Task{&e, name, kind, lambda, {}, {}, {}, {}, 0, {}});
     }
   }
   const std::size_t per_envelope = tasks.size() / envelopes.size();
@@ -92,6 +94,10 @@ void monteCarloExperiment(Runner& runner, std::ostream& md) {
     if (outcomes[r].success) {
       task.times.push_back(outcomes[r].outcome.first_below_5px_s);
       task.errors.push_back(outcomes[r].outcome.steady_state_px);
+    }
+    if (!outcomes[r].outcome.lost) {
+      ++task.kept;
+      task.kept_errors.push_back(outcomes[r].outcome.steady_state_px);
     }
   }
 
@@ -126,7 +132,19 @@ void monteCarloExperiment(Runner& runner, std::ostream& md) {
   }
   md << "\nPlain VS with λ = 5 keeps its constant offset of about V/λ (see experiment 1), so it never meets the "
      << "5 px criterion; ViSP's law is proportional too, with a gain that grows near s* (experiment 1): its offset is "
-     << "V/λ(0). A static map ρ̂(ε) only knows what the demonstrations showed: starts yawed away from "
+     << "V/λ(0)";
+  bool first_visp = true;
+  for (const Task& task : tasks) {
+    if (task.kind != ControllerKind::kVisp) continue;
+    md << (first_visp ? ": " : "; ");
+    first_visp = false;
+    md << task.envelope->name << ", it kept the tag from " << task.kept
+       << " of " << task.envelope->starts.size() << " starts, "
+       << (task.kept_errors.empty() ? std::string("none to the end")
+                                    : fmt("their steady-state error %.1f px median (p90 %.1f px)", percentile(task.kept_errors, 0.5),
+                                          percentile(task.kept_errors, 0.9)));
+  }
+  md << ". A static map ρ̂(ε) only knows what the demonstrations showed: starts yawed away from "
      << "the demonstrated orientation put ε where the demonstrations never went, and the GMR's local linear "
      << "models extrapolate there; compare the two envelopes. The paper makes the same point for belt speeds "
      << "(re-training needed); experiment 7 takes ILVS past it.\n\n";

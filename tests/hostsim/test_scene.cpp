@@ -7,6 +7,7 @@
 
 #include "arm_model.hpp"
 #include "arm_scene.hpp"
+#include "visp_controller.hpp"
 #include "model/default_model.hpp"
 #include "scenario.hpp"
 
@@ -71,7 +72,7 @@ TEST(Scenario, ShippedFilesParse) {
   for (const char* name : {"demonstrations.toml", "same_as_demo.toml", "similar_start.toml", "unseen_position.toml",
                            "unseen_position_orientation.toml", "sudden_displacement.toml",
                            "sudden_displacement_lambda10.toml", "plain_vs_lambda2.toml", "plain_vs_lambda5.toml",
-                           "oracle.toml", "ilvs_plus_speed_step.toml"}) {
+                           "oracle.toml", "ilvs_plus_speed_step.toml", "visp_similar_start.toml"}) {
     const Scenario s = scenarioFile(name);
     EXPECT_GT(s.duration_s, 0) << name;
     EXPECT_NEAR(s.conveyor.direction.norm(), 1, 1e-12) << name;
@@ -85,6 +86,14 @@ TEST(Scenario, ShippedFilesParse) {
   EXPECT_EQ(plus.controller.kind, ControllerKind::kIlvsPlus);
   ASSERT_EQ(plus.conveyor.speed_changes.size(), 1u);
   EXPECT_DOUBLE_EQ(plus.conveyor.speed_changes[0].speed_mps, 0.12);
+  const Scenario visp = scenarioFile("visp_similar_start.toml");
+  EXPECT_EQ(visp.controller.kind, ControllerKind::kVisp);
+  ASSERT_TRUE(visp.controller.adaptive_gain.has_value());
+  const AdaptiveGain shipped = defaultVispAdaptiveGain();
+  EXPECT_EQ(*visp.controller.adaptive_gain,
+            (std::array<double, 3>{shipped.at_zero, shipped.at_infinity, shipped.slope_at_zero}))
+      << "the example file shows the default";
+  EXPECT_FALSE(scenarioFile("similar_start.toml").controller.adaptive_gain.has_value());
 }
 
 TEST(Scenario, MistakesAreReportedWithLineAndKey) {
@@ -102,6 +111,10 @@ TEST(Scenario, MistakesAreReportedWithLineAndKey) {
       {good + "[camera]\nsource = \"webcam\"\n", "camera.source: 'webcam' is neither"},
       {good + "[camera]\nthreads = 0\n", "t.toml:7: camera.threads: must be in 1..64"},
       {good + "[controller]\nkind = \"pid\"\n", "controller.kind: 'pid' is not one of"},
+      {good + "[controller]\nkind = \"ibvs\"\nadaptive_gain = [4, 0.4, 30]\n", "only the ViSP controller"},
+      {good + "[controller]\nkind = \"visp\"\nadaptive_gain = [4, 0.4]\n", "expected an array of 3 numbers"},
+      {good + "[controller]\nkind = \"visp\"\nadaptive_gain = [0.4, 4, 30]\n", "0 < the second <= the first"},
+      {good + "[controller]\nkind = \"visp\"\nadaptive_gain = [4, 0.4, -1]\n", "the slope >= 0"},
       {good + "speed_mps = -0.1\n", "t.toml:6: conveyor.speed_mps: must not be negative"},
       {good + "direction = [0, 0, 0]\n", "conveyor.direction: must not be zero"},
       {good + "[[conveyor.displacements]]\ntime_s = 1\n", "conveyor.displacements.offset_m: missing"},
@@ -132,6 +145,22 @@ TEST(Scene, OracleTracksTheMovingBoxBelowOnePixel) {
   EXPECT_GE(error, 0) << "tag lost at " << r.first_lost_s;
   EXPECT_LT(error, 1.0);
   EXPECT_EQ(r.frames_missed, 0);
+}
+
+TEST(Scene, VispControllerKeepsTheTagWithAProportionalLag) {
+  // ViSP's law in the work cell, ideal features: it keeps the tag (λ∞ = 2 through the start, λ(0)
+  // near s*), and lags the box by about V/λ(0) = 3.3 mm (some 50 px) where plain VS λ = 5 lags 2 cm.
+  Scenario s = scenarioFile("visp_similar_start.toml");
+  s.camera.source = FeatureSource::kIdeal;
+  s.duration_s = 6;
+  const RunResult r = runScenario(s);
+  const double error = steadyStateErrorPx(r, 4.0);
+  std::printf("ViSP, ideal features, 0.1 m/s: steady-state error %.3f px\n", error);
+  EXPECT_GE(error, 0) << "tag lost at " << r.first_lost_s;
+  EXPECT_GT(error, 10) << "a proportional law cannot cancel the belt's motion";
+  EXPECT_LT(error, 100);
+  ASSERT_FALSE(r.samples.empty());
+  EXPECT_EQ(r.samples.back().state, ControllerState::kServoing);
 }
 
 TEST(Scene, PlainIbvsKeepsASteadyStateErrorOnTheMovingBox) {
