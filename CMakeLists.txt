@@ -50,8 +50,18 @@ if(ILVS_BUILD_HOST)
   find_package(urdfdom REQUIRED)
   find_package(apriltag REQUIRED)
   find_package(tomlplusplus REQUIRED)
-  # ViSP: the peer controller and the cross-checks (host only; never in the firmware).
-  find_package(VISP QUIET COMPONENTS visp_core visp_vs visp_visual_features visp_detection)
+  # ViSP: the peer controller and the cross-checks (host only; never in the firmware). Its package
+  # config appends -fopenmp and -fPIC to CMAKE_CXX_FLAGS and resets the C++ standard's settings for
+  # everything configured after it (-fopenmp had Eigen run our EM's products on OpenMP threads, some
+  # 30 times slower on 2 cores): found in a function, whose scope keeps all that; only the
+  # libraries and the include folders come out.
+  function(ilvs_find_visp)
+    find_package(VISP QUIET COMPONENTS visp_core visp_vs visp_visual_features visp_detection)
+    foreach(var VISP_FOUND VISP_VERSION VISP_LIBRARIES VISP_INCLUDE_DIRS)
+      set(${var} "${${var}}" PARENT_SCOPE)
+    endforeach()
+  endfunction()
+  ilvs_find_visp()
   if(NOT VISP_FOUND)
     message(FATAL_ERROR "ViSP 3.5 (Debian's libvisp-dev, with its CMake package) is missing: "
                         "install it with `bash toolchain/install-deps.sh`")

@@ -131,14 +131,11 @@ void monteCarloExperiment(Runner& runner, std::ostream& md) {
        << " |\n";
   }
   md << "\nPlain VS with λ = 5 keeps its constant offset of about V/λ (see experiment 1), so it never meets the "
-     << "5 px criterion; ViSP's law is proportional too, with a gain that grows near s* (experiment 1): its offset is "
-     << "V/λ(0)";
-  bool first_visp = true;
+     << "5 px criterion. ViSP's law is proportional too, its gain higher near s* (experiment 1), so its offset is "
+     << "about V/λ(0), smaller but above 5 px too";
   for (const Task& task : tasks) {
     if (task.kind != ControllerKind::kVisp) continue;
-    md << (first_visp ? ": " : "; ");
-    first_visp = false;
-    md << task.envelope->name << ", it kept the tag from " << task.kept
+    md << "; " << task.envelope->name << ", it kept the tag from " << task.kept
        << " of " << task.envelope->starts.size() << " starts, "
        << (task.kept_errors.empty() ? std::string("none to the end")
                                     : fmt("their steady-state error %.1f px median (p90 %.1f px)", percentile(task.kept_errors, 0.5),

@@ -5,7 +5,7 @@
 
 #include <cstdlib>
 #include <stdexcept>
-#include <system_error>
+#include <vector>
 
 #include "ilvs/limits.hpp"
 
@@ -25,37 +25,42 @@ std::string executableDir() {
   return exe.substr(0, exe.rfind('/'));
 }
 
-// Opened once per process and kept: its tasks' code lives in it.
-VispServoFactory openFactory() {
-  static VispServoFactory factory = nullptr;
-  static std::string failure;
-  static bool tried = false;
-  if (!tried) {
-    tried = true;
-    std::string candidates[3];
-    if (const char* env = std::getenv("ILVS_VISP_PLUGIN")) {
-      candidates[0] = env;
-    } else {
-      candidates[0] = executableDir() + "/" + kPluginFile;
-      candidates[1] = vispPluginPath();
-    }
-    for (const std::string& path : candidates) {
-      if (path.empty()) continue;
-      void* handle = dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL);
-      if (handle == nullptr) {
-        failure += std::string(failure.empty() ? "" : "; ") + dlerror();
-        continue;
-      }
-      factory = reinterpret_cast<VispServoFactory>(dlsym(handle, kVispServoFactorySymbol));
-      if (factory != nullptr) break;
-      failure += "; " + path + " has no " + kVispServoFactorySymbol;
-    }
+struct OpenedPlugin {
+  VispServoFactory factory = nullptr;
+  std::string failure;  // why not, when factory is null
+};
+
+OpenedPlugin openPlugin() {
+  OpenedPlugin opened;
+  std::vector<std::string> candidates;
+  if (const char* env = std::getenv("ILVS_VISP_PLUGIN")) {
+    candidates.push_back(env);
+  } else {
+    candidates.push_back(executableDir() + "/" + kPluginFile);
+    if (!vispPluginPath().empty()) candidates.push_back(vispPluginPath());
   }
-  if (factory == nullptr) {
+  for (const std::string& path : candidates) {
+    void* handle = dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL);
+    if (handle == nullptr) {
+      opened.failure += std::string(opened.failure.empty() ? "" : "; ") + dlerror();
+      continue;
+    }
+    opened.factory = reinterpret_cast<VispServoFactory>(dlsym(handle, kVispServoFactorySymbol));
+    if (opened.factory != nullptr) break;
+    opened.failure += "; " + path + " has no " + kVispServoFactorySymbol;
+  }
+  return opened;
+}
+
+// Opened once per process (the experiments build tasks from several threads) and kept open: its
+// tasks' code lives in it.
+VispServoFactory factory() {
+  static const OpenedPlugin opened = openPlugin();
+  if (opened.factory == nullptr) {
     throw std::runtime_error("the ViSP controller's plugin " + std::string(kPluginFile) + " cannot be opened (" +
-                             failure + "). " + kInstallHint);
+                             opened.failure + "). " + kInstallHint);
   }
-  return factory;
+  return opened.factory;
 }
 
 }  // namespace
@@ -71,9 +76,8 @@ std::string vispPluginPath() {
 }
 
 std::unique_ptr<VispServo> makeVispServo(const VispServoConfig& config) {
-  const VispServoFactory factory = openFactory();
   char error[512] = "";
-  VispServo* servo = factory(config, error, sizeof error);
+  VispServo* servo = factory()(config, error, sizeof error);
   if (servo == nullptr) throw std::runtime_error(std::string("the ViSP controller: ") + error);
   return std::unique_ptr<VispServo>(servo);
 }

@@ -117,7 +117,9 @@ TEST(SocketCan, ALargerReceiveQueueHoldsMoreFrames) {
     openOrFail(sender, nullptr, 0);
     const std::uint32_t ids[] = {0x124};
     openOrFail(receiver, ids, 1);
-    if (queue_bytes > 0) EXPECT_GE(receiver.requestReceiveQueueBytes(queue_bytes), queue_bytes);
+    if (queue_bytes > 0) {
+      EXPECT_GE(receiver.requestReceiveQueueBytes(queue_bytes), queue_bytes);
+    }
     for (int i = 0; i < 5000; ++i) sender.send(can::CanFrame{0x124, 8, {}});
     can::CanFrame frame{};
     std::uint64_t received = 0;

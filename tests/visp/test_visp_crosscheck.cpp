@@ -42,12 +42,14 @@ CameraIntrinsicsT<double> pandaCamera() {
   return {c.fx_px, c.fy_px, c.cx_px, c.cy_px, c.width_px, c.height_px};
 }
 
-// The Panda's camera with fy = fx: pixel and normalized coordinates then differ by one scale, so
-// the firmware's law (least squares in pixels) and ViSP's (in normalized coordinates) are the same
-// law. With fx ≠ fy they weigh the two image axes differently (FeaturesInPixelsAndViSPsNormalized...).
-CameraIntrinsicsT<double> squarePixelCamera() {
+// The project's camera has square pixels (fx = fy = 1396.81 px, a 69° horizontal field of view on
+// 1920 × 1080): pixel and normalized coordinates differ by one scale, so the firmware's law (least
+// squares in pixels, the paper's) and ViSP's (in normalized coordinates) are the same law. A camera
+// with fx ≠ fy weighs the two image axes differently in the two: this one, fy from the vertical
+// field of view 42° instead (1406.75 px), shows by how much.
+CameraIntrinsicsT<double> anisotropicCamera() {
   CameraIntrinsicsT<double> c = pandaCamera();
-  c.fy_px = c.fx_px;
+  c.fy_px = 540.0 / std::tan(21.0 * M_PI / 180.0);
   return c;
 }
 
@@ -177,7 +179,8 @@ std::unique_ptr<sim::VispServo> vispServoFor(const GeometryTables& tables, doubl
 }
 
 TEST(VispCrossCheck, PlainIbvsCommandIsVpServos) {
-  const CameraIntrinsicsT<double> camera = squarePixelCamera();
+  const CameraIntrinsicsT<double> camera = pandaCamera();
+  ASSERT_EQ(camera.fx_px, camera.fy_px) << "square pixels: the same law in both metrics";
   const GeometryTables tables = tablesFor(camera, 2);
   const auto servo = vispServoFor(tables, 2);
   double worst = 0;
@@ -188,16 +191,16 @@ TEST(VispCrossCheck, PlainIbvsCommandIsVpServos) {
       ASSERT_DOUBLE_EQ(servo->lastGain(), 2.0);
     }
   }
-  std::printf("square pixels: firmware (float) against vpServo, largest gap %.1f float roundings\n", worst);
+  std::printf("firmware (float) against vpServo, largest gap %.1f float roundings\n", worst);
   EXPECT_LT(worst, 16);
 }
 
 TEST(VispCrossCheck, FeaturesInPixelsAndViSPsNormalizedCoordinatesWeighTheAxesDifferently) {
-  // The Panda's camera: fx = 1396.81, fy = 1406.75 px. vpServo minimizes the error in normalized
-  // coordinates, the firmware (the paper's law) in pixels: ViSP's command is ours computed with a
-  // camera of unit focal lengths (the same code, normalized coordinates in), to float precision;
-  // against the pixel law it differs by the 0.7 % anisotropy's share.
-  const CameraIntrinsicsT<double> camera = pandaCamera();
+  // fx = 1396.81, fy = 1406.75 px. vpServo minimizes the error in normalized coordinates, the
+  // firmware (the paper's law) in pixels: ViSP's command is ours computed with a camera of unit
+  // focal lengths (the same code, normalized coordinates in), to float precision; against the
+  // pixel law it differs by the 0.7 % anisotropy's share.
+  const CameraIntrinsicsT<double> camera = anisotropicCamera();
   const GeometryTables pixel_tables = tablesFor(camera, 2);
   const CameraIntrinsicsT<double> unit{1, 1, 0, 0, camera.width_px, camera.height_px};
   GeometryTables normalized_tables = tablesFor(unit, 2);
@@ -228,18 +231,25 @@ TEST(VispCrossCheck, FeaturesInPixelsAndViSPsNormalizedCoordinatesWeighTheAxesDi
       worst_pixel = std::max(worst_pixel, relativeGap(firmwareCommand(pixel_tables, s, 2), visp));
     }
   }
-  std::printf("Panda camera: vpServo against the firmware in normalized coordinates %.1f float roundings; "
+  std::printf("fx != fy: vpServo against the firmware in normalized coordinates %.1f float roundings; "
               "in pixels %.2e of the command\n", worst_normalized, worst_pixel);
   EXPECT_LT(worst_normalized, 16);
-  EXPECT_GT(worst_pixel, 1e-4) << "fx ≠ fy: the two metrics must differ, or this test compares nothing";
+  EXPECT_GT(worst_pixel, 1e-3) << "fx ≠ fy: the two metrics must differ, or this test compares nothing";
   EXPECT_LT(worst_pixel, 0.02);
 }
 
 // Closed loop on the kinematic camera: the same start, the same belt, the firmware's controller
-// (plain IBVS) against ViSP's law behind the same output stage.
-TEST(VispCrossCheck, ClosedLoopTrajectoryIsVpServos) {
-  const CameraIntrinsicsT<double> camera = squarePixelCamera();
-  const GeometryTables tables = tablesFor(camera, 5);
+// (plain IBVS) against ViSP's law behind the same output stage. Largest corner gap, twist gap and
+// image error over the run.
+struct LoopGap {
+  std::size_t steps = 0;
+  double corner_px = 0, twist = 0, largest_error_px = 0;
+  bool kept_in_view = true;
+  ControllerState last_state = ControllerState::kBoot;
+};
+
+LoopGap closedLoopGap(const CameraIntrinsicsT<double>& camera, double lambda) {
+  const GeometryTables tables = tablesFor(camera, lambda);
   ModelView model = defaultModel();
   model.geometry = &tables;
   model.gmr = GmrView{};
@@ -261,28 +271,48 @@ TEST(VispCrossCheck, ClosedLoopTrajectoryIsVpServos) {
   ControllerConfig config;
   config.rate_hz = 500;
   config.mode = CompensationMode::kNone;
-  config.lambda = 5;
+  config.lambda = Scalar(lambda);
   config.start_enabled = true;
-  ASSERT_EQ(controller.init(model, config), ModelCheck::kOk);
+  LoopGap gap;
+  EXPECT_EQ(controller.init(model, config), ModelCheck::kOk);
   // Its boot step (kBoot → kWaitingForFeatures) before the loop: ViSP's law acts on the first set,
   // and so must the firmware, or the runs differ by a frame from the start.
-  ASSERT_EQ(controller.step(0, ControllerInputs{}).status.state, ControllerState::kWaitingForFeatures);
+  EXPECT_EQ(controller.step(0, ControllerInputs{}).status.state, ControllerState::kWaitingForFeatures);
   const auto firmware = run(sim::controllerPolicy(controller));
-  const auto visp = run(sim::vispPolicy(vispServoFor(tables, 5), 500));
-  ASSERT_EQ(firmware.size(), visp.size());
-  double worst_px = 0, worst_twist = 0, largest_error = 0;
-  for (std::size_t k = 0; k < firmware.size(); ++k) {
-    ASSERT_TRUE(firmware[k].visible && visp[k].visible) << "step " << k;
-    worst_px = std::max(worst_px, (firmware[k].s_px - visp[k].s_px).cwiseAbs().maxCoeff());
-    worst_twist = std::max(worst_twist, (firmware[k].twist - visp[k].twist).cwiseAbs().maxCoeff());
-    largest_error = std::max(largest_error, firmware[k].error_rms_px);
+  const auto visp = run(sim::vispPolicy(vispServoFor(tables, lambda), 500));
+  EXPECT_EQ(firmware.size(), visp.size());
+  gap.steps = std::min(firmware.size(), visp.size());
+  for (std::size_t k = 0; k < gap.steps; ++k) {
+    gap.kept_in_view = gap.kept_in_view && firmware[k].visible && visp[k].visible;
+    gap.corner_px = std::max(gap.corner_px, (firmware[k].s_px - visp[k].s_px).cwiseAbs().maxCoeff());
+    gap.twist = std::max(gap.twist, (firmware[k].twist - visp[k].twist).cwiseAbs().maxCoeff());
+    gap.largest_error_px = std::max(gap.largest_error_px, firmware[k].error_rms_px);
   }
-  std::printf("closed loop, %zu steps: largest corner gap %.2e px (error up to %.0f px), twist gap %.2e\n",
-              firmware.size(), worst_px, largest_error, worst_twist);
-  EXPECT_GT(largest_error, 50) << "the start must be far from s*";
-  EXPECT_LT(worst_px, 1e-2);
-  EXPECT_LT(worst_twist, 1e-4);  // of twists up to 0.4 m/s, rad/s
-  EXPECT_EQ(firmware.back().state, ControllerState::kServoing);
+  if (!firmware.empty()) gap.last_state = firmware.back().state;
+  return gap;
+}
+
+TEST(VispCrossCheck, ClosedLoopTrajectoryIsVpServos) {
+  const LoopGap gap = closedLoopGap(pandaCamera(), 5);
+  std::printf("closed loop, %zu steps: largest corner gap %.2e px (error up to %.0f px), twist gap %.2e\n", gap.steps,
+              gap.corner_px, gap.largest_error_px, gap.twist);
+  EXPECT_TRUE(gap.kept_in_view);
+  EXPECT_GT(gap.largest_error_px, 50) << "the start must be far from s*";
+  EXPECT_LT(gap.corner_px, 1e-2);
+  EXPECT_LT(gap.twist, 1e-4);  // of twists up to 0.4 m/s, rad/s
+  EXPECT_EQ(gap.last_state, ControllerState::kServoing);
+}
+
+TEST(VispCrossCheck, ClosedLoopWithFxNotFyIsVpServosToo) {
+  // fx ≠ fy: the two laws differ for random corner sets (above); in a loop the error comes from the
+  // camera's rigid motion, close to L̂'s range, where both least squares give the same twist: the
+  // trajectories still agree to float precision.
+  const LoopGap gap = closedLoopGap(anisotropicCamera(), 5);
+  std::printf("closed loop, fx != fy, %zu steps: largest corner gap %.2e px (error up to %.0f px), twist gap %.2e\n",
+              gap.steps, gap.corner_px, gap.largest_error_px, gap.twist);
+  EXPECT_TRUE(gap.kept_in_view);
+  EXPECT_LT(gap.corner_px, 1e-2);
+  EXPECT_LT(gap.twist, 1e-4);
 }
 
 // Our rendered tags through ViSP's detector (vpDetectorAprilTag, tag36h11) and through ours
