@@ -47,6 +47,9 @@ int main(int argc, char** argv) {
   app.add_option("--monte-carlo-yaw", options.monte_carlo_yaw_deg, "yaw range of the random starts [deg]")->capture_default_str();
   app.add_option("--seed", options.seed, "seed of the Monte Carlo starts")->capture_default_str();
   app.add_flag("--quick", options.quick, "experiment 1 only, ideal features (CI)");
+  bool without_visp = false;
+  app.add_flag("--without-visp", without_visp,
+               "leave ViSP's rows out (a machine without ViSP's plugin: the HIL VM; the rows run in-process anyway)");
   app.add_flag("--quick-envelope", options.quick_envelope,
                "with --quick: experiment 7 on a handful of fixed cases too; exit status 1 if ILVS+ misses a target");
   app.add_flag("--envelope-only", options.envelope_only, "experiment 7 alone");
@@ -99,6 +102,7 @@ int main(int argc, char** argv) {
   } catch (const CLI::ParseError& e) {
     return app.exit(e) == 0 ? 0 : 2;
   }
+  options.visp = !without_visp;
   try {
     std::unique_ptr<ilvs::sim::LoadedModel> loaded;
     if (!model_path.empty()) loaded = ilvs::sim::LoadedModel::fromFile(model_path);

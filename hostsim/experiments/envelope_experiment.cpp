@@ -193,6 +193,7 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
       {"PI (k_i = 1)", "integral action", ControllerKind::kIntegral, &model},
       {kVispRow, "ViSP's IBVS, its adaptive gain (docs/visp.md): no estimate of the target's motion",
        ControllerKind::kVisp, &model}};
+  if (!options.visp) rows.pop_back();
   const std::size_t base_rows = rows.size();  // the ablation's rows come after these
   if (!options.quick_envelope) {
     if (envelope_ilvs) {

@@ -44,6 +44,7 @@ struct ExperimentOptions {
   std::string model_note;       // how the model was made, for the report
   bool quick = false;           // CI: experiment 1 only, ideal features
   bool ideal_features = false;  // experiments 1–5 on the ideal projection instead of rendered images
+  bool visp = true;             // ViSP's rows (false: a machine without its plugin, the HIL VM)
   int monte_carlo_runs = 100;
   double monte_carlo_yaw_deg = 10;  // starts yawed uniformly within ± this about the demonstrated orientation
   std::uint64_t seed = 7;

@@ -61,6 +61,7 @@ void monteCarloExperiment(Runner& runner, std::ostream& md) {
                                       std::tuple{"Kalman feedforward", ControllerKind::kKalman, 2.0},
                                       std::tuple{"plain VS, λ = 5", ControllerKind::kIbvs, 5.0},
                                       std::tuple{"ViSP (vpServo, adaptive gain)", ControllerKind::kVisp, 2.0}}) {
+      if (kind == ControllerKind::kVisp && !options.visp) continue;
       tasks.push_back(Task{&e, name, kind, lambda, {}, {}, {}, {}, 0, {}});
     }
   }
@@ -131,8 +132,8 @@ void monteCarloExperiment(Runner& runner, std::ostream& md) {
        << " |\n";
   }
   md << "\nPlain VS with λ = 5 keeps its constant offset of about V/λ (see experiment 1), so it never meets the "
-     << "5 px criterion. ViSP's law is proportional too, its gain higher near s* (experiment 1), so its offset is "
-     << "about V/λ(0), smaller but above 5 px too";
+     << "5 px criterion" << (options.visp ? ". ViSP's law is proportional too, its gain higher near s* (experiment 1), so "
+                                             "its offset is about V/λ(0), smaller but above 5 px too" : "");
   for (const Task& task : tasks) {
     if (task.kind != ControllerKind::kVisp) continue;
     md << "; " << task.envelope->name << ", it kept the tag from " << task.kept

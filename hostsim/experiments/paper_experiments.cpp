@@ -99,11 +99,13 @@ void experiment1(Runner& runner, std::ostream& md, ExperimentReport& report, Sha
     ControllerKind kind;
     double lambda;
   };
-  const std::vector<Entry> entries = {{"plain VS, λ = 1", ControllerKind::kIbvs, 1},
-                                      {"plain VS, λ = 2", ControllerKind::kIbvs, 2},
-                                      {"plain VS, λ = 5", ControllerKind::kIbvs, 5},
-                                      {"ILVS, λ = 2", ControllerKind::kIlvs, 2},
-                                      {kVispName, ControllerKind::kVisp, 2}};
+  std::vector<Entry> entries = {{"plain VS, λ = 1", ControllerKind::kIbvs, 1},
+                                {"plain VS, λ = 2", ControllerKind::kIbvs, 2},
+                                {"plain VS, λ = 5", ControllerKind::kIbvs, 5},
+                                {"ILVS, λ = 2", ControllerKind::kIlvs, 2},
+                                {kVispName, ControllerKind::kVisp, 2}};
+  if (!runner.options().visp) entries.pop_back();
+  const std::size_t rows = entries.size();
   std::vector<Job> jobs;
   for (const Entry& e : entries) {
     const std::string tag = e.kind == ControllerKind::kVisp
@@ -116,7 +118,7 @@ void experiment1(Runner& runner, std::ostream& md, ExperimentReport& report, Sha
   md << "## 1. Plain VS against ILVS (paper Fig. 3)\n\nFrom the similar start (`similar_start.toml`).\n\n"
      << "| controller | steady-state error | time to < 5 px | paper |\n|---|---|---|---|\n";
   std::vector<TrackingOutcome> outcome;
-  for (std::size_t i = 0; i < entries.size(); ++i) {
+  for (std::size_t i = 0; i < rows; ++i) {
     outcome.push_back(outcomeOf(jobs[i].result, jobs[i].scenario.duration_s));
     const ControllerKind kind = entries[i].kind;
     md << "| " << entries[i].name << " | " << describe(outcome[i]) << " | " << fiveAt(outcome[i]) << " | "
@@ -132,8 +134,8 @@ void experiment1(Runner& runner, std::ostream& md, ExperimentReport& report, Sha
      << "λ = 1, 2, 5; at Z* the view is only 12.4 cm × 6.9 cm, so λ = 1 and 2 lose the tag (as reported above) "
      << "while λ = 5 keeps it at a constant offset. The paper's Fig. 3 shows all three keeping the tag in "
      << "view; with this camera at Z*, the lag of λ ≤ 2 does not fit in the image.\n\n"
-     << vispNote(outcome[4], vs5) << "\n\n";
-  if (figures) md << runner.figureLinks("exp1_vs_lambda5") << runner.figureLinks("exp1_ilvs_lambda2") << runner.figureLinks("exp1_visp");
+     << (rows > 4 ? vispNote(outcome[4], vs5) + "\n\n" : std::string());
+  if (figures) md << runner.figureLinks("exp1_vs_lambda5") << runner.figureLinks("exp1_ilvs_lambda2") << (rows > 4 ? runner.figureLinks("exp1_visp") : std::string());
 }
 
 void experiment2(Runner& runner, std::ostream& md, SharedRuns& shared) {
@@ -229,9 +231,9 @@ void experiment4(Runner& runner, std::ostream& md, SharedRuns& shared) {
 
 void experiment5(Runner& runner, std::ostream& md, SharedRuns& shared) {
   runner.say("Experiment 5: PI and Kalman-filter feedforward on the same scenarios\n");
-  const std::vector<std::pair<ControllerKind, double>> controllers = {
-      {ControllerKind::kIlvs, 2.0}, {ControllerKind::kIntegral, 2.0}, {ControllerKind::kKalman, 2.0}, {ControllerKind::kIbvs, 5.0},
-      {ControllerKind::kVisp, 2.0}};
+  std::vector<std::pair<ControllerKind, double>> controllers = {
+      {ControllerKind::kIlvs, 2.0}, {ControllerKind::kIntegral, 2.0}, {ControllerKind::kKalman, 2.0}, {ControllerKind::kIbvs, 5.0}};
+  if (runner.options().visp) controllers.emplace_back(ControllerKind::kVisp, 2.0);
   std::vector<Job> jobs;
   for (const char* file : {"similar_start.toml", "unseen_position.toml", "unseen_position_orientation.toml",
                            "sudden_displacement.toml"}) {
@@ -243,8 +245,9 @@ void experiment5(Runner& runner, std::ostream& md, SharedRuns& shared) {
   runJobs(runner, jobs, shared);
   md << "## 5. Classic compensations on the same scenarios\n\nThe paper cites integral action and a Kalman-filter "
      << "feedforward (constant-velocity target model) without running them; here they are, in the same firmware "
-     << "and on the same starts, with ViSP's law beside them.\n\n| scenario | ILVS | PI (k_i = 1) | Kalman feedforward | plain VS λ = 5 | "
-     << kVispName << " |\n|---|---|---|---|---|---|\n";
+     << "and on the same starts" << (runner.options().visp ? ", with ViSP's law beside them" : "")
+     << ".\n\n| scenario | ILVS | PI (k_i = 1) | Kalman feedforward | plain VS λ = 5 |"
+     << (runner.options().visp ? std::string(" ") + kVispName + " |\n|---|---|---|---|---|---|\n" : "\n|---|---|---|---|---|\n");
   for (std::size_t i = 0; i < jobs.size(); ++i) {
     if (i % controllers.size() == 0) md << "| " << jobs[i].scenario.name;
     const TrackingOutcome o = outcomeOf(jobs[i].result, jobs[i].scenario.duration_s);

@@ -40,6 +40,6 @@ if ! grep -q "^HIL: 1/8" <(tr -d '\r' < "$out/hil-serial.log"); then
 fi
 [ "$rc" -eq 0 ] || echo "HIL: the guest did not finish cleanly (status $rc: 124 is the ${timeout_s} s timeout); the stages without results fail" >&2
 # The same experiment in-process, here: the table the VM's run over vcan must reproduce.
-"$build/bin/ilvs-experiments" --quick > "$out/quick-in-process.md"
+"$build/bin/ilvs-experiments" --quick --without-visp > "$out/quick-in-process.md"
 [ "$vm_only" -eq 1 ] && exit 0
 /usr/bin/python3 "$here/check_hil.py" "$out/hil-serial.log" --quick "$out/quick-in-process.md" --notes "$out/hil-notes.txt"

@@ -147,7 +147,7 @@ echo "HIL-RESULT loss rc=$sim_rc moving_steps_after_loss=$moving_after $(metrics
 
 elapsed
 echo "HIL: 6/8 the main job's experiments with ilvs-firmware processes over vcan0 (reduced: experiment 1)"
-ilvs-experiments --quick --scenarios /hil/scenarios --urdf $U --can vcan0 --key $KEY --firmware /usr/bin/ilvs-firmware > $T/quick_vcan.md 2>&1
+ilvs-experiments --quick --without-visp --scenarios /hil/scenarios --urdf $U --can vcan0 --key $KEY --firmware /usr/bin/ilvs-firmware > $T/quick_vcan.md 2>&1
 rc_vcan=$?
 [ $rc_vcan -eq 0 ] || tail -n 5 $T/quick_vcan.md
 grep -E '^\| (plain VS|ILVS)' $T/quick_vcan.md | sed 's/^/HIL-ROW /'

@@ -147,18 +147,27 @@ TEST(Scene, OracleTracksTheMovingBoxBelowOnePixel) {
   EXPECT_EQ(r.frames_missed, 0);
 }
 
-TEST(Scene, VispControllerKeepsTheTagWithAProportionalLag) {
-  // ViSP's law in the work cell, ideal features: it keeps the tag (λ∞ = 2 through the start, λ(0)
-  // near s*), and lags the box by about V/λ(0) = 3.3 mm (some 50 px) where plain VS λ = 5 lags 2 cm.
+TEST(Scene, VispControllerLagsTheBoxByVOverItsGain) {
+  // ViSP's law in the work cell, ideal noise-free features: it keeps the tag (λ∞ = 2 through the
+  // start) and lags the box by the x that solves x λ(x) = V, x = ‖L̂⁺ e‖∞ (the lag along the belt:
+  // the rotation part of ε is nil on a steady translation), as a proportional law must.
   Scenario s = scenarioFile("visp_similar_start.toml");
   s.camera.source = FeatureSource::kIdeal;
   s.duration_s = 6;
   const RunResult r = runScenario(s);
   const double error = steadyStateErrorPx(r, 4.0);
-  std::printf("ViSP, ideal features, 0.1 m/s: steady-state error %.3f px\n", error);
-  EXPECT_GE(error, 0) << "tag lost at " << r.first_lost_s;
-  EXPECT_GT(error, 10) << "a proportional law cannot cancel the belt's motion";
-  EXPECT_LT(error, 100);
+  const AdaptiveGain g = defaultVispAdaptiveGain();
+  const auto gain = [&](double x) {
+    return (g.at_zero - g.at_infinity) * std::exp(-g.slope_at_zero * x / (g.at_zero - g.at_infinity)) + g.at_infinity;
+  };
+  double lo = 0, hi = 0.1;  // x λ(x) grows with x over this range
+  for (int i = 0; i < 60; ++i) ((lo + hi) / 2 * gain((lo + hi) / 2) < s.conveyor.speed_mps ? lo : hi) = (lo + hi) / 2;
+  const GeometryTables& tables = *defaultModel().geometry;
+  const double lag_px = tables.camera.fx_px * lo / tables.depth_m / std::sqrt(2.0);  // RMS over u and v
+  std::printf("ViSP, ideal features, 0.1 m/s: steady-state error %.1f px (lag x with x lambda(x) = V: %.2f mm, %.1f px)\n",
+              error, 1e3 * lo, lag_px);
+  ASSERT_GE(error, 0) << "tag lost at " << r.first_lost_s;
+  EXPECT_NEAR(error, lag_px, 0.1 * lag_px);
   ASSERT_FALSE(r.samples.empty());
   EXPECT_EQ(r.samples.back().state, ControllerState::kServoing);
 }
