@@ -97,17 +97,25 @@ Policy vispPolicy(std::shared_ptr<VispServo> servo, double control_rate_hz) {
     OutputState output;
     Twist desired = Twist::Zero();
     bool seen = false;
+    bool faulted = false;  // the last set's twist was not finite
   };
   auto held = std::make_shared<Held>();
   return [servo, held, control_rate_hz](std::uint64_t, const FeatureSet* features, ControllerState* reported) {
     if (features != nullptr) {
       Features8d s_px;
       for (int i = 0; i < kFeatureDim; ++i) s_px(i) = features->corners_px[i];
-      held->desired = servo->command(s_px).cast<Scalar>();
+      const Twist6d twist = servo->command(s_px);
+      // A set ViSP cannot make a finite twist of (non-finite corners): stop, as the firmware would.
+      held->faulted = !twist.allFinite();
+      held->desired = held->faulted ? Twist::Zero() : Twist(twist.cast<Scalar>());
       held->seen = true;
     }
     held->output = limitOutput(held->desired, held->output, pandaCartesianLimits(), Scalar(1.0 / control_rate_hz));
-    if (reported != nullptr) *reported = held->seen ? ControllerState::kServoing : ControllerState::kWaitingForFeatures;
+    if (reported != nullptr) {
+      *reported = held->faulted ? ControllerState::kSafeStop
+                  : held->seen  ? ControllerState::kServoing
+                                : ControllerState::kWaitingForFeatures;
+    }
     return Twist6d(held->output.velocity.cast<double>());
   };
 }

@@ -27,8 +27,9 @@ VispServoConfig vispServoConfig(const GeometryTables& geometry, const AdaptiveGa
 
 // ViSP's law as a controller policy: each feature set's twist from `servo`, held until the next
 // set (the firmware holds a set the same way), through the firmware's output stage at
-// `control_rate_hz`. Reports kServoing once a set has arrived. Like the oracle's, it runs in the
-// simulation's process, outside the bus.
+// `control_rate_hz`. Reports kServoing once a set has arrived; a set whose twist is not finite
+// (non-finite corners) brings the command to rest and reports kSafeStop until a good set. Like the
+// oracle's, it runs in the simulation's process, outside the bus.
 Policy vispPolicy(std::shared_ptr<VispServo> servo, double control_rate_hz);
 
 }  // namespace ilvs::sim

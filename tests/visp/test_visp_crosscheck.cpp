@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <memory>
 #include <random>
 
@@ -313,6 +314,27 @@ TEST(VispCrossCheck, ClosedLoopWithFxNotFyIsVpServosToo) {
   EXPECT_TRUE(gap.kept_in_view);
   EXPECT_LT(gap.corner_px, 1e-2);
   EXPECT_LT(gap.twist, 1e-4);
+}
+
+TEST(VispCrossCheck, NonFiniteCornersBringTheViSPControllerToRest) {
+  const sim::Policy policy = sim::vispPolicy(vispServoFor(geometry(), 2), 500);
+  FeatureSet set{};
+  const Features8d off = desiredPx(pandaCamera()) + Features8d::Constant(40);
+  for (int i = 0; i < 8; ++i) set.corners_px[i] = float(off(i));
+  ControllerState state = ControllerState::kBoot;
+  Twist6d twist = policy(0, &set, &state);
+  for (int k = 1; k < 100; ++k) twist = policy(std::uint64_t(k) * 2000, nullptr, &state);
+  EXPECT_EQ(state, ControllerState::kServoing);
+  EXPECT_GT(twist.norm(), 1e-3);
+  set.corners_px[3] = std::numeric_limits<float>::quiet_NaN();
+  twist = policy(200000, &set, &state);
+  EXPECT_EQ(state, ControllerState::kSafeStop);
+  for (int k = 101; k < 400; ++k) twist = policy(std::uint64_t(k) * 2000, nullptr, &state);
+  EXPECT_TRUE(twist.allFinite());
+  EXPECT_EQ(twist.norm(), 0.0) << "at rest through the output stage";
+  for (int i = 0; i < 8; ++i) set.corners_px[i] = float(off(i));
+  policy(800000, &set, &state);
+  EXPECT_EQ(state, ControllerState::kServoing) << "a good set resumes";
 }
 
 // Our rendered tags through ViSP's detector (vpDetectorAprilTag, tag36h11) and through ours
