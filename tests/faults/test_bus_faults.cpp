@@ -1205,6 +1205,23 @@ TEST(ClosedLoopFaults, DroppedFrames50Percent) {
   }
 }
 
+// Every fault at once, with the scenario's 30 Hz camera (a set every 17 steps): the mix the two
+// tests below run, over 3 seeds and over 30.
+FaultScenario mixedFaultsWithA30HzCamera(bool auth, bool sync) {
+  BusFaultConfig c;
+  c.drop_probability = 0.05;
+  c.corrupt_probability = 0.05;
+  c.wrong_dlc_probability = 0.02;
+  c.replay_probability = 0.05;
+  c.replay_max_depth = 3;
+  c.foreign_ids = firmwareIds();
+  c.foreign_bad_crc_per_tick = 0.05;
+  c.foreign_valid_crc_per_tick = 0.01;
+  FaultScenario sc = both("mixed_30hz_camera", auth, sync, c, hostIds());
+  sc.set_every_steps = 17;
+  return sc;
+}
+
 // The HIL VM's stage-7 mix (ilvs-fault-proxy: 5 % of frames dropped, corrupted and replayed, a
 // wrong length for 2 % here and 3 % there, a foreign node at the same rate per simulated second),
 // here with the scenario's 30 Hz camera: a set every 17 steps. A set is lost when
@@ -1216,17 +1233,7 @@ TEST(ClosedLoopFaults, MixedFaultsWithA30HzCamera) {
     for (bool sync : kModes) {
       std::size_t stops = 0, tags_lost = 0;
       for (std::uint32_t seed = 1; seed <= 3; ++seed) {
-        BusFaultConfig c;
-        c.drop_probability = 0.05;
-        c.corrupt_probability = 0.05;
-        c.wrong_dlc_probability = 0.02;
-        c.replay_probability = 0.05;
-        c.replay_max_depth = 3;
-        c.foreign_ids = firmwareIds();
-        c.foreign_bad_crc_per_tick = 0.05;
-        c.foreign_valid_crc_per_tick = 0.01;
-        FaultScenario sc = both("mixed_30hz_camera", auth, sync, c, hostIds());
-        sc.set_every_steps = 17;
+        FaultScenario sc = mixedFaultsWithA30HzCamera(auth, sync);
         sc.seed = seed;
         sc.tag_may_leave_view = auth;  // judged below
         const Outcome o = runChecked(sc);
@@ -1770,17 +1777,7 @@ TEST(ClosedLoopFaults, DISABLED_MixedFaultsWithA30HzCameraOver30Seeds) {
       int tags_lost = 0, not_settled = 0;
       std::size_t stops = 0;
       for (std::uint32_t seed = 1; seed <= 30; ++seed) {
-        BusFaultConfig c;
-        c.drop_probability = 0.05;
-        c.corrupt_probability = 0.05;
-        c.wrong_dlc_probability = 0.02;
-        c.replay_probability = 0.05;
-        c.replay_max_depth = 3;
-        c.foreign_ids = firmwareIds();
-        c.foreign_bad_crc_per_tick = 0.05;
-        c.foreign_valid_crc_per_tick = 0.01;
-        FaultScenario sc = both("mixed_30hz_camera", auth, sync, c, hostIds());
-        sc.set_every_steps = 17;
+        FaultScenario sc = mixedFaultsWithA30HzCamera(auth, sync);
         sc.seed = seed;
         FaultLoop loop(sc);
         const Outcome o = loop.run();

@@ -145,9 +145,11 @@ Twist6d firmwareCommand(const GeometryTables& tables, const Features8d& s_px, do
   return computeLaw(s_px.cast<Scalar>(), geometry_only, ibvs, state, Scalar(1.0 / 500), false).velocity.cast<double>();
 }
 
-GeometryTables tablesFor(const CameraIntrinsicsT<double>& camera, double lambda) {
+// The firmware's tables (float) for `camera`, s* = `desired` (default: the tag centred at Z*).
+GeometryTables tablesFor(const CameraIntrinsicsT<double>& camera, double lambda, const Features8d* desired = nullptr) {
   GeometryTablesT<double> d{};
-  EXPECT_TRUE(makeGeometryTables<double>(camera, desiredPx(camera), geometry().depth_m, lambda, geometry().tag_size_m, d));
+  EXPECT_TRUE(makeGeometryTables<double>(camera, desired != nullptr ? *desired : desiredPx(camera), geometry().depth_m,
+                                         lambda, geometry().tag_size_m, d));
   GeometryTables t{};
   t.camera = {Scalar(camera.fx_px), Scalar(camera.fy_px), Scalar(camera.cx_px), Scalar(camera.cy_px), camera.width_px,
               camera.height_px};
@@ -204,28 +206,21 @@ TEST(VispCrossCheck, FeaturesInPixelsAndViSPsNormalizedCoordinatesWeighTheAxesDi
   const CameraIntrinsicsT<double> camera = anisotropicCamera();
   const GeometryTables pixel_tables = tablesFor(camera, 2);
   const CameraIntrinsicsT<double> unit{1, 1, 0, 0, camera.width_px, camera.height_px};
-  GeometryTables normalized_tables = tablesFor(unit, 2);
-  // s* of the unit camera: the Panda's s* normalized (tablesFor centres the tag at the unit camera's own Z*).
-  const Features8d desired = desiredPx(camera);
-  Features8d desired_n;
-  for (int i = 0; i < 4; ++i) {
-    desired_n(2 * i) = (desired(2 * i) - camera.cx_px) / camera.fx_px;
-    desired_n(2 * i + 1) = (desired(2 * i + 1) - camera.cy_px) / camera.fy_px;
-  }
-  GeometryTablesT<double> d{};
-  ASSERT_TRUE(makeGeometryTables<double>(unit, desired_n, geometry().depth_m, 2.0, geometry().tag_size_m, d));
-  for (int i = 0; i < 8; ++i) normalized_tables.desired_px[i] = Scalar(d.desired_px[i]);
-  for (int r = 0; r < 6; ++r)
-    for (int c = 0; c < 8; ++c) normalized_tables.lplus[r][c] = Scalar(d.lplus[r][c]);
+  const auto normalized = [&](const Features8d& s_px) {
+    Features8d s_n;
+    for (int i = 0; i < 4; ++i) {
+      s_n(2 * i) = (s_px(2 * i) - camera.cx_px) / camera.fx_px;
+      s_n(2 * i + 1) = (s_px(2 * i + 1) - camera.cy_px) / camera.fy_px;
+    }
+    return s_n;
+  };
+  const Features8d desired_n = normalized(desiredPx(camera));  // the unit camera's s*: the Panda's, normalized
+  const GeometryTables normalized_tables = tablesFor(unit, 2, &desired_n);
   const auto servo = vispServoFor(pixel_tables, 2);
   double worst_normalized = 0, worst_pixel = 0;
   for (const double spread : {3.0, 300.0}) {
     for (const Features8d& s : featureSets(camera, spread, 100, 7)) {
-      Features8d s_n;
-      for (int i = 0; i < 4; ++i) {
-        s_n(2 * i) = (s(2 * i) - camera.cx_px) / camera.fx_px;
-        s_n(2 * i + 1) = (s(2 * i + 1) - camera.cy_px) / camera.fy_px;
-      }
+      const Features8d s_n = normalized(s);
       const Twist6d visp = servo->command(s);
       worst_normalized = std::max(worst_normalized,
                                   floatRoundings(normalized_tables, s_n, 2, firmwareCommand(normalized_tables, s_n, 2), visp));
