@@ -41,7 +41,7 @@ constexpr crypto::AesKey kLinkKey = {0x3C, 0x91, 0x0E, 0x5A, 0xD7, 0x22, 0x68, 0
 constexpr std::uint64_t kFirmwareSeedBase = 0x1000, kHostSeedBase = 0x200000, kMonitorSeed = 0x7700000;
 
 // ILVS_FUZZ_STRICT=1: also check the liveness of a link whose signer re-keyed to a nonce it had
-// signed under before (docs/fuzzing.md, "Open"); off by default.
+// signed under before (docs/fuzzing.md, "Resolved: a re-key restarts the signer's freshness"); off by default.
 bool g_strict = false;
 // ILVS_FUZZ_TRACE=1: one line per input (what the node reached), to see what a seed covers.
 bool g_trace = false;
@@ -125,7 +125,7 @@ class Ledger {
 // Re-keyed to a nonce it used before, the signer counts from 1 again (authentication.cpp), so the
 // receiver refuses its groups until the count passes the last one it took: the link's liveness is
 // not checked then (by design after a restart of either side, which the receiver answers with a
-// new nonce; otherwise only with ILVS_FUZZ_STRICT, docs/fuzzing.md "Open").
+// new nonce; otherwise only with ILVS_FUZZ_STRICT, docs/fuzzing.md, "Resolved: a re-key …").
 class SignerKeys {
  public:
   enum class Taint : std::uint8_t { kNone, kEarlierIncarnation, kReKeyed };
@@ -279,6 +279,10 @@ class Harness {
       std::uint8_t fields[can::kMaxAuthFieldBytes];
       twist_ledger_.add(can::AuthGroup::kTwistPair, fields, can::twistPairAuthFields(zero, fields));
     }
+    // Whether the pair must be taken, as the node stood when it signed: the host may answer it with
+    // a new nonce (a sender behind its count), which the node's mirror takes in at once.
+    const bool live = twistLinkLive();
+    const bool re_keyed = fw_keys_.reKeyed();
     bool released = false, resynced = false;
     for (std::size_t i = 0; i < n; ++i) {
       can::FrameCheck check = can::FrameCheck::kOk;
@@ -291,7 +295,7 @@ class Harness {
       }
     }
     if (!config_.authenticated) FUZZ_CHECK(released || resynced);
-    if (twistLinkLive()) checkLive(released, fw_keys_.reKeyed());
+    if (live) checkLive(released, re_keyed);
   }
 
  private:

@@ -395,7 +395,7 @@ StreamWriter authMissingKey() {
 
 // A forged host Session frame (another nonce) while servoing, then the genuine host announces its
 // own nonce again: the node re-keys its twists to the host's nonce and counts their freshness from
-// 1 under a key it had already signed under (docs/fuzzing.md, "Open"; traps with ILVS_FUZZ_STRICT=1).
+// 1 under a key it had already signed under (docs/fuzzing.md, "Resolved: a re-key …"; traps with ILVS_FUZZ_STRICT=1).
 StreamWriter authSessionRekey() {
   StreamWriter out(config(false, CompensationMode::kNone, 2), kAuth);
   out.endStep();
