@@ -247,7 +247,9 @@ void experiment5(Runner& runner, std::ostream& md, SharedRuns& shared) {
      << "feedforward (constant-velocity target model) without running them; here they are, in the same firmware "
      << "and on the same starts" << (runner.options().visp ? ", with ViSP's law beside them" : "")
      << ".\n\n| scenario | ILVS | PI (k_i = 1) | Kalman feedforward | plain VS λ = 5 |"
-     << (runner.options().visp ? std::string(" ") + kVispName + " |\n|---|---|---|---|---|---|\n" : "\n|---|---|---|---|---|\n");
+     << (runner.options().visp ? std::string(" ") + kVispName + " |" : "") << "\n|---|";
+  for (std::size_t c = 0; c < controllers.size(); ++c) md << "---|";
+  md << "\n";
   for (std::size_t i = 0; i < jobs.size(); ++i) {
     if (i % controllers.size() == 0) md << "| " << jobs[i].scenario.name;
     const TrackingOutcome o = outcomeOf(jobs[i].result, jobs[i].scenario.duration_s);

@@ -10,6 +10,7 @@
 // without them). This header is all the plugin and its users share: no ViSP type crosses it.
 #pragma once
 
+#include <cmath>
 #include <cstddef>
 
 #include <Eigen/Core>
@@ -28,6 +29,9 @@ struct AdaptiveGain {
   double at_infinity = 2;
   double slope_at_zero = 0;
   bool constant() const { return at_zero == at_infinity; }
+  double at(double x) const {  // λ(x), the formula above
+    return constant() ? at_zero : (at_zero - at_infinity) * std::exp(-slope_at_zero * x / (at_zero - at_infinity)) + at_infinity;
+  }
 };
 
 struct VispServoConfig {

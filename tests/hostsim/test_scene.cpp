@@ -157,11 +157,8 @@ TEST(Scene, VispControllerLagsTheBoxByVOverItsGain) {
   const RunResult r = runScenario(s);
   const double error = steadyStateErrorPx(r, 4.0);
   const AdaptiveGain g = defaultVispAdaptiveGain();
-  const auto gain = [&](double x) {
-    return (g.at_zero - g.at_infinity) * std::exp(-g.slope_at_zero * x / (g.at_zero - g.at_infinity)) + g.at_infinity;
-  };
   double lo = 0, hi = 0.1;  // x λ(x) grows with x over this range
-  for (int i = 0; i < 60; ++i) ((lo + hi) / 2 * gain((lo + hi) / 2) < s.conveyor.speed_mps ? lo : hi) = (lo + hi) / 2;
+  for (int i = 0; i < 60; ++i) ((lo + hi) / 2 * g.at((lo + hi) / 2) < s.conveyor.speed_mps ? lo : hi) = (lo + hi) / 2;
   const GeometryTables& tables = *defaultModel().geometry;
   const double lag_px = tables.camera.fx_px * lo / tables.depth_m / std::sqrt(2.0);  // RMS over u and v
   std::printf("ViSP, ideal features, 0.1 m/s: steady-state error %.1f px (lag x with x lambda(x) = V: %.2f mm, %.1f px)\n",
