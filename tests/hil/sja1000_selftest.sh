@@ -3,7 +3,7 @@
 # The HIL VM on emulated CAN controllers: two SJA1000 boards (QEMU's kvaser_pci) on one QEMU CAN
 # bus, driven by Debian's sja1000 and kvaser_pci drivers in the guest. Checks that can0 and can1
 # come up at 500 kbit/s and at 1 Mbit/s, that all 201 frames sent on can0 arrive on can1 at each
-# rate, and that a flood fills can0's transmit queue (ENOBUFS) and the bus works after it.
+# rate with no receive error (overrun) counted on can1, and that a flood fills can0's transmit queue (ENOBUFS) and the bus works after it.
 set -euo pipefail
 
 [ $# -eq 1 ] || { echo "usage: $0 BUILD_DIR" >&2; exit 2; }
@@ -30,6 +30,7 @@ for rate in 500k 1M; do
   expect "$rate can1 bit rate" "$(field $rate bitrate_can1)" "$bits"
   expect "$rate frames on can1" "$(field $rate frames)" 201
   expect "$rate fixed frame on can1" "$(field $rate fixed_frame)" 1
+  expect "$rate receive errors on can1" "$(field $rate rx_errors_can1)" 0
 done
 refused=$(field flood enobufs)
 [ "${refused:-0}" -ge 1 ] || failures+=("the flood was never refused (no ENOBUFS): the queue did not fill")

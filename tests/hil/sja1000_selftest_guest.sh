@@ -1,17 +1,36 @@
 #!/bin/sh
 # Guest side of sja1000_selftest.sh (busybox sh in the HIL VM, can0 and can1 up: two emulated
 # SJA1000 boards on one QEMU CAN bus). At 500 kbit/s and again at 1 Mbit/s: 200 generated frames
-# and one fixed frame sent on can0 must all arrive on can1; then a flood with no gap between
+# and one fixed frame sent on can0 must all arrive on can1, with no receive error counted on can1;
+# then a flood with no gap between
 # frames, at a real bus's frame rate, must fill can0's transmit queue (the send refused with ENOBUFS, which vcan never does),
 # and the bus must carry frames again once the flood stops.
 set -u
 ip=/usr/sbin/ip  # busybox sh runs its own applets before PATH: iproute2 by its path
 
 bitrate_of() { $ip -details link show "$1" | sed -n 's/.*bitrate \([0-9]*\).*/\1/p' | head -n1; }
-counter() {  # counter IFACE tx|rx: packets sent or received, from ip -statistics
-  $ip -statistics link show "$1" | awk -v want="$2" '
-    $1 == "RX:" { row = "rx"; next } $1 == "TX:" { row = "tx"; next }
-    row != "" { if (row == want) { print $2; exit } row = "" }'
+# counter IFACE tx|rx [packets|errors]: the driver's count (default packets), read from sysfs by the
+# shell itself (no process to start: send_paced polls it, and a process costs milliseconds under TCG).
+counter() {
+  read -r n < "/sys/class/net/$1/statistics/$2_${3:-packets}"
+  echo "$n"
+}
+# send_paced N: N generated frames on can0 in bursts of 4, each burst on can1 (its driver's receive
+# count) before the next, at most 5 s per burst. Why paced: the emulated SJA1000 keeps 64 bytes of
+# received frames (5 of 8 bytes) and drops what does not fit; on a loaded host the guest takes
+# can1's receive interrupt late (seen: 197 of 201 arrived under TCG). -p 1000: a full transmit queue
+# (can0's transmit interrupt taken late) waits instead of ending cangen (seen: 14 of 200 sent).
+send_paced() {
+  target=$(( $(counter can1 rx) + $1 ))
+  sent=0
+  while [ "$sent" -lt "$1" ]; do
+    cangen can0 -n 4 -g 0 -p 1000 -I 123 || { echo "HIL-SJA1000-ERROR cangen failed"; exit 1; }
+    sent=$((sent + 4))
+    i=0
+    while [ "$(counter can1 rx)" -lt $((target - $1 + sent)) ] && [ "$i" -lt 250 ]; do
+      i=$((i + 1)); sleep 0.02
+    done
+  done
 }
 # crossing LABEL: 201 frames from can0 must reach a raw socket on can1.
 crossing() {
@@ -23,7 +42,8 @@ crossing() {
     [ "$i" -lt 200 ] || { echo "HIL-SJA1000-ERROR candump did not start"; exit 1; }
     sleep 0.05
   done
-  cangen can0 -n 200 -g 1 -I 123
+  rx_errors_before=$(counter can1 rx errors)
+  send_paced 200
   cansend can0 101#1122334455667788
   # A real controller sends asynchronously: wait until can1 has counted them, at most 10 s.
   i=0
@@ -32,7 +52,7 @@ crossing() {
   wait "$dump" 2>/dev/null || true
   n=$(grep -c ' can1 ' /tmp/bus.log || true)
   fixed=$(grep -c ' can1 101#1122334455667788$' /tmp/bus.log || true)
-  echo "HIL-SJA1000 $1 bitrate_can0=$(bitrate_of can0) bitrate_can1=$(bitrate_of can1) frames=$n fixed_frame=$fixed"
+  echo "HIL-SJA1000 $1 bitrate_can0=$(bitrate_of can0) bitrate_can1=$(bitrate_of can1) frames=$n fixed_frame=$fixed rx_errors_can1=$(( $(counter can1 rx errors) - rx_errors_before ))"
 }
 
 crossing 500k
@@ -55,3 +75,4 @@ for dev in can0 can1; do
 done
 crossing 1M
 $ip -details -statistics link show can0
+$ip -details -statistics link show can1
