@@ -119,22 +119,26 @@ class Judge:
 
 
 def losses_checks(j, stage, receiver, run, side):
-    """A frame lost in a receiver's own queue (SO_RXQ_OVFL) is a loss, not a reject: it may cost at
-    most two rejects (the alive counter's resynchronisation and one broken pair or set); with no
-    loss every valid frame must be accepted. Losses themselves are judged against a budget."""
-    if side == "host":
-        drops, rejected, received = (j.get(run, "host_queue_drops"), j.get(run, "host_rejected"),
-                                     2 * (j.get(run, "twists_received") or 0))
-        name, key_drops, key_rejected = run, "host_queue_drops", "host_rejected"
+    """A frame lost on the way in is a loss, not a reject: lost in the receiver's own queue
+    (SO_RXQ_OVFL) or in its controller's receive FIFO (an overrun error frame: at least one frame
+    each, the driver does not say how many). A loss may cost at most two rejects (the alive
+    counter's resynchronisation and one broken pair or set); with no loss every valid frame must be
+    accepted. Losses themselves are judged against a budget."""
+    if side == "host":  # the host's link counts both kinds as its queue drops (CanBus::receiveQueueDrops)
+        name, loss_keys, key_rejected = run, ("host_queue_drops",), "host_rejected"
+        received = 2 * (j.get(run, "twists_received") or 0)
     else:
-        drops, rejected, received = (j.get(receiver, "kernel_drops"), j.get(receiver, "rejected"),
-                                     j.get(receiver, "rx_frames") or 0)
-        name, key_drops, key_rejected = receiver, "kernel_drops", "rejected"
+        name, loss_keys, key_rejected = receiver, ("kernel_drops", "controller_overruns"), "rejected"
+        received = j.get(receiver, "rx_frames") or 0
+    parts = [j.get(name, key) for key in loss_keys]
+    drops = None if None in parts else sum(parts)
+    losses = " + ".join(loss_keys)
     j.exact(stage, name, key_rejected, lambda v: drops is not None and v <= 2 * drops,
-            "<= 2 x %s (%s)" % (key_drops, drops),
-            "no valid frame rejected by the %s: only the frames its queue lost may cost rejects" % side)
-    j.exact(stage, name, key_drops, lambda v: v <= 0.01 * received, "<= 1 %% of the frames received (%d)" % received,
-            "the %s's receive path keeps up (loss budget 1 %%)" % side)
+            "<= 2 x (%s) (%s)" % (losses, drops),
+            "no valid frame rejected by the %s: only the frames lost on the way in may cost rejects" % side)
+    within = drops is not None and drops <= 0.01 * received
+    j.add(stage, EXACT, "ok" if within else "FAIL", "%s.%s <= 1 %% of the frames received (%d)" % (name, losses, received),
+          str(drops), "the %s's receive path keeps up (loss budget 1 %%)" % side)
 
 
 def lockstep_checks(j, stage, run, compare, bus):
@@ -159,7 +163,7 @@ def judge_all(j, quick_rows):
         s = "socketcan"
         j.exact(s, "socketcan_tests", "rc", lambda v: v == 0, "== 0", "the SocketCAN port works on a kernel with CAN")
         j.exact(s, "socketcan_tests", "skipped", lambda v: v == 0, "== 0", "they ran here, none skipped")
-        j.exact(s, "socketcan_tests", "passed", lambda v: v >= 7, ">= 7", "every SocketCAN test ran")
+        j.exact(s, "socketcan_tests", "passed", lambda v: v >= 8, ">= 8", "every SocketCAN test ran")
     # 2. Lockstep over vcan0: exactly the in-process commands.
     if j.present("lockstep", "loopback", "sync_run", "sync_compare", "sync_replay"):
         s = "lockstep"

@@ -3,6 +3,10 @@
 // with the reason; the hardware-in-the-loop VM (tests/hil/) runs them for real and fails on a skip.
 #include <gtest/gtest.h>
 
+#include <linux/can.h>
+#include <linux/can/error.h>
+#include <linux/can/raw.h>
+#include <net/if.h>
 #include <sys/socket.h>
 #include <unistd.h>
 
@@ -155,6 +159,54 @@ TEST(SocketCan, ARefusedSendIsCountedAndDoesNotBlock) {
   EXPECT_LT(took, 1.0) << "100 refused sends return at once";
   bus.close();
   std::system("/usr/sbin/ip link del dev ilvstest0");
+}
+
+// A controller's receive FIFO overrun reaches the socket as an error frame (CAN_ERR_CRTL with
+// CAN_ERR_CRTL_RX_OVERFLOW in data[1]): a loss, counted in receiveQueueDrops(); other error frames
+// are counted as errors only; none is returned as data. A raw socket writes the error frames here
+// as a controller's driver delivers them (vcan carries them to the sockets that ask for errors).
+TEST(SocketCan, AControllerReceiveOverrunCountsAsALoss) {
+  REQUIRE_SOCKETCAN();
+  SocketCanBus receiver;
+  const std::uint32_t ids[] = {0x123};
+  openOrFail(receiver, ids, 1);
+  const int writer = ::socket(PF_CAN, SOCK_RAW, CAN_RAW);
+  ASSERT_GE(writer, 0);
+  sockaddr_can address{};
+  address.can_family = AF_CAN;
+  address.can_ifindex = static_cast<int>(if_nametoindex(testInterface().c_str()));
+  ASSERT_EQ(::bind(writer, reinterpret_cast<sockaddr*>(&address), sizeof address), 0);
+  auto errorFrame = [](canid_t error_class, std::uint8_t detail) {
+    can_frame frame{};
+    frame.can_id = CAN_ERR_FLAG | error_class;
+    frame.can_dlc = CAN_ERR_DLC;
+    frame.data[1] = detail;
+    return frame;
+  };
+  can_frame data{};
+  data.can_id = 0x123;
+  data.can_dlc = 8;
+  for (int i = 0; i < 8; ++i) data.data[i] = static_cast<std::uint8_t>(i + 1);
+  const can_frame sent[] = {
+      errorFrame(CAN_ERR_CRTL, CAN_ERR_CRTL_RX_OVERFLOW),
+      errorFrame(CAN_ERR_CRTL, CAN_ERR_CRTL_RX_PASSIVE),  // a controller problem, no frame lost
+      errorFrame(CAN_ERR_BUSERROR, 0),
+      errorFrame(CAN_ERR_CRTL, CAN_ERR_CRTL_RX_OVERFLOW),
+      data,
+  };
+  for (const can_frame& frame : sent) ASSERT_EQ(::write(writer, &frame, sizeof frame), static_cast<ssize_t>(sizeof frame));
+  ::close(writer);
+  can::CanFrame got{};
+  ASSERT_TRUE(receiver.waitReadable(1000000));
+  ASSERT_TRUE(receiver.receive(got)) << "the data frame after the error frames";
+  EXPECT_EQ(got.id, 0x123u);
+  EXPECT_EQ(got.data[7], 8);
+  EXPECT_FALSE(receiver.receive(got));
+  EXPECT_EQ(receiver.stats().rx_frames, 1u);
+  EXPECT_EQ(receiver.stats().error_frames, 4u);
+  EXPECT_EQ(receiver.stats().rx_controller_overruns, 2u);
+  EXPECT_EQ(receiver.stats().rx_kernel_drops, 0u);
+  EXPECT_EQ(receiver.receiveQueueDrops(), 2u);
 }
 
 TEST(SocketCan, OpeningAMissingInterfaceSaysWhich) {

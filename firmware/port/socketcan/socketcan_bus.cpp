@@ -147,6 +147,10 @@ bool SocketCanBus::receive(can::CanFrame& frame, std::uint64_t& kernel_time_us) 
     if ((raw.can_id & CAN_ERR_FLAG) != 0) {
       ++stats_.error_frames;
       stats_.last_error_class = raw.can_id & CAN_ERR_MASK;
+      // linux/can/error.h: a controller problem's kind is in data[1].
+      if ((raw.can_id & CAN_ERR_CRTL) != 0 && raw.can_dlc >= 2 && (raw.data[1] & CAN_ERR_CRTL_RX_OVERFLOW) != 0) {
+        ++stats_.rx_controller_overruns;
+      }
       continue;
     }
     if ((raw.can_id & (CAN_EFF_FLAG | CAN_RTR_FLAG)) != 0 || raw.can_dlc > 8) {

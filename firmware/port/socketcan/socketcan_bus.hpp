@@ -1,7 +1,9 @@
 // SocketCAN (Linux raw CAN socket) as the firmware's CanBus, and as the host simulator's.
 //
 // - Receive filters: only the given standard IDs reach the socket (the kernel drops the rest),
-//   plus error frames, which are counted and never returned as data.
+//   plus error frames, which are counted and never returned as data. An error frame saying the
+//   controller's receive FIFO overflowed (CAN_ERR_CRTL_RX_OVERFLOW) also counts as a loss: the
+//   frames it dropped never reach the socket.
 // - Non-blocking: receive() returns false when nothing is pending; waitReadable() polls with a
 //   timeout for loops that want to sleep until a frame arrives.
 // - A full transmit queue (ENOBUFS, EAGAIN) drops the frame and counts it: the loop never blocks.
@@ -26,6 +28,9 @@ struct SocketCanStats {
   std::uint64_t rx_ignored = 0;       // extended-ID, remote or CAN FD frames (not ilvs frames)
   std::uint64_t rx_kernel_drops = 0;  // frames the kernel dropped on a full receive queue
   std::uint64_t error_frames = 0;     // CAN error frames (bus errors, controller problems, bus-off)
+  std::uint64_t rx_controller_overruns = 0;  // of those, the controller's receive FIFO overflowed:
+                                             // at least one frame lost each (the driver reports
+                                             // overruns, not how many frames)
   std::uint32_t last_error_class = 0; // CAN_ERR_* class bits of the last error frame
   std::uint64_t tx_frames = 0;
   std::uint64_t tx_dropped = 0;       // transmit queue full (ENOBUFS/EAGAIN) or another write error
@@ -58,7 +63,8 @@ class SocketCanBus final : public CanBus {
   // The same, with the kernel's receive time in µs since the epoch (CLOCK_REALTIME).
   bool receive(can::CanFrame& frame, std::uint64_t& kernel_time_us);
   bool send(const can::CanFrame& frame) override;
-  std::uint64_t receiveQueueDrops() const override { return stats_.rx_kernel_drops; }
+  // The kernel queue's drops and the controller's receive overruns (a lower bound on its losses).
+  std::uint64_t receiveQueueDrops() const override { return stats_.rx_kernel_drops + stats_.rx_controller_overruns; }
 
   // Sleeps until a frame (or an error frame) is pending or `timeout_us` passed; true if readable.
   bool waitReadable(std::int64_t timeout_us);
