@@ -448,8 +448,8 @@ class FirmwareProcess {
         "ilvs-firmware: metrics steps=%u overruns=%u rx_frames=%llu rejected=%u wrong_dlc=%u bad_crc=%u bad_counter=%u "
         "incomplete_set=%u mixed_set=%u stale_set=%u out_of_range=%u unauthenticated=%u error_frames=%llu kernel_drops=%llu "
         "controller_overruns=%llu rx_ignored=%llu tx_frames=%llu tx_dropped=%llu latency_samples=%zu latency_p50_us=%llu "
-        "latency_p99_us=%llu latency_max_us=%llu worst_step_us=%llu elapsed_ms=%.1f twisting_ms=%.1f max_step_gap_ms=%.2f stop_ramp_ms=%.1f "
-        "final_state=%s final_reason=%s\n",
+        "latency_p99_us=%llu latency_max_us=%llu worst_step_us=%llu elapsed_ms=%.1f twisting_ms=%.1f max_step_gap_ms=%.2f "
+        "stop_ramp_ms=%.1f final_state=%s final_reason=%s\n",
         node_.steps(), overruns_, static_cast<unsigned long long>(s.rx_frames), r.total(), r.wrong_dlc, r.bad_crc,
         r.bad_counter, r.incomplete_set, r.mixed_set, r.stale_set, r.out_of_range, r.unauthenticated,
         static_cast<unsigned long long>(s.error_frames), static_cast<unsigned long long>(s.rx_kernel_drops),

@@ -3,7 +3,8 @@
 # The HIL VM on emulated CAN controllers: two SJA1000 boards (QEMU's kvaser_pci) on one QEMU CAN
 # bus, driven by Debian's sja1000 and kvaser_pci drivers in the guest. Checks that can0 and can1
 # come up at 500 kbit/s and at 1 Mbit/s, that all 201 frames sent on can0 arrive on can1 at each
-# rate with no receive error (overrun) counted on can1, and that a flood fills can0's transmit queue (ENOBUFS) and the bus works after it.
+# rate with no receive error (overrun) counted on can1, and that a flood fills can0's transmit
+# queue (ENOBUFS) and the bus works after it.
 set -euo pipefail
 
 [ $# -eq 1 ] || { echo "usage: $0 BUILD_DIR" >&2; exit 2; }

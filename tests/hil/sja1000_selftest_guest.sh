@@ -2,9 +2,9 @@
 # Guest side of sja1000_selftest.sh (busybox sh in the HIL VM, can0 and can1 up: two emulated
 # SJA1000 boards on one QEMU CAN bus). At 500 kbit/s and again at 1 Mbit/s: 200 generated frames
 # and one fixed frame sent on can0 must all arrive on can1, with no receive error counted on can1;
-# then a flood with no gap between
-# frames, at a real bus's frame rate, must fill can0's transmit queue (the send refused with ENOBUFS, which vcan never does),
-# and the bus must carry frames again once the flood stops.
+# then a flood with no gap between frames, at a real bus's frame rate, must fill can0's transmit
+# queue (the send refused with ENOBUFS, which vcan never does), and the bus must carry frames again
+# once the flood stops.
 set -u
 ip=/usr/sbin/ip  # busybox sh runs its own applets before PATH: iproute2 by its path
 
@@ -15,19 +15,19 @@ counter() {
   read -r n < "/sys/class/net/$1/statistics/$2_${3:-packets}"
   echo "$n"
 }
-# send_paced N: N generated frames on can0 in bursts of 4, each burst on can1 (its driver's receive
+# send_paced N: N generated frames (a multiple of 4) on can0 in bursts of 4, each burst on can1 (its driver's receive
 # count) before the next, at most 5 s per burst. Why paced: the emulated SJA1000 keeps 64 bytes of
 # received frames (5 of 8 bytes) and drops what does not fit; on a loaded host the guest takes
 # can1's receive interrupt late (seen: 197 of 201 arrived under TCG). -p 1000: a full transmit queue
 # (can0's transmit interrupt taken late) waits instead of ending cangen (seen: 14 of 200 sent).
 send_paced() {
-  target=$(( $(counter can1 rx) + $1 ))
+  received_before=$(counter can1 rx)
   sent=0
   while [ "$sent" -lt "$1" ]; do
     cangen can0 -n 4 -g 0 -p 1000 -I 123 || { echo "HIL-SJA1000-ERROR cangen failed"; exit 1; }
     sent=$((sent + 4))
     i=0
-    while [ "$(counter can1 rx)" -lt $((target - $1 + sent)) ] && [ "$i" -lt 250 ]; do
+    while [ "$(counter can1 rx)" -lt $((received_before + sent)) ] && [ "$i" -lt 250 ]; do
       i=$((i + 1)); sleep 0.02
     done
   done
