@@ -7,3 +7,8 @@ target_link_libraries(ilvs_sim_arm PUBLIC Eigen3::Eigen PRIVATE SimTKsimbody Sim
                       urdfdom::urdfdom_model)
 get_filename_component(ILVS_SIM_PANDA_URDF_PATH ${CMAKE_CURRENT_LIST_DIR}/../models/panda.urdf ABSOLUTE)
 target_compile_definitions(ilvs_sim_arm PRIVATE ILVS_SIM_PANDA_URDF_PATH="${ILVS_SIM_PANDA_URDF_PATH}")
+# A Simbody built with NDEBUG (a Release source build, not Debian's) has another State layout.
+option(ILVS_SIMBODY_NDEBUG "The Simbody found was built with NDEBUG (Release); Debian's is not" OFF)
+if(ILVS_SIMBODY_NDEBUG)
+  target_compile_definitions(ilvs_sim_arm PRIVATE ILVS_SIMBODY_NDEBUG)
+endif()

@@ -8,7 +8,10 @@
 // Debian's Simbody is built without NDEBUG, and with it StateImpl.h gives CacheEntryInfo
 // debug-only members. Every State member is inline in that header, so this file compiles them:
 // it must see the library's layout, or a write to a State (updY) corrupts the library's caches.
-#ifdef NDEBUG
+// A Simbody built Release (with NDEBUG) takes ILVS_SIMBODY_NDEBUG (CMake option of that name).
+#if defined(ILVS_SIMBODY_NDEBUG)
+#include <Simbody.h>
+#elif defined(NDEBUG)
 #undef NDEBUG
 #include <Simbody.h>
 #define NDEBUG
@@ -111,12 +114,23 @@ struct ArmSim::Impl {
     const int nu = defaults.getNU();
     accel_desired.resize(nu), tau_unclamped.resize(nu), gravity_generalized.resize(nu), tau.resize(nu);
     q_now.resize(model.dof()), qdot_now.resize(model.dof());
-    if (config.simbody_reference) {
-      integrator = std::make_unique<SimTK::RungeKutta2Integrator>(system);  // see arm_sim.hpp, step 3
+    for (const SimTK::MobilizedBody& mobod : mobods) q_index.push_back(mobod.getFirstQIndex(defaults));
+    if (config.integrator == ArmIntegrator::kSimbodyRungeKutta2) {
+      integrator = std::make_unique<SimTK::RungeKutta2Integrator>(system);
       integrator->setFixedStepSize(config.control_period_s);
-      // Torques change at every tick: never hand back states interpolated across a tick boundary.
-      integrator->setAllowInterpolation(false);
+    } else if (config.integrator == ArmIntegrator::kSimbodyRungeKuttaMerson) {
+      if (!(config.reference_accuracy > 0 && config.reference_accuracy < 1))
+        throw std::invalid_argument("ArmSimConfig: reference_accuracy must be in (0, 1)");
+      integrator = std::make_unique<SimTK::RungeKuttaMersonIntegrator>(system);
+      integrator->setAccuracy(config.reference_accuracy);
     }
+    // Torques change at every tick: never hand back states interpolated across a tick boundary.
+    if (integrator) integrator->setAllowInterpolation(false);
+    // The joints between each body and the ground, for the joint-axes Jacobian.
+    ancestors.assign(model.bodies.size(), {});
+    for (std::size_t b = 0; b < model.bodies.size(); ++b)
+      for (int a = static_cast<int>(b); a >= 0; a = model.bodies[static_cast<std::size_t>(a)].parent_body)
+        ancestors[b].push_back(a);
   }
 
   void resetState(const Eigen::VectorXd& q_rad, double time_s) {
@@ -160,6 +174,24 @@ struct ArmSim::Impl {
     system.realize(s, SimTK::Stage::Velocity);
   }
 
+  // The acceleration at the tick's start held over it: u₁ = u₀ + h·u̇₀, q₁ = q₀ + (h/2)·(u₀ + u₁)
+  // (a Pin's q̇ is its u), exact when u̇ is constant, as it nearly is under a torque held over the
+  // tick. The end state realized through Velocity, as the other steps leave it. The State's time
+  // is left where resetState() put it: no force here depends on time, and advancing it would
+  // invalidate the Time stage at every tick (7 k instructions a tick on Debian's Simbody);
+  // ArmSim::time() counts ticks.
+  void stepConstantAcceleration(double h) {
+    SimTK::State& s = own_state;
+    system.realize(s, SimTK::Stage::Acceleration);
+    f0 = s.getUDot();  // copied: updU() invalidates the cache it lives in
+    SimTK::Vector& u = s.updU();
+    y0 = u;  // u₀
+    for (int i = 0; i < u.size(); ++i) u[i] += h * f0[i];
+    SimTK::Vector& q = s.updQ();
+    for (std::size_t j = 0; j < mobods.size(); ++j) q[q_index[j]] += (h / 2) * (y0[u_index[j]] + u[u_index[j]]);
+    system.realize(s, SimTK::Stage::Velocity);
+  }
+
   const FrameOnBody& frame(const std::string& name) const {
     const auto it = model.frames.find(name);
     if (it == model.frames.end())
@@ -175,9 +207,9 @@ struct ArmSim::Impl {
 
   void readJointValues(bool velocities, Eigen::VectorXd& out) const {
     out.resize(model.dof());
+    const SimTK::Vector& values = velocities ? state().getU() : state().getQ();
     for (std::size_t i = 0; i < mobods.size(); ++i)
-      out(static_cast<Eigen::Index>(i)) = velocities ? mobods[i].getOneU(state(), SimTK::MobilizerUIndex(0))
-                                                     : mobods[i].getOneQ(state(), SimTK::MobilizerQIndex(0));
+      out(static_cast<Eigen::Index>(i)) = values[velocities ? int(u_index[i]) : int(q_index[i])];
   }
   Eigen::VectorXd jointValues(bool velocities) const {
     Eigen::VectorXd out;
@@ -247,13 +279,11 @@ struct ArmSim::Impl {
 
     ++tick_count;
     const double t_next = static_cast<double>(tick_count) * config.control_period_s;
-    if (!integrator) {
-      stepTrapezoid(t_next);
-      return;
-    }
+    if (config.integrator == ArmIntegrator::kConstantAcceleration) return stepConstantAcceleration(config.control_period_s);
+    if (config.integrator == ArmIntegrator::kTrapezoid) return stepTrapezoid(t_next);
     // The first call after initialize() only reports the start of the interval.
     for (int calls = 0; integrator->getTime() < t_next; ++calls) {
-      if (calls > 100) throw std::runtime_error("ArmSim: Simbody integrator does not reach the next control tick");
+      if (calls > 100000) throw std::runtime_error("ArmSim: Simbody integrator does not reach the next control tick");
       integrator->stepTo(t_next);
     }
   }
@@ -269,7 +299,9 @@ struct ArmSim::Impl {
   SimTK::Force::DiscreteForces joint_torques;
   std::vector<SimTK::MobilizedBody> mobods;  // joint i moves mobods[i]
   std::vector<SimTK::UIndex> u_index;        // joint i ↔ Simbody u
-  std::unique_ptr<SimTK::Integrator> integrator;  // only with simbody_reference
+  std::vector<SimTK::QIndex> q_index;        // joint i ↔ Simbody q
+  std::vector<std::vector<int>> ancestors;   // body b and the bodies between it and the ground
+  std::unique_ptr<SimTK::Integrator> integrator;  // only with the kSimbody… integrators
   SimTK::State own_state;                         // otherwise: stepTrapezoid() advances this
   SimTK::Vector y0, f0, f1;                       // stepTrapezoid()'s
   SimTK::Vector accel_desired, tau_unclamped, gravity_generalized, tau;  // tick()'s
@@ -355,6 +387,18 @@ CameraJacobian ArmSim::frameJacobian(const std::string& frame_name) const {
   if (frame.body < 0) return J;
   const SimTK::State& s = impl_->state();
   const Eigen::Matrix3d frame_R_world = world_T_frame.linear().transpose();
+  if (impl_->config.jacobian == ArmJacobian::kJointAxes) {
+    // A Pin turns its body about the body's own axis_joint through the body origin (buildSimbody()),
+    // so joint j moves the frame's origin p at zⱼ × (p − oⱼ) per rad/s and turns it at zⱼ.
+    for (const int j : impl_->ancestors[static_cast<std::size_t>(frame.body)]) {
+      const SimTK::Transform& world_X_body = impl_->mobods[static_cast<std::size_t>(j)].getBodyTransform(s);
+      const Eigen::Isometry3d world_T_body = toEigen(world_X_body);
+      const Eigen::Vector3d axis_world = world_T_body.linear() * impl_->model.bodies[static_cast<std::size_t>(j)].axis_joint;
+      J.block<3, 1>(0, j) = frame_R_world * axis_world.cross(world_T_frame.translation() - world_T_body.translation());
+      J.block<3, 1>(3, j) = frame_R_world * axis_world;
+    }
+    return J;
+  }
   // Simbody: rows (ω; v) of the frame origin, in Ground, columns by u.
   SimTK::Matrix JF;
   impl_->matter.calcFrameJacobian(s, impl_->mobods[static_cast<std::size_t>(frame.body)].getMobilizedBodyIndex(),

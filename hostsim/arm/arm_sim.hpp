@@ -10,10 +10,11 @@
 //   2. τ = g(q) + M(q)·Kv·(q̇d − q̇) (+ c(q, q̇) if compensate_coriolis), clamped to the URDF
 //      effort limits, held for the tick;
 //   3. the rigid-body dynamics (gravity −9.81 z, Simbody's forward dynamics) are integrated over the
-//      tick in one fixed second-order Runge–Kutta step (explicit trapezoid, Simbody's RK2 tableau):
-//      the torque is constant over the tick and the closed-loop velocity dynamics (time constant
-//      1/Kv = 10 ms) are much slower than the step, so error control (Runge–Kutta–Merson at 1e-6
-//      cost 1.6× more) buys nothing the tests can see.
+//      tick in one fixed step (ArmIntegrator): by default the acceleration at the tick's start held
+//      over the tick, one evaluation of the dynamics. The torque is held over the tick and the
+//      closed-loop velocity dynamics (time constant 1/Kv = 10 ms) are ten times slower than the
+//      step: after 10 s of the closed loop q is within 1e-3 rad of Runge–Kutta–Merson at 1e-10,
+//      the camera within 1 mm throughout (tested), at about half the trapezoid's cost.
 // Time advances in whole ticks. Not thread-safe, const accessors included (Simbody fills caches).
 #pragma once
 
@@ -30,6 +31,19 @@ namespace ilvs::sim {
 
 using Twist6d = Eigen::Matrix<double, 6, 1>;                   // (v [m/s], ω [rad/s])
 using CameraJacobian = Eigen::Matrix<double, 6, Eigen::Dynamic>;  // q̇ [rad/s] → (v, ω) in the camera frame
+
+// How a tick's dynamics are integrated (ArmSimConfig::integrator), y = (q, u), f = Simbody's forward dynamics:
+enum class ArmIntegrator {
+  kConstantAcceleration,  // u₁ = u₀ + h·u̇(t₀, y₀), q₁ = q₀ + (h/2)(u₀ + u₁) (Pins: q̇ = u): one evaluation of f
+  kTrapezoid,          // y₁ = y₀ + (h/2)·(f(y₀) + f(y₀ + h·f(y₀))), Simbody's RK2 tableau: two evaluations
+  kSimbodyRungeKutta2,      // the trapezoid through Simbody's RungeKutta2Integrator (kTrapezoid's reference, to the bit)
+  kSimbodyRungeKuttaMerson  // Simbody's error-controlled Runge–Kutta–Merson at `reference_accuracy` (accuracy's reference)
+};
+// How cameraJacobian() / frameJacobian() are computed (the same matrix to rounding; tested):
+enum class ArmJacobian {
+  kJointAxes,  // column i: (zᵢ × (p − oᵢ); zᵢ) from joint i's world axis zᵢ and origin oᵢ, already known
+  kSimbody     // SimbodyMatterSubsystem::calcFrameJacobian
+};
 
 struct ArmSimConfig {
   std::string tip_frame = "camera_optical";  // URDF link used by cameraPose() / cameraJacobian()
@@ -51,10 +65,9 @@ struct ArmSimConfig {
   // first order up to the torque being held over a tick. Off (the law as specified), the
   // uncompensated c(q, q̇) leaves a small velocity error ≈ (Kv·M)⁻¹·c (≈ 1 % at 1–2 rad/s).
   bool compensate_coriolis = false;
-  // Each tick through Simbody's RungeKutta2Integrator, which also computes an error norm and a
-  // constraint projection that a fixed step on a tree without constraints never uses. The default
-  // takes the same trapezoid step itself, equal to the bit (tested against this reference).
-  bool simbody_reference = false;
+  ArmIntegrator integrator = ArmIntegrator::kConstantAcceleration;
+  double reference_accuracy = 1e-10;  // kSimbodyRungeKuttaMerson's
+  ArmJacobian jacobian = ArmJacobian::kJointAxes;
 };
 
 class ArmSim {

@@ -29,7 +29,15 @@ struct CameraIkOptions {
   double null_space_gain = 0.5;         // k [rad²/s]; at a limit ∂H/∂qᵢ = 2/Δᵢ, so q̇₀ᵢ = −k·2/Δᵢ
   // If any |q̇ᵢ| exceeds the joint velocity limit, scale the whole q̇ down (keeps its direction).
   bool scale_to_velocity_limits = true;
-  bool fixed_size_svd = true;  // 7 joints: Eigen's fixed-size SVD (same values, faster); false: the general one
+  // How J# and the null space are computed (the same q̇ up to rounding; tested against each other):
+  //   kNormalEquations  7 joints with σ_min > pinv_tolerance: J# v = Jᵀ (J·Jᵀ + μ²I)⁻¹ v through a
+  //                     6 × 6 LDLT, σ_min² the least eigenvalue of J·Jᵀ, and the null space's one
+  //                     direction the last column of Q in the Householder QR of Jᵀ (about a third of
+  //                     the SVD's cost, at every 1 ms tick); otherwise the SVD below
+  //   kSvd              the SVD, J = U·Σ·Vᵀ, for any n (the reference)
+  enum class Solver { kNormalEquations, kSvd };
+  Solver solver = Solver::kNormalEquations;
+  bool fixed_size_svd = true;  // kSvd, 7 joints: Eigen's fixed-size SVD (same values, faster); false: the general one
 };
 
 // J_cam: 6×n, q̇ → (v, ω) in the camera frame (ArmSim::cameraJacobian()); twist_cam: (v [m/s],

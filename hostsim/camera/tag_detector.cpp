@@ -32,15 +32,16 @@ bool plausibleQuad(const Features8d& p) {
 }
 
 // The white ring's outer corners, H·(±5/4, ±5/4) in libapriltag's tag coordinates (±1 = the black
-// square, 8 cells; the ring adds 1 cell), all inside [m, width − m] × [m, height − m].
-bool quietZoneInImage(const matd_t* h, int width, int height, double m) {
+// square, 8 cells; the ring adds 1 cell), all inside [m, width − m] × [m, height − m]; H maps to
+// the image searched, whose origin is (x0, y0) in the whole one.
+bool quietZoneInImage(const matd_t* h, int x0, int y0, int width, int height, double m) {
   if (!h || h->nrows != 3 || h->ncols != 3) return false;
   constexpr double kRing = 10.0 / 8.0;
   for (const double x : {-kRing, kRing})
     for (const double y : {-kRing, kRing}) {
       const double w = MATD_EL(h, 2, 0) * x + MATD_EL(h, 2, 1) * y + MATD_EL(h, 2, 2);
-      const double u = (MATD_EL(h, 0, 0) * x + MATD_EL(h, 0, 1) * y + MATD_EL(h, 0, 2)) / w;
-      const double v = (MATD_EL(h, 1, 0) * x + MATD_EL(h, 1, 1) * y + MATD_EL(h, 1, 2)) / w;
+      const double u = x0 + (MATD_EL(h, 0, 0) * x + MATD_EL(h, 0, 1) * y + MATD_EL(h, 0, 2)) / w;
+      const double v = y0 + (MATD_EL(h, 1, 0) * x + MATD_EL(h, 1, 1) * y + MATD_EL(h, 1, 2)) / w;
       if (!(u >= m && u <= width - m && v >= m && v <= height - m)) return false;
     }
   return true;
@@ -89,6 +90,11 @@ bool TagDetector::detect(const GrayImage& image, int tag_id, Features8d& corners
 
 bool TagDetector::detectWithin(const GrayImage& image, int right_px, int bottom_px, int tag_id, Features8d& corners_px,
                                TagDetectionInfo* info) {
+  return detectWithin(image, 0, 0, right_px, bottom_px, tag_id, corners_px, info);
+}
+
+bool TagDetector::detectWithin(const GrayImage& image, int left_px, int top_px, int right_px, int bottom_px, int tag_id,
+                               Features8d& corners_px, TagDetectionInfo* info) {
   if (!detector_) throw std::logic_error("TagDetector::detect on a moved-from detector");
   if (image.width < 0 || image.height < 0 || image.stride < image.width ||
       image.data.size() < static_cast<std::size_t>(image.stride) * image.height)
@@ -104,9 +110,18 @@ bool TagDetector::detectWithin(const GrayImage& image, int right_px, int bottom_
     const int padded = (std::max(0, content_px) + 4 * tile_px + tile_px - 1) / tile_px * tile_px;
     return std::max(kMinImageSidePx, std::min(image_px, padded));
   };
+  // The window's origin on the tile grid, 4 tiles before the content (tiles, decimation and
+  // pixels then fall as in the whole image); kMinImageSidePx wide at least.
+  auto origin = [&](int content_px, int end_px) {
+    if (!whole_factor || content_px <= 4 * tile_px) return 0;
+    const int start = (content_px / tile_px - 4) * tile_px;
+    return std::max(0, std::min(start, (end_px - kMinImageSidePx) / tile_px * tile_px));
+  };
+  const int x1 = extent(right_px, image.width), y1 = extent(bottom_px, image.height);
+  const int x0 = origin(left_px, x1), y0 = origin(top_px, y1);
   // libapriltag only reads the input image; it wants a non-const buffer pointer.
-  image_u8_t view{extent(right_px, image.width), extent(bottom_px, image.height), image.stride,
-                  const_cast<std::uint8_t*>(image.data.data())};
+  image_u8_t view{x1 - x0, y1 - y0, image.stride,
+                  const_cast<std::uint8_t*>(image.data.data()) + static_cast<std::size_t>(y0) * image.stride + x0};
   zarray_t* detections = apriltag_detector_detect(detector_.get(), &view);
   if (!detections) return false;
 
@@ -126,10 +141,10 @@ bool TagDetector::detectWithin(const GrayImage& image, int right_px, int bottom_
     // bitmap rows, i.e. tag −y): tag (−a, −a), (+a, −a), (+a, +a), (−a, +a), our order as is.
     Features8d p;
     for (int i = 0; i < 4; ++i) {
-      p(2 * i) = match->p[i][0];
-      p(2 * i + 1) = match->p[i][1];
+      p(2 * i) = x0 + match->p[i][0];
+      p(2 * i + 1) = y0 + match->p[i][1];
     }
-    ok = plausibleQuad(p) && quietZoneInImage(match->H, image.width, image.height, config_.border_margin_px);
+    ok = plausibleQuad(p) && quietZoneInImage(match->H, x0, y0, image.width, image.height, config_.border_margin_px);
     if (ok) {
       corners_px = p;
       if (info) *info = TagDetectionInfo{match->hamming, match->decision_margin};

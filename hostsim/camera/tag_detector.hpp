@@ -59,6 +59,13 @@ class TagDetector {
   // beyond the content. With a fractional quad_decimate the whole image is searched.
   bool detectWithin(const GrayImage& image, int right_px, int bottom_px, int tag_id, Features8d& corners_px,
                     TagDetectionInfo* info = nullptr);
+  // The same for an image uniform also wherever x < left_px or y < top_px (all of
+  // TagRenderer::lastRegion()): the window starts 4 tiles before the content, on the tile grid of
+  // the whole image, so libapriltag sees the same tiles and pixels; the corners (moved back to the
+  // whole image) differ from the whole image's only by rounding (libapriltag's quads are single
+  // precision: some 1e-4 px), at a fraction of its cost.
+  bool detectWithin(const GrayImage& image, int left_px, int top_px, int right_px, int bottom_px, int tag_id,
+                    Features8d& corners_px, TagDetectionInfo* info = nullptr);
 
   const TagDetectorConfig& config() const { return config_; }
 

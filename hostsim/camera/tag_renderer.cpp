@@ -181,9 +181,25 @@ void TagRenderer::shadeRegion(const Rect& r) {
   // w > 0 at the corners holds inside, and then the square maps to the convex hull of its corners'
   // images; a cell, and the half-plane beyond one edge of the bitmap, are convex. The level it gets
   // (a background level for kBehind or any outside class), or −1 when the corners differ.
+  // With level_squares, corners in cells of one level, all within a 2 × 2 square of cells, give
+  // that level too (the square is convex): many of a tag's cell edges part cells of one level.
+  const bool by_level = config_.level_squares;
   auto uniformLevel = [&](int c00, int c10, int c01, int c11) -> int {
     if (c00 == c10 && c00 == c01 && c00 == c11) return c00 < kOutside ? level[c00] : background;
     if ((c00 & c10 & c01 & c11 & kOutside) && (c00 & c10 & c01 & c11 & 15)) return background;
+    if (by_level && ((c00 | c10 | c01 | c11) & (kOutside | kBehind)) == 0) {
+      const int r00 = c00 / cells_, r10 = c10 / cells_, r01 = c01 / cells_, r11 = c11 / cells_;
+      const int k00 = c00 - r00 * cells_, k10 = c10 - r10 * cells_, k01 = c01 - r01 * cells_, k11 = c11 - r11 * cells_;
+      const int r_min = std::min(std::min(r00, r10), std::min(r01, r11));
+      const int r_max = std::max(std::max(r00, r10), std::max(r01, r11));
+      const int k_min = std::min(std::min(k00, k10), std::min(k01, k11));
+      const int k_max = std::max(std::max(k00, k10), std::max(k01, k11));
+      if (r_max - r_min <= 1 && k_max - k_min <= 1) {
+        const int a = level[r_min * cells_ + k_min];
+        if (level[r_min * cells_ + k_max] == a && level[r_max * cells_ + k_min] == a && level[r_max * cells_ + k_max] == a)
+          return a;
+      }
+    }
     return -1;
   };
 

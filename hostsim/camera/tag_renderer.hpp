@@ -33,6 +33,10 @@ struct TagRendererConfig {
   // Pixels are first shaded in blocks of block_px²: a block inside one cell is filled at once.
   // The image is the same for every block size (1 = pixel by pixel); only the time differs.
   int block_px = 8;
+  // A block or pixel whose corners fall in cells of one level within a 2 × 2 square of cells
+  // takes that level at once (two neighbouring black data cells part no edge). The same image either way;
+  // false is the path before this rule (the bench's old column).
+  bool level_squares = true;
   std::uint8_t background_level = 128;  // the box top around the tag, and everything else
   std::uint8_t black_level = 0;
   std::uint8_t white_level = 255;

@@ -23,9 +23,20 @@ CameraIntrinsicsT<double> intrinsicsOf(const GeometryTables& g) {
 }
 }  // namespace
 
+SimulationOptions SimulationOptions::previousPath() {
+  SimulationOptions previous;
+  previous.arm.integrator = ArmIntegrator::kTrapezoid;
+  previous.arm.jacobian = ArmJacobian::kSimbody;
+  previous.ik.solver = CameraIkOptions::Solver::kSvd;
+  previous.detect_in_window = false;
+  previous.render_level_squares = false;
+  return previous;
+}
+
 struct ArmScene::Impl {
   Scenario scenario;
   ModelView model;
+  SimulationOptions options;
   ArmSim arm;
   CameraIntrinsicsT<double> camera;
   double tag_size_m;
@@ -33,13 +44,14 @@ struct ArmScene::Impl {
   std::unique_ptr<TagRenderer> renderer;
   TagDetectorPool::Lease detector{nullptr, {&TagDetectorPool::process()}};
 
-  Impl(const Scenario& s, const ModelView& m, const std::string& urdf_path)
-      : scenario(s), model(m), arm(urdf_path), camera(intrinsicsOf(*m.geometry)), tag_size_m(m.geometry->tag_size_m) {
+  Impl(const Scenario& s, const ModelView& m, const std::string& urdf_path, const SimulationOptions& o)
+      : scenario(s), model(m), options(o), arm(urdf_path, o.arm), camera(intrinsicsOf(*m.geometry)), tag_size_m(m.geometry->tag_size_m) {
     desired_px = Eigen::Map<const FeatureVector>(m.geometry->desired_px).cast<double>();
     if (s.camera.source == FeatureSource::kRendered) {
       TagRendererConfig render;
       render.tag_size_m = tag_size_m;
       render.supersample = s.camera.supersample;
+      render.level_squares = o.render_level_squares;
       renderer = std::make_unique<TagRenderer>(camera, render);
       TagDetectorConfig detect;
       detect.quad_decimate = static_cast<float>(s.camera.decimate);
@@ -57,8 +69,9 @@ struct ArmScene::Impl {
   }
 };
 
-ArmScene::ArmScene(const Scenario& scenario, const ModelView& model, const std::string& urdf_path)
-    : impl_(std::make_unique<Impl>(scenario, model, urdf_path)) {}
+ArmScene::ArmScene(const Scenario& scenario, const ModelView& model, const std::string& urdf_path,
+                   const SimulationOptions& options)
+    : impl_(std::make_unique<Impl>(scenario, model, urdf_path, options)) {}
 ArmScene::~ArmScene() = default;
 
 RunResult ArmScene::run(const JointVector& q0) {
@@ -134,7 +147,10 @@ RunResult ArmScene::run(const JointVector& q0) {
         // Beyond the rendered region the image is the background: detected within it, the same corners.
         const GrayImage& image = s.renderer->render(cam_T_tag);
         const TagRenderer::Rect region = s.renderer->lastRegion();
-        found = s.detector->detectWithin(image, region.x1, region.y1, s.renderer->config().tag_id, measured);
+        found = s.options.detect_in_window
+                    ? s.detector->detectWithin(image, region.x0, region.y0, region.x1, region.y1,
+                                               s.renderer->config().tag_id, measured)
+                    : s.detector->detectWithin(image, region.x1, region.y1, s.renderer->config().tag_id, measured);
       }
       if (found) {
         FeatureSet set{};
@@ -179,7 +195,8 @@ RunResult ArmScene::run(const JointVector& q0) {
     }
 
     // The robot side: camera twist → joint velocities with the current Jacobian.
-    s.arm.commandJointVelocities(cameraTwistToJointVelocities(s.arm.cameraJacobian(), twist, s.arm.q(), limits));
+    s.arm.commandJointVelocities(
+        cameraTwistToJointVelocities(s.arm.cameraJacobian(), twist, s.arm.q(), limits, s.options.ik));
     s.arm.advance(kTick_s);
   }
   return result;

@@ -15,6 +15,8 @@
 
 #include <Eigen/Geometry>
 
+#include "arm_sim.hpp"
+#include "camera_ik.hpp"
 #include "demonstrations.hpp"
 #include "ilvs/model.hpp"
 #include "policies.hpp"
@@ -22,7 +24,18 @@
 
 namespace ilvs::sim {
 
-class ArmSim;
+// How the work cell is computed. The defaults are the fast path; previousPath() is the path the
+// simulation took before it (the bench's old column, hostsim/bench/): the same physics, a
+// costlier integrator, Jacobian, IK and detection.
+struct SimulationOptions {
+  ArmSimConfig arm;
+  CameraIkOptions ik;
+  // Rendered features: libapriltag searches a window around the rendered tag (TagDetector::
+  // detectWithin with the window's left and top edges), not the image from its origin.
+  bool detect_in_window = true;
+  bool render_level_squares = true;  // TagRendererConfig::level_squares (the same image)
+  static SimulationOptions previousPath();
+};
 
 struct RunSample {
   double t_s = 0;
@@ -58,7 +71,8 @@ class ExternalController {
 // Loads the URDF (hostsim/models/panda.urdf by default).
 class ArmScene {
  public:
-  ArmScene(const Scenario& scenario, const ModelView& model, const std::string& urdf_path);
+  ArmScene(const Scenario& scenario, const ModelView& model, const std::string& urdf_path,
+           const SimulationOptions& options = {});
   ~ArmScene();
 
   // Runs the scenario from joint configuration q0 with the scenario's controller: in-process, or

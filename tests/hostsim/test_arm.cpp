@@ -242,16 +242,44 @@ TEST(ArmKinematics, CameraJacobianMatchesFiniteDifferences) {
   }
 }
 
+// The joint-axes Jacobian (the default) is Simbody's calcFrameJacobian to rounding, for the
+// camera and for a frame half-way up the chain (its later joints' columns zero).
+TEST(ArmKinematics, TheJointAxesJacobianIsSimbodys) {
+  ArmSimConfig simbody_config;
+  simbody_config.jacobian = ArmJacobian::kSimbody;
+  ArmSim simbody(defaultPandaUrdfPath(), simbody_config);
+  ArmSim& sim = panda();
+  ASSERT_EQ(sim.config().jacobian, ArmJacobian::kJointAxes);
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  const JointLimits& limits = sim.jointLimits();
+  double worst = 0;
+  for (int trial = 0; trial < 50; ++trial) {
+    Eigen::VectorXd q(7);
+    for (int i = 0; i < 7; ++i) q(i) = limits.lower_rad(i) + unit(rng) * (limits.upper_rad(i) - limits.lower_rad(i));
+    sim.setJointPositions(q);
+    simbody.setJointPositions(q);
+    for (const char* frame : {"camera_optical", "panda_link4"}) {
+      const CameraJacobian ours = sim.frameJacobian(frame), theirs = simbody.frameJacobian(frame);
+      worst = std::max(worst, (ours - theirs).cwiseAbs().maxCoeff());
+      ASSERT_LT((ours - theirs).cwiseAbs().maxCoeff(), 1e-14) << frame << "\n" << ours << "\n" << theirs;
+    }
+    EXPECT_EQ(sim.frameJacobian("panda_link4").rightCols<3>().cwiseAbs().maxCoeff(), 0.0);
+  }
+  std::printf("joint-axes Jacobian vs calcFrameJacobian, 50 poses: largest difference %.2e\n", worst);
+}
+
 // ---------------------------------------------------------------------------------------------
 // Joint control
 
 // The step ArmSim takes itself is Simbody's RungeKutta2Integrator's, to the bit: the same
 // commands (changing every tick, so the acceleration limit binds) give the same q, q̇ and τ.
 TEST(ArmControl, TheTrapezoidStepIsSimbodysRungeKutta2ToTheBit) {
-  ArmSimConfig reference_config;
-  reference_config.simbody_reference = true;
+  ArmSimConfig reference_config, trapezoid_config;
+  reference_config.integrator = ArmIntegrator::kSimbodyRungeKutta2;
+  trapezoid_config.integrator = ArmIntegrator::kTrapezoid;
   ArmSim reference(defaultPandaUrdfPath(), reference_config);
-  ArmSim sim(defaultPandaUrdfPath());
+  ArmSim sim(defaultPandaUrdfPath(), trapezoid_config);
   sim.setJointPositions(kOddPose);
   reference.setJointPositions(kOddPose);
   std::mt19937 rng(5);
@@ -510,7 +538,8 @@ TEST(CameraIk, TheFixedSizeSvdGivesTheGeneralOnesJointVelocitiesToTheBit) {
   ArmSim& sim = panda();
   std::mt19937_64 rng(3);
   std::uniform_real_distribution<double> coefficient(-1, 1);
-  CameraIkOptions general;
+  CameraIkOptions fixed_size, general;
+  fixed_size.solver = general.solver = CameraIkOptions::Solver::kSvd;
   general.fixed_size_svd = false;
   for (int i = 0; i < 3000; ++i) {
     CameraJacobian J = CameraJacobian::NullaryExpr(6, 7, [&] { return coefficient(rng); });
@@ -518,11 +547,55 @@ TEST(CameraIk, TheFixedSizeSvdGivesTheGeneralOnesJointVelocitiesToTheBit) {
     if (i % 3 == 2) J.col(4) *= 1e-9;
     Twist6d twist = Twist6d::NullaryExpr([&] { return coefficient(rng); });
     const Eigen::VectorXd q = 0.5 * (sim.jointLimits().lower_rad + sim.jointLimits().upper_rad);
-    const Eigen::VectorXd fast = cameraTwistToJointVelocities(J, twist, q, sim.jointLimits());
+    const Eigen::VectorXd fast = cameraTwistToJointVelocities(J, twist, q, sim.jointLimits(), fixed_size);
     const Eigen::VectorXd reference = cameraTwistToJointVelocities(J, twist, q, sim.jointLimits(), general);
     ASSERT_EQ(fast.size(), 7);
     for (int j = 0; j < 7; ++j) ASSERT_EQ(fast(j), reference(j)) << "case " << i << ", joint " << j;
   }
+}
+
+// The normal equations (the default) give the SVD's q̇ to rounding: on random Jacobians, on the
+// arm's own at random poses, on Jacobians whose σ_min crosses the singular threshold (the extra
+// damping fading in) and on singular ones (σ_min ≤ pinv_tolerance: the SVD itself, to the bit).
+TEST(CameraIk, TheNormalEquationsGiveTheSvdsJointVelocities) {
+  ArmSim& sim = panda();
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> coefficient(-1, 1), unit(0, 1);
+  CameraIkOptions svd;
+  svd.solver = CameraIkOptions::Solver::kSvd;
+  const JointLimits& limits = sim.jointLimits();
+  double worst = 0;
+  int singular = 0;
+  for (int i = 0; i < 4000; ++i) {
+    CameraJacobian J(6, 7);
+    Eigen::VectorXd q(7);
+    for (int j = 0; j < 7; ++j) q(j) = limits.lower_rad(j) + unit(rng) * (limits.upper_rad(j) - limits.lower_rad(j));
+    if (i % 4 == 0) {
+      sim.setJointPositions(q);
+      J = sim.cameraJacobian();
+    } else {
+      J = CameraJacobian::NullaryExpr(6, 7, [&] { return coefficient(rng); });
+    }
+    if (i % 4 == 2) {  // σ_min moved to anywhere in [0, 2ε]: around the singular threshold, and to 0
+      Eigen::JacobiSVD<Eigen::MatrixXd> d(J, Eigen::ComputeFullU | Eigen::ComputeFullV);
+      Eigen::VectorXd sigma = d.singularValues();
+      sigma(5) = (i % 8 == 2) ? 0.0 : 2 * svd.singular_threshold * unit(rng);
+      J = d.matrixU() * sigma.asDiagonal() * d.matrixV().leftCols(6).transpose();
+    }
+    const Twist6d twist = Twist6d::NullaryExpr([&] { return coefficient(rng); });
+    const Eigen::VectorXd ours = cameraTwistToJointVelocities(J, twist, q, limits);
+    const Eigen::VectorXd reference = cameraTwistToJointVelocities(J, twist, q, limits, svd);
+    const double relative = (ours - reference).norm() / reference.norm();
+    worst = std::max(worst, relative);
+    ASSERT_LT(relative, 1e-9) << "case " << i << "\nours " << ours.transpose() << "\nsvd  " << reference.transpose();
+    if (Eigen::JacobiSVD<Eigen::MatrixXd>(J).singularValues()(5) <= svd.pinv_tolerance) {
+      ++singular;
+      for (int j = 0; j < 7; ++j) ASSERT_EQ(ours(j), reference(j)) << "singular case " << i;
+    }
+  }
+  EXPECT_GT(singular, 100);
+  std::printf("normal equations vs SVD over 4000 Jacobians (%d singular): largest relative difference %.2e\n",
+              singular, worst);
 }
 
 TEST(CameraIk, NullSpaceMotionLeavesTheTwistAlone) {

@@ -159,16 +159,21 @@ TEST(CameraRenderer, IsDeterministicAndRepaintsOnlyWhatChanged) {
 
 TEST(CameraRenderer, BlocksGiveThePixelByPixelImage) {
   // Random poses from near (cells ~60 px) to far, tilted, partly out of view or half behind the
-  // camera: every block size renders the same bytes as pixel by pixel (block_px = 1).
+  // camera: every block size, with and without the rule for squares of one level, renders the
+  // same bytes as pixel by pixel by cell (block_px = 1, no level rule).
   TagRendererConfig by_pixel;
   by_pixel.block_px = 1;
+  by_pixel.level_squares = false;
   TagRenderer reference(kCamera, by_pixel);
   std::vector<TagRenderer> blocked;
-  for (int b : {2, 7, 8, 32}) {
-    TagRendererConfig c;
-    c.block_px = b;
-    blocked.emplace_back(kCamera, c);
-  }
+  for (int b : {1, 2, 7, 8, 32})
+    for (bool by_level : {false, true}) {
+      if (b == 1 && !by_level) continue;
+      TagRendererConfig c;
+      c.block_px = b;
+      c.level_squares = by_level;
+      blocked.emplace_back(kCamera, c);
+    }
   std::mt19937_64 rng(5);
   std::uniform_real_distribution<double> lateral(-0.04, 0.04), depth(0.06, 0.4), angle(-70, 70), yaw(-180, 180);
   int with_tag = 0;
@@ -177,7 +182,9 @@ TEST(CameraRenderer, BlocksGiveThePixelByPixelImage) {
         tagPose({lateral(rng), lateral(rng), i == 0 ? 0.0 : depth(rng)}, deg(yaw(rng)), deg(angle(rng)), deg(angle(rng)));
     const GrayImage& expected = reference.render(pose);
     with_tag += !reference.lastRegion().empty();
-    for (TagRenderer& r : blocked) ASSERT_EQ(r.render(pose).data, expected.data) << "pose " << i << ", block " << r.config().block_px;
+    for (TagRenderer& r : blocked)
+      ASSERT_EQ(r.render(pose).data, expected.data)
+          << "pose " << i << ", block " << r.config().block_px << ", level squares " << r.config().level_squares;
   }
   EXPECT_GT(with_tag, 40);  // most poses show the tag, so the comparison covers it
 }
@@ -398,6 +405,52 @@ TEST(CameraDetector, WithinTheRenderedRegionGivesTheFullImagesCornersToTheBit) {
     }
     EXPECT_GT(found, decimate < 2.0f ? 8 : 35) << "decimate " << decimate;  // the comparison covers detections
     EXPECT_GT(smaller, found / 3) << "decimate " << decimate;                 // on images that were cut
+  }
+}
+
+TEST(CameraDetector, InAWindowAroundTheRenderedRegionGivesTheWholeImagesCorners) {
+  // The same poses, searched in a window of the rendered region on every side (its origin moved):
+  // libapriltag sees the same tiles and pixels, so it finds the same tags; its corners, moved back
+  // to the whole image, are as far from the projection as the whole image's. They are not the
+  // same to the bit: libapriltag fits quads in single precision (a float's step at 1000 px is
+  // 6e-5 px) and orders a cluster's edge points by a hash of their coordinates.
+  TagRenderer renderer(kCamera);
+  std::mt19937_64 rng(9);
+  std::uniform_real_distribution<double> lateral(-0.03, 0.03), depth(0.07, 0.25), tilt(-25, 25), yaw(-180, 180);
+  for (float decimate : {1.0f, 1.5f, 2.0f, 4.0f}) {
+    TagDetectorConfig config;
+    config.quad_decimate = decimate;
+    TagDetector whole(config), within(config);
+    int found = 0, moved = 0;
+    double worst = 0, whole_error = 0, window_error = 0;
+    for (int i = 0; i < (decimate < 2.0f ? 15 : 60); ++i) {
+      const Eigen::Isometry3d pose =
+          tagPose({lateral(rng), lateral(rng), depth(rng)}, deg(yaw(rng)), deg(tilt(rng)), deg(tilt(rng)));
+      const GrayImage& image = renderer.render(pose);
+      const TagRenderer::Rect region = renderer.lastRegion();
+      Features8d a = Features8d::Constant(-1), b = Features8d::Constant(-2), truth;
+      TagDetectionInfo info_a, info_b;
+      const bool found_a = whole.detect(image, 0, a, &info_a);
+      const bool found_b = within.detectWithin(image, region.x0, region.y0, region.x1, region.y1, 0, b, &info_b);
+      ASSERT_EQ(found_a, found_b) << "decimate " << decimate << ", pose " << i;
+      if (!found_a) continue;
+      ++found;
+      moved += region.x0 > 100 && region.y0 > 100;
+      worst = std::max(worst, (a - b).cwiseAbs().maxCoeff());
+      ASSERT_LT((a - b).cwiseAbs().maxCoeff(), 0.1) << "decimate " << decimate << ", pose " << i;
+      EXPECT_EQ(info_a.hamming, info_b.hamming);
+      ASSERT_TRUE(projectTagCorners(kCamera, pose, kTagSize_m, truth));
+      whole_error += (a - truth).cwiseAbs().mean();
+      window_error += (b - truth).cwiseAbs().mean();
+    }
+    std::printf("decimate %.1f: %d detections in a window, corners at most %.1e px from the whole image's; "
+                "from the projection %.4f px in the window, %.4f px in the whole image\n",
+                decimate, found, worst, window_error / found, whole_error / found);
+    EXPECT_GT(found, decimate < 2.0f ? 8 : 35) << "decimate " << decimate;
+    EXPECT_LT(window_error / found, whole_error / found + 0.002) << "decimate " << decimate;
+    if (decimate == std::floor(decimate)) {
+      EXPECT_GT(moved, found / 3) << "decimate " << decimate;  // windows that moved
+    }
   }
 }
 

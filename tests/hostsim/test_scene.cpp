@@ -136,6 +136,45 @@ RunResult runScenario(Scenario s) {
   return scene.run(s.q0);
 }
 
+// The fast path's integrator (the acceleration at the tick's start held over it, one dynamics
+// evaluation per tick) against Simbody's error-controlled Runge–Kutta–Merson at 1e-10, and the
+// trapezoid beside it, over 10 s of similar_start's closed loop: the same noise, the same
+// controller, every control step's q and camera pose.
+TEST(Scene, TheClosedLoopStaysWithinAMilliradianOfRungeKuttaMerson) {
+  Scenario s = scenarioFile("similar_start.toml");
+  s.camera.source = FeatureSource::kIdeal;
+  s.duration_s = 10;
+  auto runWith = [&](ArmIntegrator integrator) {
+    SimulationOptions options;
+    options.arm.integrator = integrator;
+    ArmScene scene(s, defaultModel(), defaultPandaUrdfPath(), options);
+    return scene.run(s.q0);
+  };
+  const RunResult reference = runWith(ArmIntegrator::kSimbodyRungeKuttaMerson);
+  ASSERT_LT(reference.first_lost_s, 0) << "the reference lost the tag";
+  for (const ArmIntegrator integrator : {ArmIntegrator::kConstantAcceleration, ArmIntegrator::kTrapezoid}) {
+    const RunResult run = runWith(integrator);
+    ASSERT_EQ(run.samples.size(), reference.samples.size());
+    double worst_q = 0, worst_q_s = 0, worst_camera_m = 0, moved = 0;
+    for (std::size_t i = 0; i < run.samples.size(); ++i) {
+      const double d = (run.samples[i].q - reference.samples[i].q).cwiseAbs().maxCoeff();
+      if (d > worst_q) worst_q = d, worst_q_s = run.samples[i].t_s;
+      worst_camera_m = std::max(worst_camera_m, (run.samples[i].world_T_cam.translation() -
+                                                 reference.samples[i].world_T_cam.translation()).norm());
+      moved = std::max(moved, (reference.samples[i].q - s.q0).cwiseAbs().maxCoeff());
+    }
+    const double final_q = (run.samples.back().q - reference.samples.back().q).cwiseAbs().maxCoeff();
+    std::printf("%s against Runge-Kutta-Merson at 1e-10, 10 s (the joints moved up to %.2f rad): q at the end %.2e rad, "
+                "at worst %.2e rad (t = %.2f s); camera at worst %.2e m; steady-state error %.3f px (reference %.3f px)\n",
+                integrator == ArmIntegrator::kTrapezoid ? "trapezoid" : "constant acceleration", moved, final_q, worst_q,
+                worst_q_s, worst_camera_m, steadyStateErrorPx(run, 8.0), steadyStateErrorPx(reference, 8.0));
+    EXPECT_LT(final_q, 1e-3);
+    EXPECT_LT(worst_camera_m, 1e-3);
+    EXPECT_LT(worst_q, 3e-3);  // a fast joint's motion a tick apart in the transients
+    EXPECT_GT(moved, 0.1);     // the arm followed the box: the comparison covers real motion
+  }
+}
+
 TEST(Scene, OracleTracksTheMovingBoxBelowOnePixel) {
   Scenario s = scenarioFile("oracle.toml");
   s.duration_s = 8;
