@@ -49,3 +49,11 @@ target_link_libraries(ilvs-experiments PRIVATE ilvs_experiments ilvs::default_mo
 target_compile_definitions(ilvs-experiments PRIVATE
   ILVS_SCENARIO_DIR="${CMAKE_CURRENT_SOURCE_DIR}/scenarios"
   ILVS_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/scripts/plot_run.py")
+
+# build/host/bin/bench-sim: an arm tick, a rendered frame and 10 s runs, on the simulation's path
+# and on the one before it (wall time; `bench-sim count` for hostsim/scripts/sim_cost.sh).
+if(ILVS_BUILD_BENCHMARKS)
+  add_executable(bench-sim bench/bench_sim.cpp)
+  target_link_libraries(bench-sim PRIVATE ilvs_sim_scene ilvs::default_model benchmark::benchmark)
+  target_compile_definitions(bench-sim PRIVATE ILVS_SCENARIO_DIR="${CMAKE_CURRENT_SOURCE_DIR}/scenarios")
+endif()
