@@ -2,6 +2,7 @@
 // against the oracle case by case, and the ablation of ILVS+ (which part earns what). A case the
 // oracle fails is infeasible: reported, counted against no one.
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <memory>
@@ -27,6 +28,7 @@ constexpr double kErrorRatio = 1.5, kErrorSlackPx = 0.1;
 constexpr const char* kPaperIlvsRow = "ILVS (paper)";
 constexpr const char* kEnvelopeIlvsRow = "ILVS (paper), envelope demonstrations";
 constexpr const char* kVispRow = "ViSP (vpServo, adaptive gain)";
+constexpr const char* kTrustPinnedRow = "ILVS+, trust pinned to 1 (the lag test alone)";
 
 // A controller of the table: a kind and the model it runs (ILVS+ variants differ in their tables).
 struct Row {
@@ -48,6 +50,28 @@ struct PinnedFade {
     tables.fade_zero_log_density = far;
     tables.fade_full_log_density = far + std::abs(far) * Scalar(0.5);  // above the zero one, as validate() asks
     view.plus = &tables;
+    view.crc32 = modelCrc(view);
+  }
+};
+
+// ILVS+'s tables with the learned trust pinned to 1 (τ(ε, Δ) = 1 everywhere): every output mean
+// where the output scaling maps to 1, no gain. The density p(ε, Δ) depends on the input side alone,
+// so the fade is ILVS+'s own; the slow filter is then trusted wherever the fade and the lag test
+// (the hand rule) allow.
+struct PinnedTrust {
+  std::array<GmrComponentT<Scalar, kIlvsPlusInputDim, kIlvsPlusOutputDim>, kGmrMaxComponents> components{};
+  GmrScalingT<Scalar, kIlvsPlusInputDim, kIlvsPlusOutputDim> scaling{};
+  ModelView view;
+  explicit PinnedTrust(const ModelView& base) : scaling(*base.plus_gmr.scaling), view(base) {
+    const Scalar one_standardized = (Scalar(1) - scaling.output_shift[0]) / scaling.output_scale[0];
+    for (int k = 0; k < base.plus_gmr.count; ++k) {
+      components[static_cast<std::size_t>(k)] = base.plus_gmr.components[k];
+      for (auto& row : components[static_cast<std::size_t>(k)].gain)
+        for (Scalar& g : row) g = 0;
+      components[static_cast<std::size_t>(k)].output_mean[0] = one_standardized;
+    }
+    view.plus_gmr.components = components.data();
+    view.plus_gmr.scaling = &scaling;
     view.crc32 = modelCrc(view);
   }
 };
@@ -185,6 +209,7 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
   if (!options.plus_first_round_model.empty()) first_round = LoadedModel::fromFile(options.plus_first_round_model);
   if (!options.envelope_ilvs_model.empty()) envelope_ilvs = LoadedModel::fromFile(options.envelope_ilvs_model);
   const PinnedFade fallback_only(model, false), never_faded(model, true);
+  const PinnedTrust trust_pinned(model);
   std::vector<Row> rows = {
       {"oracle (eq. 3)", "knows the belt's velocity: the reference", ControllerKind::kOracle, &model},
       {"ILVS+", "everything below together", ControllerKind::kIlvsPlus, &model},
@@ -207,6 +232,9 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
                     ControllerKind::kIlvsPlus, &fallback_only.view});
     rows.push_back({"ILVS+, never faded", "the fade pinned to 1: the learned trust everywhere", ControllerKind::kIlvsPlus,
                     &never_faded.view});
+    rows.push_back({kTrustPinnedRow,
+                    "the learned trust pinned to 1 (τ = 1): the slow filter trusted wherever the lag test and the fade allow",
+                    ControllerKind::kIlvsPlus, &trust_pinned.view});
     if (first_round && first_round->view().hasIlvsPlus()) {
       rows.push_back({"ILVS+, oracle round only", "trained on the oracle's runs alone (no DAgger round)",
                       ControllerKind::kIlvsPlus, &first_round->view()});
@@ -361,6 +389,20 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
            &plus_same);
     }
     line("the learned trust (against the fast filter only)", find("ILVS+, fast filter only"));
+    line("the learned trust beyond the hand rule (against the trust pinned to 1, the lag test and the fade kept)",
+         find(kTrustPinnedRow));
+    if (const Summary* pinned = find(kTrustPinnedRow)) {
+      // Either way, said in words: does τ add anything the lag test does not?
+      const bool better = plus.within_ratio > pinned->within_ratio || plus.success > pinned->success ||
+                          plus.steps_recovered > pinned->steps_recovered;
+      const bool worse = plus.within_ratio < pinned->within_ratio || plus.success < pinned->success ||
+                         plus.steps_recovered < pinned->steps_recovered;
+      md << "  " << (better && !worse ? "The learned trust earns its place: with τ pinned to 1 fewer cases meet a target."
+                     : worse && !better ? "The learned trust does not earn its place here: the lag test alone meets more targets."
+                     : better && worse ? "Mixed: each meets targets the other misses."
+                                       : "On these counts the lag test alone does as well: the learned trust adds no case.")
+         << "\n";
+    }
     line("the fade (against never faded)", find("ILVS+, never faded"));
     if (never_faded_row < rows.size()) {
       md << "  (Never faded differs from ILVS+ only in runs where ILVS+'s fade engaged: " << never_faded_run << " of "
