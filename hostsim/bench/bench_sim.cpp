@@ -11,8 +11,7 @@
 // advance(1 ms)), the arm following a slowly turning camera twist; `frame` one rendered camera
 // frame (render the tag at a pose along the belt, detect it); `ideal-run` / `rendered-run` one
 // 10 s closed-loop run of similar_start.toml (the paper's ILVS, compiled-in model) with ideal
-// (0.3 px noise) or rendered features. PATH: old or new (the old one with libapriltag's
-// decimation of before, 2).
+// (0.3 px noise) or rendered features. PATH: old or new.
 #include <benchmark/benchmark.h>
 
 #include <cmath>
@@ -40,14 +39,10 @@ ilvs::sim::SimulationOptions optionsFor(bool previous) {
   return previous ? SimulationOptions::previousPath() : SimulationOptions{};
 }
 
-// The scenarios' libapriltag decimation before the fast path (4 since: as precise, hostsim.Camera*).
-constexpr double kPreviousDecimate = 2;
-
-Scenario similarStart(FeatureSource source, double duration_s, bool previous) {
+Scenario similarStart(FeatureSource source, double duration_s) {
   Scenario sc = readScenario(ILVS_SCENARIO_DIR "/similar_start.toml");
   sc.camera.source = source;
   sc.duration_s = duration_s;
-  if (previous) sc.camera.decimate = kPreviousDecimate;
   return sc;
 }
 
@@ -56,7 +51,7 @@ class ArmTicks {
  public:
   explicit ArmTicks(bool previous)
       : options_(optionsFor(previous)), arm_(defaultPandaUrdfPath(), options_.arm),
-        q0_(similarStart(FeatureSource::kIdeal, 1, previous).q0) {
+        q0_(similarStart(FeatureSource::kIdeal, 1).q0) {
     arm_.setJointPositions(q0_);
   }
   void tick() {
@@ -105,7 +100,7 @@ class RenderedFrames {
   }
   static TagDetectorConfig detectorConfig(bool previous) {
     TagDetectorConfig config;  // as ArmScene sets it up from the scenario
-    config.quad_decimate = static_cast<float>(similarStart(FeatureSource::kRendered, 1, previous).camera.decimate);
+    config.quad_decimate = static_cast<float>(similarStart(FeatureSource::kRendered, 1).camera.decimate);
     return config;
   }
   static ilvs::CameraIntrinsicsT<double> camera() {
@@ -121,7 +116,7 @@ class RenderedFrames {
 };
 
 RunResult closedLoopRun(FeatureSource source, bool previous, double duration_s) {
-  const Scenario sc = similarStart(source, duration_s, previous);
+  const Scenario sc = similarStart(source, duration_s);
   ArmScene scene(sc, ilvs::defaultModel(), defaultPandaUrdfPath(), optionsFor(previous));
   return scene.run(sc.q0);
 }

@@ -13,6 +13,7 @@ namespace {
 
 // Smallest image libapriltag is given: below this no 10-cell tag can be decoded anyway.
 constexpr int kMinImageSidePx = 16;
+constexpr int kMarginTiles = 1;  // detectWithin(): background tiles kept around the content
 
 // Plausible quad in the expected order: convex, and p0 → p1 → p2 → p3 turning the same way as
 // bottom-left → bottom-right → top-right → top-left of an upright tag (negative shoelace area
@@ -101,20 +102,21 @@ bool TagDetector::detectWithin(const GrayImage& image, int left_px, int top_px, 
     throw std::invalid_argument("TagDetector::detect: malformed image (stride or buffer too small)");
   if (image.width < kMinImageSidePx || image.height < kMinImageSidePx || image.data.empty()) return false;
 
-  // Beyond the content: 4 threshold tiles of 4 decimated pixels, and sizes in whole tiles. A
+  // Beyond the content: kMarginTiles threshold tiles of 4 decimated pixels (a pixel's threshold
+  // comes from its tile and the 8 around it), and sizes in whole tiles. A
   // fractional decimation (libapriltag's 1.5 samples 3-pixel blocks) gets the whole image.
   const bool whole_factor = config_.quad_decimate == std::floor(config_.quad_decimate) && config_.quad_decimate <= 64;
   const int tile_px = whole_factor ? 4 * static_cast<int>(config_.quad_decimate) : 0;
   auto extent = [&](int content_px, int image_px) {
     if (!whole_factor) return image_px;
-    const int padded = (std::max(0, content_px) + 4 * tile_px + tile_px - 1) / tile_px * tile_px;
+    const int padded = (std::max(0, content_px) + kMarginTiles * tile_px + tile_px - 1) / tile_px * tile_px;
     return std::max(kMinImageSidePx, std::min(image_px, padded));
   };
-  // The window's origin on the tile grid, 4 tiles before the content (tiles, decimation and
+  // The window's origin on the tile grid, kMarginTiles before the content (tiles, decimation and
   // pixels then fall as in the whole image); kMinImageSidePx wide at least.
   auto origin = [&](int content_px, int end_px) {
-    if (!whole_factor || content_px <= 4 * tile_px) return 0;
-    const int start = (content_px / tile_px - 4) * tile_px;
+    if (!whole_factor || content_px <= kMarginTiles * tile_px) return 0;
+    const int start = (content_px / tile_px - kMarginTiles) * tile_px;
     return std::max(0, std::min(start, (end_px - kMinImageSidePx) / tile_px * tile_px));
   };
   const int x1 = extent(right_px, image.width), y1 = extent(bottom_px, image.height);

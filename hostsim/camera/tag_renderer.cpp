@@ -19,6 +19,7 @@ constexpr std::int16_t kBehind = 256;   // the ray meets the tag plane behind th
 constexpr int kMarginPx = 2;            // around the projected bitmap, for the antialiased edge
 
 void fillRect(GrayImage& image, const TagRenderer::Rect& r, std::uint8_t level) {
+  if (r.empty()) return;
   for (int y = r.y0; y < r.y1; ++y) std::fill(image.row(y) + r.x0, image.row(y) + r.x1, level);
 }
 
@@ -97,7 +98,7 @@ TagRenderer::TagRenderer(const CameraIntrinsicsT<double>& camera, const TagRende
 
 const GrayImage& TagRenderer::render(const Eigen::Isometry3d& cam_T_tag) {
   if (!cam_T_tag.matrix().allFinite()) throw std::invalid_argument("TagRenderer::render: non-finite pose");
-  fillRect(image_, dirty_, config_.background_level);  // undo the previous frame only
+  const Rect previous = dirty_;  // what the previous frame painted: cleared below where not repainted
   dirty_ = Rect{};
 
   const Eigen::Matrix3d cam_R_tag = cam_T_tag.linear();
@@ -117,16 +118,29 @@ const GrayImage& TagRenderer::render(const Eigen::Isometry3d& cam_T_tag) {
 
     const Rect region = tagRegion(cam_T_tag);
     if (!region.empty()) {
+      clearOutside(previous, region);  // shadeRegion() sets every pixel of the region
       shadeRegion(region);
       if (config_.blur_sigma_px > 0) blurRegion(region);
       dirty_ = region;
     }
   }
+  if (dirty_.empty()) fillRect(image_, previous, config_.background_level);
   if (config_.noise_sigma_levels > 0) {
     addNoise();
     dirty_ = Rect{0, 0, image_.width, image_.height};
   }
   return image_;
+}
+
+void TagRenderer::clearOutside(const Rect& old_region, const Rect& keep) {
+  // old_region less keep: the bands above and below keep, then left and right of it between them.
+  const std::uint8_t level = config_.background_level;
+  const int y_top = std::clamp(keep.y0, old_region.y0, old_region.y1);
+  const int y_bottom = std::clamp(keep.y1, old_region.y0, old_region.y1);
+  fillRect(image_, Rect{old_region.x0, old_region.y0, old_region.x1, y_top}, level);
+  fillRect(image_, Rect{old_region.x0, y_bottom, old_region.x1, old_region.y1}, level);
+  fillRect(image_, Rect{old_region.x0, y_top, std::clamp(keep.x0, old_region.x0, old_region.x1), y_bottom}, level);
+  fillRect(image_, Rect{std::clamp(keep.x1, old_region.x0, old_region.x1), y_top, old_region.x1, y_bottom}, level);
 }
 
 TagRenderer::Rect TagRenderer::tagRegion(const Eigen::Isometry3d& cam_T_tag) const {
@@ -243,8 +257,8 @@ void TagRenderer::shadeRegion(const Rect& r) {
   };
 
   // Blocks of b × b pixels first: a block whose 4 corners share a class is filled at once (most
-  // of a tag seen from near: its cells are tens of pixels wide); runs of the other blocks go
-  // pixel by pixel. b = 1 is the pixel-by-pixel rendering itself.
+  // of a tag seen from near: its cells are tens of pixels wide), a run of blocks of one level in
+  // one fill; runs of the other blocks go pixel by pixel. b = 1 is the pixel-by-pixel rendering itself.
   const int b = config_.block_px;
   if (b <= 1) {
     shadePixels(r.x0, r.x1, r.y0, r.y1);
@@ -252,6 +266,9 @@ void TagRenderer::shadeRegion(const Rect& r) {
   }
   const int blocks = (r.x1 - r.x0 + b - 1) / b;
   auto blockX = [&](int j) { return std::min(r.x1, r.x0 + j * b); };
+  auto blockLevel = [&](int j) {
+    return uniformLevel(block_top_[j], block_top_[j + 1], block_bottom_[j], block_bottom_[j + 1]);
+  };
   for (int ya = r.y0; ya < r.y1; ya += b) {
     const int yb = std::min(r.y1, ya + b);
     for (int j = 0; j <= blocks; ++j) {
@@ -259,18 +276,14 @@ void TagRenderer::shadeRegion(const Rect& r) {
       block_bottom_[j] = classify(blockX(j), yb);
     }
     for (int j = 0; j < blocks;) {
-      const int uniform = uniformLevel(block_top_[j], block_top_[j + 1], block_bottom_[j], block_bottom_[j + 1]);
+      const int uniform = blockLevel(j);
+      int end = j + 1;  // the run of blocks of this one level, or of mixed ones, from j
+      while (end < blocks && (uniform >= 0 ? blockLevel(end) == uniform : blockLevel(end) < 0)) ++end;
       if (uniform >= 0) {
-        const Rect block{blockX(j), ya, blockX(j + 1), yb};
-        fillRect(image_, block, static_cast<std::uint8_t>(uniform));
-        ++j;
-        continue;
+        fillRect(image_, Rect{blockX(j), ya, blockX(end), yb}, static_cast<std::uint8_t>(uniform));
+      } else {
+        shadePixels(blockX(j), blockX(end), ya, yb);
       }
-      int end = j + 1;  // the run of mixed blocks from j
-      while (end < blocks &&
-             uniformLevel(block_top_[end], block_top_[end + 1], block_bottom_[end], block_bottom_[end + 1]) < 0)
-        ++end;
-      shadePixels(blockX(j), blockX(end), ya, yb);
       j = end;
     }
   }

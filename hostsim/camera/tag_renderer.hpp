@@ -73,6 +73,7 @@ class TagRenderer {
  private:
   Rect tagRegion(const Eigen::Isometry3d& cam_T_tag) const;
   void shadeRegion(const Rect& r);
+  void clearOutside(const Rect& old_region, const Rect& keep);  // to the background
   void blurRegion(const Rect& r);
   void addNoise();
 

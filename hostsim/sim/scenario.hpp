@@ -38,7 +38,7 @@ struct CameraSettings {
   double latency_s = 0;           // capture → features delivered to the controller
   FeatureSource source = FeatureSource::kIdeal;
   double pixel_noise_px = 0;      // ideal source: Gaussian σ per coordinate
-  double decimate = 4;            // rendered source: libapriltag quad_decimate (edges refined at full resolution)
+  double decimate = 2;            // rendered source: libapriltag quad_decimate
   int threads = 1;                // rendered source: libapriltag threads (2 gain nothing on clean images)
   int supersample = 4;            // rendered source: samples per pixel side
 };
