@@ -27,7 +27,7 @@ TEST(RecordedReplay, ThisBuildSendsTheRecordedCommands) {
   EXPECT_LE(r.max_twist_diff, kTolerance);
   EXPECT_EQ(r.status_frames_compared, 20u);
   EXPECT_EQ(r.status_mismatches, 0u);
-  EXPECT_NEAR(r.twist_abs_sum, 43.2873, 1000 * kTolerance) << "digest of the replayed twists";
+  EXPECT_NEAR(r.twist_abs_sum, 43.4364, 1000 * kTolerance) << "digest of the replayed twists";
   std::printf("replay: %u steps, max twist difference %.3g, digest %.4f\n", r.steps, r.max_twist_diff, r.twist_abs_sum);
 }
 
@@ -57,7 +57,7 @@ TEST(RecordedReplay, ThisBuildSendsTheRecordedIlvsPlusCommands) {
   // step) and the slow one (trusted).
   EXPECT_GT(r.plus_fast_steps, 50u);
   EXPECT_GT(r.plus_slow_steps, 300u);
-  EXPECT_NEAR(r.twist_abs_sum, 333.0605, 1000 * kTolerance) << "digest of the replayed twists";
+  EXPECT_NEAR(r.twist_abs_sum, 333.2271, 1000 * kTolerance) << "digest of the replayed twists";
   std::printf("ILVS+ replay: %u steps (%u fed the slow filter forward, %u the fast one), max twist difference %.3g, "
               "digest %.4f\n",
               r.steps, r.plus_slow_steps, r.plus_fast_steps, r.max_twist_diff, r.twist_abs_sum);

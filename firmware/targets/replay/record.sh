@@ -15,7 +15,8 @@ crc=$(build/host/bin/ilvs-export check firmware/model/default_model.json | sed -
 # record SCENARIO DURATION_S HEADER NAME MODE
 record() {
   local scenario=$1 duration=$2 header=$3 name=$4 mode=$5
-  local run="build/host/bin/ilvs-sim run hostsim/scenarios/$scenario.toml --source ideal --duration $duration --loopback --can-log"
+  # The replays run the unauthenticated lockstep (port::lockstepConfig): recorded without authentication.
+  local run="build/host/bin/ilvs-sim run hostsim/scenarios/$scenario.toml --source ideal --duration $duration --loopback --no-auth --can-log"
   $run "$log" > /dev/null
   /usr/bin/python3 firmware/targets/replay/candump_to_header.py "$log" -o "firmware/targets/replay/$header" \
     --name "$name" --model-crc "$crc" --shown-log "/tmp/$scenario.log" \
