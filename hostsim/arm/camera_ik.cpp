@@ -32,18 +32,11 @@ double dampingSquared(double sigma_min, const CameraIkOptions& options) {
 Eigen::VectorXd dampedBySvd(const CameraJacobian& J_cam, const Twist6d& twist_cam, const Eigen::VectorXd& q_rad,
                             const JointLimits& limits, const CameraIkOptions& options) {
   const Eigen::Index n = J_cam.cols();
-  // J = U·Σ·Vᵀ. The Panda's 7 joints take Eigen's fixed-size SVD: the same Jacobi sweeps, the same
-  // values to the bit (checked over 200 000 random Jacobians), in about 85 % of the time; this
-  // runs at every 1 ms tick of the simulation.
-  Eigen::VectorXd sigma;  // descending, min(6, n) of them
-  Eigen::MatrixXd U, V;
-  if (n == 7 && options.fixed_size_svd) {
-    const Eigen::JacobiSVD<Eigen::Matrix<double, 6, 7>> svd(J_cam, Eigen::ComputeFullU | Eigen::ComputeFullV);
-    sigma = svd.singularValues(), U = svd.matrixU(), V = svd.matrixV();
-  } else {
-    const Eigen::JacobiSVD<Eigen::MatrixXd> svd(J_cam, Eigen::ComputeThinU | Eigen::ComputeFullV);
-    sigma = svd.singularValues(), U = svd.matrixU(), V = svd.matrixV();
-  }
+  // J = U·Σ·Vᵀ (the reference, and the path for singular or non-7-joint Jacobians).
+  const Eigen::JacobiSVD<Eigen::MatrixXd> svd(J_cam, Eigen::ComputeThinU | Eigen::ComputeFullV);
+  const Eigen::VectorXd& sigma = svd.singularValues();  // descending, min(6, n) of them
+  const Eigen::MatrixXd& U = svd.matrixU();
+  const Eigen::MatrixXd& V = svd.matrixV();
   const Eigen::Index rank_max = sigma.size();
 
   const double sigma_min = rank_max == 6 ? sigma(rank_max - 1) : 0.0;  // fewer than 6 joints: always singular

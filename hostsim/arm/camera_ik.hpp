@@ -37,7 +37,6 @@ struct CameraIkOptions {
   //   kSvd              the SVD, J = U·Σ·Vᵀ, for any n (the reference)
   enum class Solver { kNormalEquations, kSvd };
   Solver solver = Solver::kNormalEquations;
-  bool fixed_size_svd = true;  // kSvd, 7 joints: Eigen's fixed-size SVD (same values, faster); false: the general one
 };
 
 // J_cam: 6×n, q̇ → (v, ω) in the camera frame (ArmSim::cameraJacobian()); twist_cam: (v [m/s],

@@ -532,28 +532,6 @@ TEST(CameraIk, ProducesTheRequestedTwist) {
   }
 }
 
-TEST(CameraIk, TheFixedSizeSvdGivesTheGeneralOnesJointVelocitiesToTheBit) {
-  // Random 6 × 7 Jacobians (near-singular ones too: a repeated and a vanishing column) and
-  // twists: the 7-joint fast path and the general SVD agree exactly, so switching changes no run.
-  ArmSim& sim = panda();
-  std::mt19937_64 rng(3);
-  std::uniform_real_distribution<double> coefficient(-1, 1);
-  CameraIkOptions fixed_size, general;
-  fixed_size.solver = general.solver = CameraIkOptions::Solver::kSvd;
-  general.fixed_size_svd = false;
-  for (int i = 0; i < 3000; ++i) {
-    CameraJacobian J = CameraJacobian::NullaryExpr(6, 7, [&] { return coefficient(rng); });
-    if (i % 3 == 1) J.col(6) = J.col(2);
-    if (i % 3 == 2) J.col(4) *= 1e-9;
-    Twist6d twist = Twist6d::NullaryExpr([&] { return coefficient(rng); });
-    const Eigen::VectorXd q = 0.5 * (sim.jointLimits().lower_rad + sim.jointLimits().upper_rad);
-    const Eigen::VectorXd fast = cameraTwistToJointVelocities(J, twist, q, sim.jointLimits(), fixed_size);
-    const Eigen::VectorXd reference = cameraTwistToJointVelocities(J, twist, q, sim.jointLimits(), general);
-    ASSERT_EQ(fast.size(), 7);
-    for (int j = 0; j < 7; ++j) ASSERT_EQ(fast(j), reference(j)) << "case " << i << ", joint " << j;
-  }
-}
-
 // The normal equations (the default) give the SVD's q̇ to rounding: on random Jacobians, on the
 // arm's own at random poses, on Jacobians whose σ_min crosses the singular threshold (the extra
 // damping fading in) and on singular ones (σ_min ≤ pinv_tolerance: the SVD itself, to the bit).
