@@ -1,4 +1,19 @@
 cmake_minimum_required(VERSION 3.22)
+
+# ccache, where installed (toolchain/install-deps.sh): a re-run, a clone elsewhere included,
+# compiles only what changed. Paths under the source folder are hashed relative to it
+# (CCACHE_BASEDIR), and the build folder is not hashed, so two clones share the cache.
+option(ILVS_CCACHE "Compile through ccache when it is installed" ON)
+if(ILVS_CCACHE AND NOT CMAKE_CXX_COMPILER_LAUNCHER)
+  find_program(ILVS_CCACHE_PROGRAM ccache)
+  if(ILVS_CCACHE_PROGRAM)
+    set(ilvs_launcher ${CMAKE_COMMAND} -E env CCACHE_BASEDIR=${CMAKE_SOURCE_DIR} CCACHE_NOHASHDIR=true
+                      CCACHE_SLOPPINESS=pch_defines,time_macros CCACHE_MAXSIZE=20G ${ILVS_CCACHE_PROGRAM})
+    set(CMAKE_C_COMPILER_LAUNCHER ${ilvs_launcher})
+    set(CMAKE_CXX_COMPILER_LAUNCHER ${ilvs_launcher})
+  endif()
+endif()
+
 project(ilvs VERSION 0.1.0 LANGUAGES C CXX)
 
 # Host builds get the tools, tests and benchmarks; a cross build of the firmware turns this off

@@ -4,8 +4,8 @@
 set -euo pipefail
 
 packages=(
-  # build
-  build-essential cmake ninja-build pkg-config
+  # build (ccache: a re-run compiles only what changed, CMakeLists.txt)
+  build-essential cmake ninja-build pkg-config ccache
   # firmware core and tests
   libeigen3-dev libgtest-dev libgmock-dev libbenchmark-dev
   # model_export: JSON model files, command line, SHA-256 of the training data

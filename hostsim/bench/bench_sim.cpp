@@ -78,7 +78,7 @@ class RenderedFrames {
  public:
   explicit RenderedFrames(bool previous)
       : window_(optionsFor(previous).detect_in_window), renderer_(camera(), rendererConfig(previous)),
-        detector_(std::make_unique<TagDetector>(detectorConfig(previous))) {}
+        detector_(std::make_unique<TagDetector>(detectorConfig())) {}
   bool frame() {
     // The tag 0.09116 m below the camera, drifting along the image's long axis and back (a belt
     // at 1.3 mm per 30 Hz frame, 2 cm each side of the centre), turned 10°: every frame repaints.
@@ -98,7 +98,7 @@ class RenderedFrames {
     config.level_squares = optionsFor(previous).render_level_squares;
     return config;
   }
-  static TagDetectorConfig detectorConfig(bool previous) {
+  static TagDetectorConfig detectorConfig() {
     TagDetectorConfig config;  // as ArmScene sets it up from the scenario
     config.quad_decimate = static_cast<float>(similarStart(FeatureSource::kRendered, 1).camera.decimate);
     return config;
