@@ -22,6 +22,9 @@ option(ILVS_BUILD_HOST "Build host tools, hostsim, tests and benchmarks" ON)
 option(ILVS_BUILD_FIRMWARE_TESTS "Build the firmware, protocol and port tests (also in cross builds)" ${ILVS_BUILD_HOST})
 # Benchmarks print figures and are never run by CTest: the asan preset leaves them out.
 option(ILVS_BUILD_BENCHMARKS "Build the benchmarks (bench-firmware, bench-export, bench-camera)" ${ILVS_BUILD_HOST})
+# The HIL VM tests (tests/hil/) and the tool only they run (ilvs-fault-proxy); the asan preset,
+# which does not run them, leaves both out.
+option(ILVS_BUILD_HIL "Build the HIL VM tests and ilvs-fault-proxy" ${ILVS_BUILD_HOST})
 # libFuzzer harnesses, run by CTest for a bounded time (clang only; the fuzz preset, docs/fuzzing.md).
 option(ILVS_BUILD_FUZZERS "Build the libFuzzer harnesses in tests/fuzz and register them in CTest" OFF)
 

@@ -17,8 +17,10 @@ target_include_directories(ilvs_bus_faults PUBLIC link)
 target_link_libraries(ilvs_bus_faults PUBLIC ilvs::protocol ilvs::port)
 
 # The same injector between two SocketCAN interfaces (the HIL VM's fault stage).
-add_executable(ilvs-fault-proxy apps/ilvs_fault_proxy.cpp)
-target_link_libraries(ilvs-fault-proxy PRIVATE ilvs_bus_faults ilvs::port_linux CLI11::CLI11)
+if(ILVS_BUILD_HIL)
+  add_executable(ilvs-fault-proxy apps/ilvs_fault_proxy.cpp)
+  target_link_libraries(ilvs-fault-proxy PRIVATE ilvs_bus_faults ilvs::port_linux CLI11::CLI11)
+endif()
 
 add_executable(ilvs-demo apps/ilvs_demo.cpp)
 target_link_libraries(ilvs-demo PRIVATE ilvs_kinematic_sim ilvs::default_model CLI11::CLI11)

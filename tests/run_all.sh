@@ -19,8 +19,9 @@ for preset in "${presets[@]}"; do
   echo "=== $preset: configure, build, test"
   cmake --preset "$preset"
   cmake --build --preset "$preset"
+  built=$SECONDS
   ctest --preset "$preset"
-  summary+=("$preset: passed in $((SECONDS - start)) s")
+  summary+=("$preset: passed in $((SECONDS - start)) s (configure and build $((built - start)) s, tests $((SECONDS - built)) s)")
   # What the HIL could not judge on this run (a starved VM): said here, not only in its test logs.
   notes=build/$preset/hil/hil-notes.txt
   if [ -s "$notes" ]; then while IFS= read -r line; do summary+=("  $line"); done < "$notes"; fi
