@@ -168,10 +168,10 @@ TEST(Scene, TheClosedLoopStaysWithinAMilliradianOfRungeKuttaMerson) {
                 "at worst %.2e rad (t = %.2f s); camera at worst %.2e m; steady-state error %.3f px (reference %.3f px)\n",
                 integrator == ArmIntegrator::kTrapezoid ? "trapezoid" : "constant acceleration", moved, final_q, worst_q,
                 worst_q_s, worst_camera_m, steadyStateErrorPx(run, 8.0), steadyStateErrorPx(reference, 8.0));
+    EXPECT_LT(worst_q, 1e-3);
     EXPECT_LT(final_q, 1e-3);
     EXPECT_LT(worst_camera_m, 1e-3);
-    EXPECT_LT(worst_q, 3e-3);  // a fast joint's motion a tick apart in the transients
-    EXPECT_GT(moved, 0.1);     // the arm followed the box: the comparison covers real motion
+    EXPECT_GT(moved, 0.1);  // the arm followed the box: the comparison covers real motion
   }
 }
 
