@@ -302,8 +302,8 @@ struct ArmSim::Impl {
   std::vector<SimTK::QIndex> q_index;        // joint i ↔ Simbody q
   std::vector<std::vector<int>> ancestors;   // body b and the bodies between it and the ground
   std::unique_ptr<SimTK::Integrator> integrator;  // only with the kSimbody… integrators
-  SimTK::State own_state;                         // otherwise: stepTrapezoid() advances this
-  SimTK::Vector y0, f0, f1;                       // stepTrapezoid()'s
+  SimTK::State own_state;                         // otherwise: the step advances this
+  SimTK::Vector y0, f0, f1;                       // the steps' scratch
   SimTK::Vector accel_desired, tau_unclamped, gravity_generalized, tau;  // tick()'s
   Eigen::VectorXd q_now, qdot_now;                                       // tick()'s
 

@@ -13,8 +13,8 @@
 //      tick in one fixed step (ArmIntegrator): by default the acceleration at the tick's start held
 //      over the tick, one evaluation of the dynamics. The torque is held over the tick and the
 //      closed-loop velocity dynamics (time constant 1/Kv = 10 ms) are ten times slower than the
-//      step: after 10 s of the closed loop q is within 1e-3 rad of Runge–Kutta–Merson at 1e-10,
-//      the camera within 1 mm throughout (tested), at about half the trapezoid's cost.
+//      step: over 10 s of the closed loop q stays within 1e-3 rad of Runge–Kutta–Merson at 1e-10,
+//      the camera within 1 mm (tested), at about half the trapezoid's cost.
 // Time advances in whole ticks. Not thread-safe, const accessors included (Simbody fills caches).
 #pragma once
 

@@ -27,9 +27,6 @@
 #include "camera_ik.hpp"
 #include "model/default_model.hpp"
 #include "scenario.hpp"
-#include "tag_detector.hpp"
-#include "tag_projection.hpp"
-#include "tag_renderer.hpp"
 
 namespace {
 
@@ -73,12 +70,11 @@ class ArmTicks {
   long ticks_ = 0;
 };
 
-// A rendered frame as ArmScene::run() takes it: render the tag, detect it.
+// A rendered frame as ArmScene::run() takes it (similar_start's camera): render the tag, detect it.
 class RenderedFrames {
  public:
   explicit RenderedFrames(bool previous)
-      : window_(optionsFor(previous).detect_in_window), renderer_(camera(), rendererConfig(previous)),
-        detector_(std::make_unique<TagDetector>(detectorConfig())) {}
+      : camera_(similarStart(FeatureSource::kRendered, 1).camera, *ilvs::defaultModel().geometry, optionsFor(previous)) {}
   bool frame() {
     // The tag 0.09116 m below the camera, drifting along the image's long axis and back (a belt
     // at 1.3 mm per 30 Hz frame, 2 cm each side of the centre), turned 10°: every frame repaints.
@@ -87,31 +83,12 @@ class RenderedFrames {
     cam_T_tag.linear() = (Eigen::AngleAxisd(0.17, Eigen::Vector3d::UnitZ()) *
                           Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX())).toRotationMatrix();
     cam_T_tag.translation() = Eigen::Vector3d(0.04 * (t < 1 ? t : 2 - t) - 0.02, 0.003, 0.09116);
-    const GrayImage& image = renderer_.render(cam_T_tag);
-    const TagRenderer::Rect r = renderer_.lastRegion();
     Features8d corners;
-    return window_ ? detector_->detectWithin(image, r.x0, r.y0, r.x1, r.y1, 0, corners)
-                   : detector_->detectWithin(image, r.x1, r.y1, 0, corners);
-  }
-  static TagRendererConfig rendererConfig(bool previous) {
-    TagRendererConfig config;
-    config.level_squares = optionsFor(previous).render_level_squares;
-    return config;
-  }
-  static TagDetectorConfig detectorConfig() {
-    TagDetectorConfig config;  // as ArmScene sets it up from the scenario
-    config.quad_decimate = static_cast<float>(similarStart(FeatureSource::kRendered, 1).camera.decimate);
-    return config;
-  }
-  static ilvs::CameraIntrinsicsT<double> camera() {
-    const ilvs::GeometryTables& g = *ilvs::defaultModel().geometry;
-    return {g.camera.fx_px, g.camera.fy_px, g.camera.cx_px, g.camera.cy_px, g.camera.width_px, g.camera.height_px};
+    return camera_.capture(cam_T_tag, corners);
   }
 
  private:
-  bool window_;
-  TagRenderer renderer_;
-  std::unique_ptr<TagDetector> detector_;
+  RenderedCamera camera_;
   long frames_ = 0;
 };
 

@@ -55,12 +55,12 @@ class TagDetector {
   // libapriltag is then given only [0, right_px + margin) × [0, bottom_px + margin) of it, with the
   // same origin: every step it takes is local (decimation, 4-pixel threshold tiles and their
   // neighbours, components, edge fits in image coordinates), so the corners are the same to the
-  // bit, in about the time the smaller image takes. The margin keeps 2 whole background tiles
+  // bit, in about the time the smaller image takes. The margin keeps one whole background tile
   // beyond the content. With a fractional quad_decimate the whole image is searched.
   bool detectWithin(const GrayImage& image, int right_px, int bottom_px, int tag_id, Features8d& corners_px,
                     TagDetectionInfo* info = nullptr);
   // The same for an image uniform also wherever x < left_px or y < top_px (all of
-  // TagRenderer::lastRegion()): the window starts 2 tiles before the content, on the tile grid of
+  // TagRenderer::lastRegion()): the window starts one tile before the content, on the tile grid of
   // the whole image, so libapriltag sees the same tiles and pixels; the corners (moved back to the
   // whole image) differ from the whole image's only by rounding (libapriltag's quads are single
   // precision: some 1e-4 px), at a fraction of its cost.

@@ -33,6 +33,43 @@ SimulationOptions SimulationOptions::previousPath() {
   return previous;
 }
 
+struct RenderedCamera::Impl {
+  TagRenderer renderer;
+  TagDetectorPool::Lease detector;
+  bool in_window;
+
+  static TagRendererConfig renderConfig(const CameraSettings& c, const GeometryTables& g, const SimulationOptions& o) {
+    TagRendererConfig render;
+    render.tag_size_m = g.tag_size_m;
+    render.supersample = c.supersample;
+    render.level_squares = o.render_level_squares;
+    return render;
+  }
+  static TagDetectorConfig detectConfig(const CameraSettings& c) {
+    TagDetectorConfig detect;
+    detect.quad_decimate = static_cast<float>(c.decimate);
+    detect.nthreads = c.threads;
+    return detect;
+  }
+  Impl(const CameraSettings& c, const GeometryTables& g, const SimulationOptions& o)
+      : renderer(intrinsicsOf(g), renderConfig(c, g, o)), detector(TagDetectorPool::process().acquire(detectConfig(c))),
+        in_window(o.detect_in_window) {}
+};
+
+RenderedCamera::RenderedCamera(const CameraSettings& camera, const GeometryTables& geometry,
+                               const SimulationOptions& options)
+    : impl_(std::make_unique<Impl>(camera, geometry, options)) {}
+RenderedCamera::~RenderedCamera() = default;
+
+bool RenderedCamera::capture(const Eigen::Isometry3d& cam_T_tag, Features8d& corners_px) {
+  // Beyond the rendered region the image is the background: detected within it, the same corners.
+  const GrayImage& image = impl_->renderer.render(cam_T_tag);
+  const TagRenderer::Rect r = impl_->renderer.lastRegion();
+  const int id = impl_->renderer.config().tag_id;
+  return impl_->in_window ? impl_->detector->detectWithin(image, r.x0, r.y0, r.x1, r.y1, id, corners_px)
+                          : impl_->detector->detectWithin(image, r.x1, r.y1, id, corners_px);
+}
+
 struct ArmScene::Impl {
   Scenario scenario;
   ModelView model;
@@ -41,23 +78,12 @@ struct ArmScene::Impl {
   CameraIntrinsicsT<double> camera;
   double tag_size_m;
   Features8d desired_px;
-  std::unique_ptr<TagRenderer> renderer;
-  TagDetectorPool::Lease detector{nullptr, {&TagDetectorPool::process()}};
+  std::unique_ptr<RenderedCamera> rendered;  // the rendered source's
 
   Impl(const Scenario& s, const ModelView& m, const std::string& urdf_path, const SimulationOptions& o)
       : scenario(s), model(m), options(o), arm(urdf_path, o.arm), camera(intrinsicsOf(*m.geometry)), tag_size_m(m.geometry->tag_size_m) {
     desired_px = Eigen::Map<const FeatureVector>(m.geometry->desired_px).cast<double>();
-    if (s.camera.source == FeatureSource::kRendered) {
-      TagRendererConfig render;
-      render.tag_size_m = tag_size_m;
-      render.supersample = s.camera.supersample;
-      render.level_squares = o.render_level_squares;
-      renderer = std::make_unique<TagRenderer>(camera, render);
-      TagDetectorConfig detect;
-      detect.quad_decimate = static_cast<float>(s.camera.decimate);
-      detect.nthreads = s.camera.threads;
-      detector = TagDetectorPool::process().acquire(detect);
-    }
+    if (s.camera.source == FeatureSource::kRendered) rendered = std::make_unique<RenderedCamera>(s.camera, *m.geometry, o);
   }
 
   // The tag lies flat on the box top (normal up), its x axis along world x rotated by tag_yaw.
@@ -144,13 +170,7 @@ RunResult ArmScene::run(const JointVector& q0) {
       if (sc.camera.source == FeatureSource::kIdeal) {
         if (found) noise.apply(measured);
       } else {
-        // Beyond the rendered region the image is the background: detected within it, the same corners.
-        const GrayImage& image = s.renderer->render(cam_T_tag);
-        const TagRenderer::Rect region = s.renderer->lastRegion();
-        found = s.options.detect_in_window
-                    ? s.detector->detectWithin(image, region.x0, region.y0, region.x1, region.y1,
-                                               s.renderer->config().tag_id, measured)
-                    : s.detector->detectWithin(image, region.x1, region.y1, s.renderer->config().tag_id, measured);
+        found = s.rendered->capture(cam_T_tag, measured);
       }
       if (found) {
         FeatureSet set{};

@@ -37,6 +37,23 @@ struct SimulationOptions {
   static SimulationOptions previousPath();
 };
 
+// The rendered feature source: the tag drawn at a pose and detected by libapriltag, set up from
+// a scenario's camera settings, the model's geometry and the simulation options (ArmScene's
+// rendered frames; bench-sim times it alone).
+class RenderedCamera {
+ public:
+  RenderedCamera(const CameraSettings& camera, const GeometryTables& geometry, const SimulationOptions& options);
+  ~RenderedCamera();
+  RenderedCamera(const RenderedCamera&) = delete;
+  RenderedCamera& operator=(const RenderedCamera&) = delete;
+  // False (corners_px untouched) when the tag is not detected.
+  bool capture(const Eigen::Isometry3d& cam_T_tag, Features8d& corners_px);
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
 struct RunSample {
   double t_s = 0;
   ControllerState state = ControllerState::kBoot;
