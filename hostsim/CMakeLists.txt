@@ -42,7 +42,8 @@ target_compile_definitions(ilvs-sim PRIVATE
 # link (link/), which they both use.
 add_library(ilvs_experiments STATIC
   experiments/experiments.cpp experiments/report_kit.cpp experiments/paper_experiments.cpp experiments/monte_carlo.cpp
-  experiments/envelope.cpp experiments/envelope_experiment.cpp experiments/parallel.cpp experiments/ilvs_plus_training.cpp)
+  experiments/envelope.cpp experiments/envelope_experiment.cpp experiments/sensor_sweep.cpp experiments/parallel.cpp
+  experiments/ilvs_plus_training.cpp)
 target_include_directories(ilvs_experiments PUBLIC experiments)
 target_link_libraries(ilvs_experiments PUBLIC ilvs_sim_scene)
 

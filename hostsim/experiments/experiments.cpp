@@ -3,6 +3,7 @@
 #include <sstream>
 
 #include "report_kit.hpp"
+#include "sensor_sweep.hpp"
 
 namespace ilvs::sim {
 
@@ -62,6 +63,10 @@ ExperimentReport runExperiments(const ModelView& model, const ExperimentOptions&
   if (!options.envelope_only) paperExperiments(runner, md, report);
   if (!options.quick && !options.envelope_only) monteCarloExperiment(runner, md);
   if (model.hasIlvsPlus() && (!options.quick || options.quick_envelope)) envelopeExperiment(runner, md, report);
+  // Part of experiment 7 (its controllers), also under --envelope-only; not in the CI's reduced run, nor
+  // with --envelope-case-ids (a look at a few named cases, which the sweeps are not).
+  if (model.hasIlvsPlus() && !options.quick && options.sensor_sweeps && options.envelope_case_ids.empty())
+    md << sensorSweeps(model, options, progress);
   report.markdown = md.str();
   return report;
 }

@@ -57,6 +57,7 @@ struct ExperimentOptions {
   std::vector<int> envelope_case_ids;  // only these of the drawn cases, their ids kept (empty: all)
   bool quick_envelope = false;         // CI: experiment 7 on a handful of fixed cases
   bool envelope_only = false;          // experiment 7 alone
+  bool sensor_sweeps = true;           // experiment 7's error against corner noise and latency (sensor_sweep.hpp)
   LinkOptions link;             // the firmware core behind the loopback bus, or ilvs-firmware over SocketCAN
 };
 

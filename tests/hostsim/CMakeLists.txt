@@ -31,3 +31,9 @@ add_executable(test_can_link test_can_link.cpp)
 target_link_libraries(test_can_link PRIVATE ilvs_sim_scene ilvs::default_model GTest::gtest_main)
 target_compile_definitions(test_can_link PRIVATE ILVS_SCENARIO_DIR="${PROJECT_SOURCE_DIR}/hostsim/scenarios")
 gtest_discover_tests(test_can_link TEST_PREFIX "hostsim.")
+
+# Experiment 7's sensor sweeps, reduced (one belt speed, one start, two levels).
+add_executable(test_sensor_sweep test_sensor_sweep.cpp)
+target_link_libraries(test_sensor_sweep PRIVATE ilvs_experiments ilvs::default_model GTest::gtest_main)
+target_compile_definitions(test_sensor_sweep PRIVATE ILVS_SCENARIO_DIR="${PROJECT_SOURCE_DIR}/hostsim/scenarios")
+gtest_discover_tests(test_sensor_sweep TEST_PREFIX "hostsim.")
