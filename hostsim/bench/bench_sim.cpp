@@ -9,9 +9,11 @@
 //
 // Units: `tick` one 1 ms tick of the ideal loop's robot side (camera pose, camera Jacobian, IK,
 // advance(1 ms)), the arm following a slowly turning camera twist; `frame` one rendered camera
-// frame (render the tag at a pose along the belt, detect it); `ideal-run` / `rendered-run` one
-// 10 s closed-loop run of similar_start.toml (the paper's ILVS, compiled-in model) with ideal
-// (0.3 px noise) or rendered features. PATH: old or new.
+// frame (render the tag at a pose along the belt, detect it); `sensor-frame` the same frame with
+// the sensor model (image_noise 2 gray levels, an 8 ms exposure, its poses chosen automatically);
+// `ideal-run` / `rendered-run` / `sensor-run` one 10 s closed-loop run of similar_start.toml (the
+// paper's ILVS, compiled-in model) with ideal (0.3 px noise) or rendered features, or rendered
+// with that sensor model. PATH: old or new.
 #include <benchmark/benchmark.h>
 
 #include <cmath>
@@ -36,10 +38,15 @@ ilvs::sim::SimulationOptions optionsFor(bool previous) {
   return previous ? SimulationOptions::previousPath() : SimulationOptions{};
 }
 
-Scenario similarStart(FeatureSource source, double duration_s) {
+Scenario similarStart(FeatureSource source, double duration_s, bool sensor_model = false) {
   Scenario sc = readScenario(ILVS_SCENARIO_DIR "/similar_start.toml");
   sc.camera.source = source;
   sc.duration_s = duration_s;
+  if (sensor_model) {  // the sensor model's bench case
+    sc.camera.image_noise = 2;
+    sc.camera.exposure_s = 0.008;
+    sc.camera.exposure_samples = 0;
+  }
   return sc;
 }
 
@@ -70,30 +77,44 @@ class ArmTicks {
   long ticks_ = 0;
 };
 
-// A rendered frame as ArmScene::run() takes it (similar_start's camera): render the tag, detect it.
+// A rendered frame as ArmScene::run() takes it (similar_start's camera): render the tag, detect it;
+// with the sensor model, render it over the exposure, add the pixel noise, detect it.
 class RenderedFrames {
  public:
-  explicit RenderedFrames(bool previous)
-      : camera_(similarStart(FeatureSource::kRendered, 1).camera, *ilvs::defaultModel().geometry, optionsFor(previous)) {}
+  explicit RenderedFrames(bool previous, bool sensor_model = false)
+      : sensor_model_(sensor_model),
+        camera_(similarStart(FeatureSource::kRendered, 1, sensor_model).camera, *ilvs::defaultModel().geometry,
+                optionsFor(previous), 1) {}
   bool frame() {
-    // The tag 0.09116 m below the camera, drifting along the image's long axis and back (a belt
-    // at 1.3 mm per 30 Hz frame, 2 cm each side of the centre), turned 10°: every frame repaints.
-    const double t = static_cast<double>(frames_++ % 60) / 30.0;
-    Eigen::Isometry3d cam_T_tag = Eigen::Isometry3d::Identity();
-    cam_T_tag.linear() = (Eigen::AngleAxisd(0.17, Eigen::Vector3d::UnitZ()) *
-                          Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX())).toRotationMatrix();
-    cam_T_tag.translation() = Eigen::Vector3d(0.04 * (t < 1 ? t : 2 - t) - 0.02, 0.003, 0.09116);
+    const double t = static_cast<double>(frames_ % 60) / 30.0;
     Features8d corners;
-    return camera_.capture(cam_T_tag, corners);
+    if (!sensor_model_) {
+      ++frames_;
+      return camera_.capture(cam_T_tag(t), corners);
+    }
+    // The 8 ms before t: the tag moves 4.9 px over it (0.04 m/s at Z*), 5 poses.
+    return camera_.capture(camera_.exposurePoses(cam_T_tag, t), static_cast<std::uint64_t>(frames_++), corners);
+  }
+  // The tag 0.09116 m below the camera, drifting along the image's long axis and back (a belt
+  // at 1.3 mm per 30 Hz frame, 0.04 m/s, 2 cm each side of the centre; period 2 s), turned 10°:
+  // every frame repaints.
+  static Eigen::Isometry3d cam_T_tag(double t_s) {
+    const double t = t_s - 2 * std::floor(t_s / 2);
+    Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();
+    pose.linear() = (Eigen::AngleAxisd(0.17, Eigen::Vector3d::UnitZ()) *
+                     Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX())).toRotationMatrix();
+    pose.translation() = Eigen::Vector3d(0.04 * (t < 1 ? t : 2 - t) - 0.02, 0.003, 0.09116);
+    return pose;
   }
 
  private:
+  bool sensor_model_;
   RenderedCamera camera_;
   long frames_ = 0;
 };
 
-RunResult closedLoopRun(FeatureSource source, bool previous, double duration_s) {
-  const Scenario sc = similarStart(source, duration_s);
+RunResult closedLoopRun(FeatureSource source, bool previous, double duration_s, bool sensor_model = false) {
+  const Scenario sc = similarStart(source, duration_s, sensor_model);
   ArmScene scene(sc, ilvs::defaultModel(), defaultPandaUrdfPath(), optionsFor(previous));
   return scene.run(sc.q0);
 }
@@ -116,6 +137,15 @@ void BM_RenderedFrame(benchmark::State& state) {
 }
 BENCHMARK(BM_RenderedFrame)->ArgName("old")->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond);
 
+void BM_SensorFrame(benchmark::State& state) {
+  RenderedFrames frames(state.range(0) != 0, true);
+  for (auto _ : state) {
+    if (!frames.frame()) state.SkipWithError("the tag was not detected");
+  }
+  state.SetLabel(std::string("image noise 2, exposure 8 ms, ") + pathName(state.range(0) != 0));
+}
+BENCHMARK(BM_SensorFrame)->ArgName("old")->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond);
+
 void BM_Run10s(benchmark::State& state) {
   const FeatureSource source = state.range(0) != 0 ? FeatureSource::kRendered : FeatureSource::kIdeal;
   const bool previous = state.range(1) != 0;
@@ -131,6 +161,16 @@ BENCHMARK(BM_Run10s)
     ->Unit(benchmark::kSecond)
     ->Iterations(1);
 
+void BM_SensorRun10s(benchmark::State& state) {
+  const bool previous = state.range(0) != 0;
+  for (auto _ : state) {
+    const RunResult result = closedLoopRun(FeatureSource::kRendered, previous, 10.0, true);
+    if (result.first_lost_s >= 0) state.SkipWithError("the tag was lost");
+  }
+  state.SetLabel(std::string("rendered, image noise 2, exposure 8 ms, ") + pathName(previous));
+}
+BENCHMARK(BM_SensorRun10s)->ArgName("old")->Arg(1)->Arg(0)->Unit(benchmark::kSecond)->Iterations(1);
+
 int count(const std::string& unit, const std::string& path, long n) {
   if (path != "old" && path != "new") throw std::invalid_argument("PATH must be old or new, not '" + path + "'");
   if (n < 0) throw std::invalid_argument("N must be >= 0");
@@ -138,17 +178,19 @@ int count(const std::string& unit, const std::string& path, long n) {
   if (unit == "tick") {
     ArmTicks ticks(previous);
     for (long i = 0; i < n; ++i) ticks.tick();
-  } else if (unit == "frame") {
-    RenderedFrames frames(previous);
+  } else if (unit == "frame" || unit == "sensor-frame") {
+    RenderedFrames frames(previous, unit == "sensor-frame");
     for (long i = 0; i < n; ++i)
       if (!frames.frame()) throw std::runtime_error("the tag was not detected");
-  } else if (unit == "ideal-run" || unit == "rendered-run") {
+  } else if (unit == "ideal-run" || unit == "rendered-run" || unit == "sensor-run") {
     const FeatureSource source = unit == "ideal-run" ? FeatureSource::kIdeal : FeatureSource::kRendered;
+    const bool sensor_model = unit == "sensor-run";
     // Run 0 still builds the scene (URDF, Simbody, detector): the difference is the runs alone.
-    if (n == 0) closedLoopRun(source, previous, 0.0);
-    for (long i = 0; i < n; ++i) closedLoopRun(source, previous, 10.0);
+    if (n == 0) closedLoopRun(source, previous, 0.0, sensor_model);
+    for (long i = 0; i < n; ++i) closedLoopRun(source, previous, 10.0, sensor_model);
   } else {
-    throw std::invalid_argument("UNIT must be tick, frame, ideal-run or rendered-run, not '" + unit + "'");
+    throw std::invalid_argument(
+        "UNIT must be tick, frame, sensor-frame, ideal-run, rendered-run or sensor-run, not '" + unit + "'");
   }
   std::printf("bench-sim count: %ld × %s, %s path\n", n, unit.c_str(), path.c_str());
   return 0;
@@ -159,7 +201,8 @@ int count(const std::string& unit, const std::string& path, long n) {
 int main(int argc, char** argv) {
   if (argc >= 2 && std::strcmp(argv[1], "count") == 0) {
     if (argc != 5) {
-      std::fprintf(stderr, "usage: bench-sim count tick|frame|ideal-run|rendered-run old|new N\n");
+      std::fprintf(stderr,
+                   "usage: bench-sim count tick|frame|sensor-frame|ideal-run|rendered-run|sensor-run old|new N\n");
       return 2;
     }
     try {

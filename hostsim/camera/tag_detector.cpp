@@ -94,14 +94,8 @@ bool TagDetector::detectWithin(const GrayImage& image, int right_px, int bottom_
   return detectWithin(image, 0, 0, right_px, bottom_px, tag_id, corners_px, info);
 }
 
-bool TagDetector::detectWithin(const GrayImage& image, int left_px, int top_px, int right_px, int bottom_px, int tag_id,
-                               Features8d& corners_px, TagDetectionInfo* info) {
-  if (!detector_) throw std::logic_error("TagDetector::detect on a moved-from detector");
-  if (image.width < 0 || image.height < 0 || image.stride < image.width ||
-      image.data.size() < static_cast<std::size_t>(image.stride) * image.height)
-    throw std::invalid_argument("TagDetector::detect: malformed image (stride or buffer too small)");
-  if (image.width < kMinImageSidePx || image.height < kMinImageSidePx || image.data.empty()) return false;
-
+TagDetector::Window TagDetector::searchWindow(int image_width, int image_height, int left_px, int top_px, int right_px,
+                                              int bottom_px) const {
   // Beyond the content: kMarginTiles threshold tiles of 4 decimated pixels (a pixel's threshold
   // comes from its tile and the 8 around it), and sizes in whole tiles. A
   // fractional decimation (libapriltag's 1.5 samples 3-pixel blocks) gets the whole image.
@@ -119,8 +113,19 @@ bool TagDetector::detectWithin(const GrayImage& image, int left_px, int top_px, 
     const int start = (content_px / tile_px - kMarginTiles) * tile_px;
     return std::max(0, std::min(start, (end_px - kMinImageSidePx) / tile_px * tile_px));
   };
-  const int x1 = extent(right_px, image.width), y1 = extent(bottom_px, image.height);
-  const int x0 = origin(left_px, x1), y0 = origin(top_px, y1);
+  const int x1 = extent(right_px, image_width), y1 = extent(bottom_px, image_height);
+  return Window{origin(left_px, x1), origin(top_px, y1), x1, y1};
+}
+
+bool TagDetector::detectWithin(const GrayImage& image, int left_px, int top_px, int right_px, int bottom_px, int tag_id,
+                               Features8d& corners_px, TagDetectionInfo* info) {
+  if (!detector_) throw std::logic_error("TagDetector::detect on a moved-from detector");
+  if (image.width < 0 || image.height < 0 || image.stride < image.width ||
+      image.data.size() < static_cast<std::size_t>(image.stride) * image.height)
+    throw std::invalid_argument("TagDetector::detect: malformed image (stride or buffer too small)");
+  if (image.width < kMinImageSidePx || image.height < kMinImageSidePx || image.data.empty()) return false;
+  const Window window = searchWindow(image.width, image.height, left_px, top_px, right_px, bottom_px);
+  const int x0 = window.x0, y0 = window.y0, x1 = window.x1, y1 = window.y1;
   // libapriltag only reads the input image; it wants a non-const buffer pointer.
   image_u8_t view{x1 - x0, y1 - y0, image.stride,
                   const_cast<std::uint8_t*>(image.data.data()) + static_cast<std::size_t>(y0) * image.stride + x0};

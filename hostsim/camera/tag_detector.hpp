@@ -67,6 +67,15 @@ class TagDetector {
   bool detectWithin(const GrayImage& image, int left_px, int top_px, int right_px, int bottom_px, int tag_id,
                     Features8d& corners_px, TagDetectionInfo* info = nullptr);
 
+  // The part of an image_width × image_height image that detectWithin(image, left_px, top_px,
+  // right_px, bottom_px, ...) gives libapriltag, [x0, x1) × [y0, y1): the only pixels it reads (a
+  // sensor model need add its pixel noise there alone). detectWithin(image, right_px, bottom_px)
+  // is left_px = top_px = 0; the whole image with a fractional quad_decimate.
+  struct Window {
+    int x0 = 0, y0 = 0, x1 = 0, y1 = 0;
+  };
+  Window searchWindow(int image_width, int image_height, int left_px, int top_px, int right_px, int bottom_px) const;
+
   const TagDetectorConfig& config() const { return config_; }
 
  private:

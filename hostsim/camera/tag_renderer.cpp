@@ -23,6 +23,62 @@ void fillRect(GrayImage& image, const TagRenderer::Rect& r, std::uint8_t level) 
   for (int y = r.y0; y < r.y1; ++y) std::fill(image.row(y) + r.x0, image.row(y) + r.x1, level);
 }
 
+TagRenderer::Rect boundingBox(const TagRenderer::Rect& a, const TagRenderer::Rect& b) {
+  if (a.empty()) return b;
+  if (b.empty()) return a;
+  return {std::min(a.x0, b.x0), std::min(a.y0, b.y0), std::max(a.x1, b.x1), std::max(a.y1, b.y1)};
+}
+
+// The pixel is an integer, so round(p + n) = p + round(n): only the distribution of the rounded
+// noise matters, P(k) = Φ((k + ½)/σ) − Φ((k − ½)/σ). Tabulated to 1/65536 it costs one lookup
+// per pixel instead of a Gaussian draw (≈ 50 ms per 1080p frame with std::normal_distribution).
+std::vector<std::int16_t> roundedGaussianTable(double sigma) {
+  auto phi = [sigma](double x) { return 0.5 * std::erfc(-x / (sigma * std::sqrt(2.0))); };  // Φ(x/σ)
+  std::vector<std::int16_t> table(1 << 16);
+  std::size_t filled = 0;
+  for (int k = -255; k <= 255 && filled < table.size(); ++k) {
+    const auto end = std::min(table.size(), static_cast<std::size_t>(std::lround(phi(k + 0.5) * 65536.0)));
+    for (; filled < end; ++filled) table[filled] = static_cast<std::int16_t>(k);
+  }
+  for (; filled < table.size(); ++filled) table[filled] = 255;
+  return table;
+}
+
+// 16 random bits per pixel of r, row by row (4 pixels per 64-bit draw, the bits left at a row's
+// end going on to the next), pick round(N(0, σ²)) from the table; clamped to 0..255.
+template <class Generator>
+void addTableNoise(GrayImage& image, const TagRenderer::Rect& r, const std::int16_t* table, Generator& next) {
+  auto add = [table](std::uint8_t& pixel, std::uint64_t bits) {
+    const int value = pixel + table[bits & 0xffff];
+    pixel = static_cast<std::uint8_t>(value < 0 ? 0 : value > 255 ? 255 : value);
+  };
+  std::uint64_t bits = 0;
+  int left = 0;
+  for (int y = r.y0; y < r.y1; ++y) {
+    std::uint8_t* row = image.row(y);
+    int x = r.x0;
+    for (; left > 0 && x < r.x1; ++x, --left, bits >>= 16) add(row[x], bits);
+    for (; x + 4 <= r.x1; x += 4) {
+      const std::uint64_t draw = next();
+      add(row[x], draw), add(row[x + 1], draw >> 16), add(row[x + 2], draw >> 32), add(row[x + 3], draw >> 48);
+    }
+    if (x < r.x1) bits = next(), left = 4;
+    for (; x < r.x1; ++x, --left, bits >>= 16) add(row[x], bits);
+  }
+}
+
+// SplitMix64 (Steele, Lea, Flood 2014): a whole stream from one 64-bit seed, no set-up to pay
+// per frame (a Mersenne Twister fills 312 words first).
+struct SplitMix64 {
+  std::uint64_t state;
+  std::uint64_t operator()() {
+    std::uint64_t z = (state += 0x9e3779b97f4a7c15ULL);
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+    return z ^ (z >> 31);
+  }
+};
+
 }  // namespace
 
 TagRenderer::TagRenderer(const CameraIntrinsicsT<double>& camera, const TagRendererConfig& config)
@@ -80,31 +136,71 @@ TagRenderer::TagRenderer(const CameraIntrinsicsT<double>& camera, const TagRende
     for (float& k : blur_kernel_) k = static_cast<float>(k / sum);
     blur_tmp_.resize(image_.data.size());
   }
-  if (config.noise_sigma_levels > 0) {
-    // The pixel is an integer, so round(p + n) = p + round(n): only the distribution of the rounded
-    // noise matters, P(k) = Φ((k + ½)/σ) − Φ((k − ½)/σ). Tabulated to 1/65536 it costs one lookup
-    // per pixel instead of a Gaussian draw (≈ 50 ms per 1080p frame with std::normal_distribution).
-    const double sigma = config.noise_sigma_levels;
-    auto phi = [sigma](double x) { return 0.5 * std::erfc(-x / (sigma * std::sqrt(2.0))); };  // Φ(x/σ)
-    noise_table_.resize(1 << 16);
-    std::size_t filled = 0;
-    for (int k = -255; k <= 255 && filled < noise_table_.size(); ++k) {
-      const auto end = std::min(noise_table_.size(), static_cast<std::size_t>(std::lround(phi(k + 0.5) * 65536.0)));
-      for (; filled < end; ++filled) noise_table_[filled] = static_cast<std::int16_t>(k);
-    }
-    for (; filled < noise_table_.size(); ++filled) noise_table_[filled] = 255;
-  }
+  if (config.noise_sigma_levels > 0) noise_table_ = roundedGaussianTable(config.noise_sigma_levels);
 }
 
 const GrayImage& TagRenderer::render(const Eigen::Isometry3d& cam_T_tag) {
+  renderPose(cam_T_tag);
+  if (config_.noise_sigma_levels > 0) addConfiguredNoise();
+  return image_;
+}
+
+const GrayImage& TagRenderer::render(const std::vector<Eigen::Isometry3d>& poses) {
+  if (poses.empty()) throw std::invalid_argument("TagRenderer::render: an exposure needs at least one pose");
+  if (poses.size() > static_cast<std::size_t>(kMaxExposureSamples))
+    throw std::invalid_argument("TagRenderer::render: more than " + std::to_string(kMaxExposureSamples) +
+                                " poses over an exposure");
+  if (poses.size() == 1) return render(poses.front());
+  const int n = static_cast<int>(poses.size());
+  Rect all;  // the union of the poses' regions: every pixel the mean can differ from the background in
+  for (const Eigen::Isometry3d& pose : poses) {
+    if (!pose.matrix().allFinite()) throw std::invalid_argument("TagRenderer::render: non-finite pose");
+    all = boundingBox(all, paintedRegion(pose));
+  }
+  const int width = all.x1 - all.x0;
+  exposure_sum_.assign(all.empty() ? 0 : static_cast<std::size_t>(width) * (all.y1 - all.y0), 0);
+  for (const Eigen::Isometry3d& pose : poses) {
+    // Over the whole union: outside its own region each image is the background there.
+    renderPose(pose);
+    for (int y = all.y0; y < all.y1; ++y) {
+      const std::uint8_t* in = image_.row(y) + all.x0;
+      std::uint16_t* sum = exposure_sum_.data() + static_cast<std::size_t>(y - all.y0) * width;
+      for (int x = 0; x < width; ++x) sum[x] = static_cast<std::uint16_t>(sum[x] + in[x]);
+    }
+  }
+  if (!all.empty()) {
+    if (exposure_mean_n_ != n) {  // Σ pixel ∈ [0, 255 n] → round(Σ / n)
+      exposure_mean_.resize(255 * n + 1);
+      for (int sum = 0; sum <= 255 * n; ++sum) exposure_mean_[sum] = static_cast<std::uint8_t>((sum + n / 2) / n);
+      exposure_mean_n_ = n;
+    }
+    const std::uint8_t* mean = exposure_mean_.data();
+    for (int y = all.y0; y < all.y1; ++y) {
+      std::uint8_t* out = image_.row(y) + all.x0;
+      const std::uint16_t* sum = exposure_sum_.data() + static_cast<std::size_t>(y - all.y0) * width;
+      for (int x = 0; x < width; ++x) out[x] = mean[sum[x]];
+    }
+    dirty_ = region_ = all;  // the last pose's region lies within it: nothing else to clear
+  }
+  if (config_.noise_sigma_levels > 0) addConfiguredNoise();
+  return image_;
+}
+
+TagRenderer::Rect TagRenderer::paintedRegion(const Eigen::Isometry3d& cam_T_tag) const {
+  // Seen from the front iff the camera is on the tag's +z side: n·t < 0 (n = tag z in the camera frame).
+  if (!(cam_T_tag.linear().col(2).dot(cam_T_tag.translation()) < -1e-9)) return {};
+  return tagRegion(cam_T_tag);
+}
+
+void TagRenderer::renderPose(const Eigen::Isometry3d& cam_T_tag) {
   if (!cam_T_tag.matrix().allFinite()) throw std::invalid_argument("TagRenderer::render: non-finite pose");
   const Rect previous = dirty_;  // what the previous frame painted: cleared below where not repainted
   dirty_ = Rect{};
 
   const Eigen::Matrix3d cam_R_tag = cam_T_tag.linear();
   const Eigen::Vector3d cam_t_tag = cam_T_tag.translation();
-  // Seen from the front iff the camera is on the tag's +z side: n·t < 0 (n = tag z in the camera frame).
-  if (cam_R_tag.col(2).dot(cam_t_tag) < -1e-9) {
+  const Rect region = paintedRegion(cam_T_tag);
+  if (!region.empty()) {
     // Pixel of a bitmap point (col, row): Z·(u, v, 1) = K·[r1 r2 t]·M·(col, row, 1), with
     // M: x = (col − h)·cell, y = (h − row)·cell (row 0 is the tag's top edge), h = cells / 2.
     Eigen::Matrix3d k;
@@ -116,20 +212,34 @@ const GrayImage& TagRenderer::render(const Eigen::Isometry3d& cam_T_tag) {
     m << cell_m_, 0, -h * cell_m_, 0, -cell_m_, h * cell_m_, 0, 0, 1;
     cell_H_px_ = (k * r12t * m).inverse();  // (col, row, 1)/Z = cell_H_px_·(u, v, 1)
 
-    const Rect region = tagRegion(cam_T_tag);
-    if (!region.empty()) {
-      clearOutside(previous, region);  // shadeRegion() sets every pixel of the region
-      shadeRegion(region);
-      if (config_.blur_sigma_px > 0) blurRegion(region);
-      dirty_ = region;
-    }
+    clearOutside(previous, region);  // shadeRegion() sets every pixel of the region
+    shadeRegion(region);
+    if (config_.blur_sigma_px > 0) blurRegion(region);
+    dirty_ = region;
   }
   if (dirty_.empty()) fillRect(image_, previous, config_.background_level);
-  if (config_.noise_sigma_levels > 0) {
-    addNoise();
-    dirty_ = Rect{0, 0, image_.width, image_.height};
+  region_ = dirty_;
+}
+
+void TagRenderer::addConfiguredNoise() {
+  // The whole image, from the renderer's own generator: each frame draws the next noise.
+  addTableNoise(image_, Rect{0, 0, image_.width, image_.height}, noise_table_.data(), noise_rng_);
+  region_ = dirty_ = Rect{0, 0, image_.width, image_.height};
+}
+
+void TagRenderer::addNoise(const Rect& window, double sigma_levels, std::uint64_t seed) {
+  if (!(sigma_levels >= 0) || !std::isfinite(sigma_levels))
+    throw std::invalid_argument("TagRenderer::addNoise: sigma must be finite and >= 0");
+  const Rect r{std::max(0, window.x0), std::max(0, window.y0), std::min(image_.width, window.x1),
+               std::min(image_.height, window.y1)};
+  if (r.empty() || sigma_levels == 0) return;
+  if (window_noise_table_.empty() || window_noise_sigma_ != sigma_levels) {
+    window_noise_table_ = roundedGaussianTable(sigma_levels);
+    window_noise_sigma_ = sigma_levels;
   }
-  return image_;
+  SplitMix64 generator{seed};
+  addTableNoise(image_, r, window_noise_table_.data(), generator);
+  dirty_ = boundingBox(dirty_, r);
 }
 
 void TagRenderer::clearOutside(const Rect& old_region, const Rect& keep) {
@@ -315,22 +425,6 @@ void TagRenderer::blurRegion(const Rect& r) {
                (yy >= r.y0 && yy < r.y1 ? blur_tmp_[static_cast<std::size_t>(yy - r.y0) * w + (x - r.x0)] : background);
       }
       out[x] = static_cast<std::uint8_t>(std::clamp(std::lround(acc), 0L, 255L));
-    }
-  }
-}
-
-void TagRenderer::addNoise() {
-  // 16 random bits per pixel pick round(N(0, σ²)) from the table (see the constructor).
-  const std::int16_t* table = noise_table_.data();
-  std::uint64_t bits = 0;
-  int left = 0;
-  for (int y = 0; y < image_.height; ++y) {
-    std::uint8_t* row = image_.row(y);
-    for (int x = 0; x < image_.width; ++x) {
-      if (left == 0) bits = noise_rng_(), left = 4;
-      const int value = row[x] + table[bits & 0xffff];
-      bits >>= 16, --left;
-      row[x] = static_cast<std::uint8_t>(value < 0 ? 0 : value > 255 ? 255 : value);
     }
   }
 }

@@ -54,6 +54,15 @@ class TagRenderer {
   // Renders the tag at cam_T_tag into the renderer's image and returns it (valid until the next
   // call). A tag behind the camera or seen from its back gives the plain background.
   const GrayImage& render(const Eigen::Isometry3d& cam_T_tag);
+
+  // A sensor integrating over its exposure: the tag rendered at each pose (equal weights: the
+  // poses at the midpoints of equal slices of the exposure, in time order) and the mean written
+  // back, rounded to whole levels, over the union of their regions (lastRegion()). Summed in 16
+  // bits (255 · 128 < 2¹⁶), so at most kMaxExposureSamples poses; one pose is render(pose), to
+  // the bit. The configured noise (noise_sigma_levels) is added once, to the mean. Throws
+  // std::invalid_argument on no pose, too many or a non-finite one.
+  static constexpr int kMaxExposureSamples = 128;
+  const GrayImage& render(const std::vector<Eigen::Isometry3d>& cam_T_tag_over_exposure);
   const GrayImage& image() const { return image_; }
 
   const TagRendererConfig& config() const { return config_; }
@@ -68,14 +77,22 @@ class TagRenderer {
     int x0 = 0, y0 = 0, x1 = 0, y1 = 0;
     bool empty() const { return x1 <= x0 || y1 <= y0; }
   };
-  Rect lastRegion() const { return dirty_; }
+  Rect lastRegion() const { return region_; }
+
+  // Adds round(N(0, σ²)) gray levels to each pixel of `window` (clipped to the image) and clamps
+  // to 0..255, drawn from `seed` alone: the same seed, the same noise. For noise only where a
+  // detector reads (TagDetector::searchWindow); lastRegion() stays the tag's, and the next
+  // render() clears the window too. Throws std::invalid_argument on a negative or non-finite σ.
+  void addNoise(const Rect& window, double sigma_levels, std::uint64_t seed);
 
  private:
   Rect tagRegion(const Eigen::Isometry3d& cam_T_tag) const;
+  Rect paintedRegion(const Eigen::Isometry3d& cam_T_tag) const;  // empty when behind or from the back
+  void renderPose(const Eigen::Isometry3d& cam_T_tag);  // render() before the configured noise
   void shadeRegion(const Rect& r);
   void clearOutside(const Rect& old_region, const Rect& keep);  // to the background
   void blurRegion(const Rect& r);
-  void addNoise();
+  void addConfiguredNoise();
 
   CameraIntrinsicsT<double> camera_;
   TagRendererConfig config_;
@@ -83,6 +100,7 @@ class TagRenderer {
   double cell_m_ = 0;                      // printed cell size
   std::vector<std::uint8_t> cell_level_;   // cells_ × cells_, row-major
   GrayImage image_;
+  Rect region_;                            // what the last render painted (lastRegion())
   Rect dirty_;                             // pixels that may differ from the background
   Eigen::Matrix3d cell_H_px_;              // (col, row, 1)/Z = cell_H_px_ · (u, v, 1)
   std::vector<std::int16_t> codes_top_, codes_bottom_;  // corner classes, two pixel-corner rows
@@ -92,6 +110,11 @@ class TagRenderer {
   std::vector<float> blur_tmp_, blur_kernel_;
   std::vector<std::int16_t> noise_table_;  // round(N(0, σ²)) by inverse CDF of 16 random bits
   std::mt19937_64 noise_rng_;
+  double window_noise_sigma_ = 0;          // addNoise(window, ...)'s table is for this σ
+  std::vector<std::int16_t> window_noise_table_;
+  std::vector<std::uint16_t> exposure_sum_;       // Σ pixel over the poses, the union's pixels
+  std::vector<std::uint8_t> exposure_mean_;       // Σ pixel → round(Σ / n), for exposure_mean_n_ poses
+  int exposure_mean_n_ = 0;
 };
 
 }  // namespace ilvs::sim

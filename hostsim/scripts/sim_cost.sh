@@ -4,7 +4,8 @@
 # process's set-up (URDF, Simbody, libapriltag's tables) is not counted. Deterministic: the same
 # binary gives the same counts on any machine.
 #   sim_cost.sh [BUILD_DIR]        every unit (the rendered 10 s runs take some minutes)
-#   SIM_COST_UNITS="tick frame" sim_cost.sh   those units only
+#   SIM_COST_UNITS="tick frame" sim_cost.sh   those units only (sensor-frame, sensor-run: the
+#                                  rendered frame and run with the sensor model, not by default)
 set -euo pipefail
 build=${1:-build/host}
 bench=$build/bin/bench-sim
@@ -21,7 +22,7 @@ printf '| unit | count | old [instructions per unit] | new | new / old |\n|---|-
 for unit in $units; do
   case $unit in
     tick) low=1000 high=3000 ;;
-    frame) low=10 high=40 ;;
+    frame | sensor-frame) low=10 high=40 ;;
     *) low=0 high=1 ;;
   esac
   declare -A per=()

@@ -1,10 +1,13 @@
 #include "arm_scene.hpp"
 
+#include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <deque>
 #include <optional>
 #include <fstream>
+#include <stdexcept>
 
 #include "arm_sim.hpp"
 #include "camera_ik.hpp"
@@ -20,6 +23,18 @@ constexpr double kTick_s = 1e-3;  // joint control and dynamics period
 
 CameraIntrinsicsT<double> intrinsicsOf(const GeometryTables& g) {
   return {g.camera.fx_px, g.camera.fy_px, g.camera.cx_px, g.camera.cy_px, g.camera.width_px, g.camera.height_px};
+}
+
+// A frame's own noise stream: the seed and the frame index through SplitMix64's finaliser, so
+// neighbouring seeds and frames draw unrelated noise.
+std::uint64_t frameNoiseSeed(std::uint64_t seed, std::uint64_t frame_index) {
+  auto mix = [](std::uint64_t z) {
+    z += 0x9e3779b97f4a7c15ULL;
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+    return z ^ (z >> 31);
+  };
+  return mix(mix(seed) + frame_index);
 }
 }  // namespace
 
@@ -37,6 +52,11 @@ struct RenderedCamera::Impl {
   TagRenderer renderer;
   TagDetectorPool::Lease detector;
   bool in_window;
+  double image_noise;
+  double exposure_s;
+  int exposure_samples;
+  std::uint64_t noise_seed;
+  std::uint64_t single_captures = 0;  // the single-pose capture's frame index
 
   static TagRendererConfig renderConfig(const CameraSettings& c, const GeometryTables& g, const SimulationOptions& o) {
     TagRendererConfig render;
@@ -51,23 +71,84 @@ struct RenderedCamera::Impl {
     detect.nthreads = c.threads;
     return detect;
   }
-  Impl(const CameraSettings& c, const GeometryTables& g, const SimulationOptions& o)
+  Impl(const CameraSettings& c, const GeometryTables& g, const SimulationOptions& o, std::uint64_t seed)
       : renderer(intrinsicsOf(g), renderConfig(c, g, o)), detector(TagDetectorPool::process().acquire(detectConfig(c))),
-        in_window(o.detect_in_window) {}
+        in_window(o.detect_in_window), image_noise(c.image_noise), exposure_s(c.exposure_s),
+        exposure_samples(c.exposure_samples), noise_seed(seed) {
+    if (!(image_noise >= 0) || !std::isfinite(image_noise))
+      throw std::invalid_argument("RenderedCamera: image_noise must be finite and >= 0");
+    if (!(exposure_s >= 0) || !std::isfinite(exposure_s))
+      throw std::invalid_argument("RenderedCamera: exposure_s must be finite and >= 0");
+    if (exposure_samples < 0 || exposure_samples > TagRenderer::kMaxExposureSamples)
+      throw std::invalid_argument("RenderedCamera: exposure_samples out of range");
+  }
+
+  bool detect(std::uint64_t frame_index, Features8d& corners_px) {
+    const GrayImage& image = renderer.image();
+    const TagRenderer::Rect r = renderer.lastRegion();
+    const int id = renderer.config().tag_id;
+    if (image_noise > 0) {
+      // Pixel noise only where libapriltag will look: the detection window around the rendered
+      // region. The rest of the image is never read, so this is a whole noisy image as far as
+      // the detector can tell, at the cost of the window alone.
+      const TagDetector::Window w = detector->searchWindow(image.width, image.height, in_window ? r.x0 : 0,
+                                                           in_window ? r.y0 : 0, r.x1, r.y1);
+      renderer.addNoise({w.x0, w.y0, w.x1, w.y1}, image_noise, frameNoiseSeed(noise_seed, frame_index));
+    }
+    // Beyond the window the image is the background: detected within it, the whole image's corners.
+    return in_window ? detector->detectWithin(image, r.x0, r.y0, r.x1, r.y1, id, corners_px)
+                     : detector->detectWithin(image, r.x1, r.y1, id, corners_px);
+  }
 };
 
 RenderedCamera::RenderedCamera(const CameraSettings& camera, const GeometryTables& geometry,
-                               const SimulationOptions& options)
-    : impl_(std::make_unique<Impl>(camera, geometry, options)) {}
+                               const SimulationOptions& options, std::uint64_t noise_seed)
+    : impl_(std::make_unique<Impl>(camera, geometry, options, noise_seed)) {}
 RenderedCamera::~RenderedCamera() = default;
 
 bool RenderedCamera::capture(const Eigen::Isometry3d& cam_T_tag, Features8d& corners_px) {
-  // Beyond the rendered region the image is the background: detected within it, the same corners.
-  const GrayImage& image = impl_->renderer.render(cam_T_tag);
-  const TagRenderer::Rect r = impl_->renderer.lastRegion();
-  const int id = impl_->renderer.config().tag_id;
-  return impl_->in_window ? impl_->detector->detectWithin(image, r.x0, r.y0, r.x1, r.y1, id, corners_px)
-                          : impl_->detector->detectWithin(image, r.x1, r.y1, id, corners_px);
+  impl_->renderer.render(cam_T_tag);
+  return impl_->detect(impl_->single_captures++, corners_px);
+}
+
+bool RenderedCamera::capture(const std::vector<Eigen::Isometry3d>& cam_T_tag_over_exposure, std::uint64_t frame_index,
+                             Features8d& corners_px) {
+  impl_->renderer.render(cam_T_tag_over_exposure);
+  return impl_->detect(frame_index, corners_px);
+}
+
+int RenderedCamera::automaticExposureSamples(double motion_px) {
+  // Poses 1 px apart or closer (the midpoint rule's spacing: motion / n): each is an antialiased
+  // edge 1 px wide, so their mean is a smooth ramp across the blur, centred where the integral's is.
+  if (!(motion_px >= 0)) return 2;
+  return static_cast<int>(std::clamp(std::ceil(motion_px / kExposureSampleSpacing_px), 2.0, 32.0));
+}
+
+std::vector<Eigen::Isometry3d> RenderedCamera::exposurePoses(
+    const std::function<Eigen::Isometry3d(double t_s)>& cam_T_tag_at, double t_s) const {
+  const double e = impl_->exposure_s;
+  if (!(e > 0)) return {cam_T_tag_at(t_s)};
+  int n = impl_->exposure_samples;
+  if (n == 0) {
+    // The corners' image path over the exposure, start → middle → end; NaN where the tag is not
+    // in front of the camera (then nothing is drawn to blur: the fewest poses).
+    const CameraIntrinsicsT<double>& camera = impl_->renderer.camera();
+    const double size_m = impl_->renderer.config().tag_size_m;
+    Features8d at[3];
+    for (int i = 0; i < 3; ++i) {
+      at[i].setConstant(NAN);
+      projectTagCorners(camera, cam_T_tag_at(t_s - e + i * e / 2), size_m, at[i]);
+    }
+    double motion_px = 0;
+    for (int c = 0; c < 4; ++c)
+      motion_px = std::max(motion_px, (at[1].segment<2>(2 * c) - at[0].segment<2>(2 * c)).norm() +
+                                          (at[2].segment<2>(2 * c) - at[1].segment<2>(2 * c)).norm());
+    n = automaticExposureSamples(at[0].allFinite() && at[1].allFinite() && at[2].allFinite() ? motion_px : NAN);
+  }
+  std::vector<Eigen::Isometry3d> poses;
+  poses.reserve(static_cast<std::size_t>(n));
+  for (int i = 0; i < n; ++i) poses.push_back(cam_T_tag_at(t_s - e + (i + 0.5) * e / n));
+  return poses;
 }
 
 struct ArmScene::Impl {
@@ -83,7 +164,8 @@ struct ArmScene::Impl {
   Impl(const Scenario& s, const ModelView& m, const std::string& urdf_path, const SimulationOptions& o)
       : scenario(s), model(m), options(o), arm(urdf_path, o.arm), camera(intrinsicsOf(*m.geometry)), tag_size_m(m.geometry->tag_size_m) {
     desired_px = Eigen::Map<const FeatureVector>(m.geometry->desired_px).cast<double>();
-    if (s.camera.source == FeatureSource::kRendered) rendered = std::make_unique<RenderedCamera>(s.camera, *m.geometry, o);
+    if (s.camera.source == FeatureSource::kRendered)
+      rendered = std::make_unique<RenderedCamera>(s.camera, *m.geometry, o, s.seed);
   }
 
   // The tag lies flat on the box top (normal up), its x axis along world x rotated by tag_yaw.
@@ -153,9 +235,32 @@ RunResult ArmScene::run(const JointVector& q0) {
   const JointLimits& limits = s.arm.jointLimits();
   result.samples.reserve(static_cast<std::size_t>(ticks / control_every + 1));
 
+  // The rendered source's exposure: a frame due at tick time t integrates [t − exposure_s, t] and
+  // is stamped at its middle. The camera's pose at a past time comes from the last ticks' poses
+  // (tick j in slot j % size, interpolated between ticks); before the run the arm stood at q0.
+  const double exposure_s = sc.camera.source == FeatureSource::kRendered ? sc.camera.exposure_s : 0;
+  constexpr long kCameraHistory = 64;  // ticks: more than the longest exposure, 50 ms
+  static_assert(kCameraHistory * kTick_s > 0.05 + 2 * kTick_s, "the history must cover the longest exposure");
+  std::array<Eigen::Isometry3d, kCameraHistory> camera_history;
+  auto cameraPoseAt = [&](double t_s, long k_now) -> Eigen::Isometry3d {
+    const double f = std::clamp(t_s / kTick_s, static_cast<double>(std::max(0L, k_now - kCameraHistory + 1)),
+                                static_cast<double>(k_now));
+    const long j = static_cast<long>(std::floor(f));
+    const double a = f - static_cast<double>(j);
+    const Eigen::Isometry3d& before = camera_history[static_cast<std::size_t>(j % kCameraHistory)];
+    if (j >= k_now || a == 0) return before;
+    const Eigen::Isometry3d& after = camera_history[static_cast<std::size_t>((j + 1) % kCameraHistory)];
+    Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();
+    pose.linear() = Eigen::Quaterniond(before.linear()).slerp(a, Eigen::Quaterniond(after.linear())).toRotationMatrix();
+    pose.translation() = (1 - a) * before.translation() + a * after.translation();
+    return pose;
+  };
+  std::uint64_t frame_index = 0;  // frames due so far: with the scenario's seed, a frame's pixel noise
+
   for (long k = 0; k < ticks; ++k) {
     now_s = k * kTick_s;
     const Eigen::Isometry3d world_T_cam = s.arm.cameraPose();
+    if (exposure_s > 0) camera_history[static_cast<std::size_t>(k % kCameraHistory)] = world_T_cam;
     cam_T_world = world_T_cam.inverse();
     const Eigen::Isometry3d cam_T_tag = cam_T_world * s.worldTag(now_s);
     Features8d truth;
@@ -169,13 +274,19 @@ RunResult ArmScene::run(const JointVector& q0) {
       bool found = visible;
       if (sc.camera.source == FeatureSource::kIdeal) {
         if (found) noise.apply(measured);
+      } else if (exposure_s == 0) {
+        found = s.rendered->capture({cam_T_tag}, frame_index, measured);
       } else {
-        found = s.rendered->capture(cam_T_tag, measured);
+        auto cam_T_tag_at = [&](double t_s) { return cameraPoseAt(t_s, k).inverse() * s.worldTag(t_s); };
+        found = s.rendered->capture(s.rendered->exposurePoses(cam_T_tag_at, now_s), frame_index, measured);
       }
+      ++frame_index;
       if (found) {
         FeatureSet set{};
         set.sequence = sequence++;
-        set.camera_time_ms = static_cast<std::uint16_t>(std::llround(now_s * 1000.0)) % 4096u;
+        // At the exposure's middle (t itself without one), in ms modulo 4096 (also before t = 0).
+        const long long stamp_ms = std::llround((now_s - exposure_s / 2) * 1000.0);
+        set.camera_time_ms = static_cast<std::uint16_t>((stamp_ms % 4096 + 4096) % 4096);
         for (int i = 0; i < kFeatureDim; ++i) set.corners_px[i] = static_cast<float>(measured(i));
         in_flight.emplace_back(now_s + sc.camera.latency_s, set);
       } else {

@@ -9,6 +9,8 @@
 // current Jacobian; the arm and the belt advance.
 #pragma once
 
+#include <cstdint>
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -39,15 +41,35 @@ struct SimulationOptions {
 
 // The rendered feature source: the tag drawn at a pose and detected by libapriltag, set up from
 // a scenario's camera settings, the model's geometry and the simulation options (ArmScene's
-// rendered frames; bench-sim times it alone).
+// rendered frames; bench-sim times it alone). Its sensor model (CameraSettings::image_noise,
+// exposure_s, exposure_samples): the frame integrates the scene over the exposure, then gets
+// per-pixel Gaussian noise, and the detector's corners carry what both do to them.
 class RenderedCamera {
  public:
-  RenderedCamera(const CameraSettings& camera, const GeometryTables& geometry, const SimulationOptions& options);
+  // noise_seed (the scenario's seed) and a frame's index seed that frame's pixel noise.
+  RenderedCamera(const CameraSettings& camera, const GeometryTables& geometry, const SimulationOptions& options,
+                 std::uint64_t noise_seed = 0);
   ~RenderedCamera();
   RenderedCamera(const RenderedCamera&) = delete;
   RenderedCamera& operator=(const RenderedCamera&) = delete;
-  // False (corners_px untouched) when the tag is not detected.
+  // An instantaneous frame at cam_T_tag (no exposure), numbered by the single-pose captures before
+  // it for its noise. False (corners_px untouched) when the tag is not detected.
   bool capture(const Eigen::Isometry3d& cam_T_tag, Features8d& corners_px);
+  // A frame integrated over its exposure: cam_T_tag at the times of exposurePoses(), in time
+  // order, rendered and averaged (TagRenderer::render over an exposure; one pose: the
+  // instantaneous frame, to the bit), then image_noise drawn from (noise_seed, frame_index).
+  bool capture(const std::vector<Eigen::Isometry3d>& cam_T_tag_over_exposure, std::uint64_t frame_index,
+               Features8d& corners_px);
+
+  // The poses a frame due at t_s integrates: cam_T_tag_at(τ) at the midpoints of n equal slices
+  // of [t − exposure_s, t], in time order; n = exposure_samples, or if 0 automaticExposureSamples()
+  // of the tag's image motion over the exposure (its corners' path start → middle → end, the
+  // longest of the 4). {cam_T_tag_at(t)} when exposure_s = 0.
+  std::vector<Eigen::Isometry3d> exposurePoses(const std::function<Eigen::Isometry3d(double t_s)>& cam_T_tag_at,
+                                               double t_s) const;
+  // One pose per kExposureSampleSpacing_px of the corners' motion, at least 2, at most 32.
+  static constexpr double kExposureSampleSpacing_px = 1.0;
+  static int automaticExposureSamples(double motion_px);
 
  private:
   struct Impl;

@@ -41,6 +41,16 @@ class Table {
     if (non_negative && !(*value >= 0)) fail(*node, key, "must not be negative");
     return *value;
   }
+  // A finite number in [min, max], else an error naming the range ("must be in [0, 0.05] s").
+  double numberIn(const std::string& key, double fallback, double min, double max, const std::string& unit) const {
+    const double value = number(key, fallback);
+    if (!(value >= min && value <= max)) {
+      std::ostringstream range;
+      range << "must be in [" << min << ", " << max << "]" << (unit.empty() ? "" : " ") << unit;
+      fail(*table_.get(key), key, range.str());
+    }
+    return value;
+  }
   std::int64_t integer(const std::string& key, std::int64_t fallback, std::int64_t min, std::int64_t max) const {
     const toml::node* node = table_.get(key);
     if (node == nullptr) return fallback;
@@ -190,7 +200,8 @@ Scenario parseScenario(const std::string& text, const std::string& name) {
   }
 
   const Table camera = root.sub("camera");
-  camera.allowOnly({"rate_hz", "latency_s", "source", "pixel_noise_px", "decimate", "threads", "supersample"});
+  camera.allowOnly({"rate_hz", "latency_s", "source", "pixel_noise_px", "decimate", "threads", "supersample",
+                    "image_noise", "exposure_s", "exposure_samples"});
   s.camera.rate_hz = camera.number("rate_hz", s.camera.rate_hz, true);
   s.camera.latency_s = camera.number("latency_s", s.camera.latency_s, false, true);
   const std::string source = camera.text("source", "ideal");
@@ -205,6 +216,9 @@ Scenario parseScenario(const std::string& text, const std::string& name) {
   s.camera.decimate = camera.number("decimate", s.camera.decimate, true);
   s.camera.threads = static_cast<int>(camera.integer("threads", s.camera.threads, 1, 64));
   s.camera.supersample = static_cast<int>(camera.integer("supersample", s.camera.supersample, 1, 16));
+  s.camera.image_noise = camera.number("image_noise", s.camera.image_noise, false, true);
+  s.camera.exposure_s = camera.numberIn("exposure_s", s.camera.exposure_s, 0, 0.05, "s");
+  s.camera.exposure_samples = static_cast<int>(camera.integer("exposure_samples", s.camera.exposure_samples, 0, 32));
 
   const Table controller = root.sub("controller");
   controller.allowOnly({"kind", "lambda", "integral_gain", "rate_hz", "adaptive_gain"});

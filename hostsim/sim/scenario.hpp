@@ -41,6 +41,11 @@ struct CameraSettings {
   double decimate = 2;            // rendered source: libapriltag quad_decimate
   int threads = 1;                // rendered source: libapriltag threads (2 gain nothing on clean images)
   int supersample = 4;            // rendered source: samples per pixel side
+  // The rendered source's sensor model (RenderedCamera, hostsim/sim/arm_scene.hpp); the ideal
+  // source ignores it. All 0: the perfect instantaneous image.
+  double image_noise = 0;         // σ of Gaussian per-pixel noise, in gray levels (0–255 image)
+  double exposure_s = 0;          // exposure time; the frame integrates the scene over it, stamped at its middle
+  int exposure_samples = 0;       // poses averaged over the exposure; 0: one per pixel of the tag's motion (2–32)
 };
 
 struct ControllerSettings {

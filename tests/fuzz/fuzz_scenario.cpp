@@ -34,6 +34,9 @@ void checkParsed(const sim::Scenario& s) {
   FUZZ_CHECK(positive(camera.decimate));
   FUZZ_CHECK(camera.threads >= 1 && camera.threads <= 64 && camera.supersample >= 1 && camera.supersample <= 16);
   FUZZ_CHECK(camera.source == sim::FeatureSource::kIdeal || camera.source == sim::FeatureSource::kRendered);
+  FUZZ_CHECK(nonNegative(camera.image_noise));
+  FUZZ_CHECK(nonNegative(camera.exposure_s) && camera.exposure_s <= 0.05);
+  FUZZ_CHECK(camera.exposure_samples >= 0 && camera.exposure_samples <= 32);
 
   const sim::ControllerSettings& controller = s.controller;
   FUZZ_CHECK(positive(controller.lambda) && positive(controller.integral_gain) && positive(controller.rate_hz));

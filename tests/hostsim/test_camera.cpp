@@ -596,6 +596,147 @@ TEST(CameraDetector, BlurAndNoiseOptionsStillDetectAccurately) {
   }
 }
 
+// ---------------------------------------------------------------------------------------------
+// Sensor model: an image integrated over an exposure, pixel noise in a window
+
+// A tag sliding along the image's u axis at `speed_mps` (camera frame), turned 10° in-plane: the
+// pose at time t_s (0 at the exposure's middle).
+Eigen::Isometry3d slidingTag(double t_s, double speed_mps = 0.5, double depth_m = kDesiredDepth_m) {
+  return tagPose({0.002 + speed_mps * t_s, -0.001, depth_m}, deg(10));
+}
+
+// The midpoints of n equal slices of [−exposure/2, exposure/2].
+std::vector<Eigen::Isometry3d> slidingExposure(double exposure_s, int n, double speed_mps = 0.5) {
+  std::vector<Eigen::Isometry3d> poses;
+  for (int i = 0; i < n; ++i) poses.push_back(slidingTag(-exposure_s / 2 + (i + 0.5) * exposure_s / n, speed_mps));
+  return poses;
+}
+
+TEST(CameraRenderer, AnExposureOfOnePoseOrOfOneRepeatedPoseIsTheInstantaneousImageToTheBit) {
+  for (const NamedPose& pose : accuracyPoses()) {
+    TagRenderer today(kCamera), exposed(kCamera), repeated(kCamera);
+    const std::vector<std::uint8_t> expected = today.render(pose.cam_T_tag).data;
+    EXPECT_EQ(exposed.render(std::vector<Eigen::Isometry3d>{pose.cam_T_tag}).data, expected) << pose.name;
+    // The mean of 7 identical images is the image: round((7 p + 3) / 7) = p.
+    EXPECT_EQ(repeated.render(std::vector<Eigen::Isometry3d>(7, pose.cam_T_tag)).data, expected) << pose.name;
+    EXPECT_EQ(exposed.lastRegion().x0, today.lastRegion().x0) << pose.name;
+    EXPECT_EQ(exposed.lastRegion().y1, today.lastRegion().y1) << pose.name;
+  }
+}
+
+TEST(CameraRenderer, AnExposureIsTheRoundedMeanOfItsPosesImages) {
+  // Each pixel is round(Σ pᵢ / n) of the poses' own images, rendered apart, over the whole image.
+  const std::vector<Eigen::Isometry3d> poses = slidingExposure(0.02, 5);
+  std::vector<std::vector<std::uint8_t>> images;
+  for (const Eigen::Isometry3d& pose : poses) images.push_back(TagRenderer(kCamera).render(pose).data);
+  TagRenderer renderer(kCamera);
+  const GrayImage& mean = renderer.render(poses);
+  std::size_t differ = 0, blurred = 0;
+  for (std::size_t i = 0; i < mean.data.size(); ++i) {
+    int sum = 0;
+    for (const auto& image : images) sum += image[i];
+    differ += mean.data[i] != (sum + 2) / 5;
+    blurred += images.front()[i] != images.back()[i];
+  }
+  EXPECT_EQ(differ, 0u);
+  EXPECT_GT(blurred, 10000u) << "the poses' images differ: the exposure blurs";
+  // The region is the union of the poses' regions.
+  TagRenderer first(kCamera), last(kCamera);
+  first.render(poses.front());
+  last.render(poses.back());
+  EXPECT_EQ(renderer.lastRegion().x0, first.lastRegion().x0);
+  EXPECT_EQ(renderer.lastRegion().x1, last.lastRegion().x1);
+}
+
+TEST(CameraRenderer, AnExposureOrWindowNoiseLeavesNothingBehindForTheNextFrame) {
+  // The incremental clearing after an exposure (its union of regions) and after noise in a
+  // window larger than the tag's region: the next frame, single pose or exposure, is a fresh
+  // renderer's to the bit.
+  const Eigen::Isometry3d elsewhere = tagPose({-0.02, 0.01, 0.12}, deg(-40), deg(10));
+  const std::vector<Eigen::Isometry3d> exposure = slidingExposure(0.03, 9);
+  const std::vector<Eigen::Isometry3d> other = slidingExposure(0.01, 4, -0.8);
+  TagRenderer renderer(kCamera);
+  renderer.render(exposure);
+  EXPECT_EQ(renderer.render(elsewhere).data, TagRenderer(kCamera).render(elsewhere).data) << "after an exposure";
+  renderer.render(exposure);
+  EXPECT_EQ(renderer.render(other).data, TagRenderer(kCamera).render(other).data) << "an exposure after an exposure";
+  const TagRenderer::Rect r = renderer.lastRegion();
+  renderer.addNoise({r.x0 - 40, r.y0 - 40, r.x1 + 40, r.y1 + 40}, 5, 1);
+  EXPECT_EQ(renderer.render(elsewhere).data, TagRenderer(kCamera).render(elsewhere).data) << "after window noise";
+  renderer.addNoise({0, 0, 1920, 1080}, 3, 2);
+  EXPECT_EQ(renderer.render(exposure).data, TagRenderer(kCamera).render(exposure).data) << "after noise everywhere";
+  // The tag out of view after noise: the plain background.
+  renderer.addNoise({100, 100, 900, 700}, 3, 3);
+  EXPECT_EQ(renderer.render(tagPose({0, 0, -0.1})).data, GrayImage(1920, 1080, 128).data);
+  EXPECT_THROW(renderer.render(std::vector<Eigen::Isometry3d>{}), std::invalid_argument);
+  EXPECT_THROW(renderer.render(std::vector<Eigen::Isometry3d>(TagRenderer::kMaxExposureSamples + 1, elsewhere)),
+               std::invalid_argument);
+  EXPECT_THROW(renderer.addNoise(r, -1, 0), std::invalid_argument);
+}
+
+TEST(CameraRenderer, WindowNoiseStaysInItsWindowHasTheRequestedSigmaAndIsSeeded) {
+  TagRenderer a(kCamera), b(kCamera);
+  const Eigen::Isometry3d away = tagPose({0, 0, -1});  // background only
+  const TagRenderer::Rect window{300, 200, 1100, 900};
+  a.render(away);
+  a.addNoise(window, 3, 11);
+  const GrayImage& image = a.image();
+  double sum = 0, sum2 = 0, n = 0;
+  int outside_changed = 0;
+  for (int y = 0; y < image.height; ++y)
+    for (int x = 0; x < image.width; ++x) {
+      const int p = image.at(x, y);
+      if (x >= window.x0 && x < window.x1 && y >= window.y0 && y < window.y1) {
+        sum += p, sum2 += double(p) * p, ++n;
+      } else {
+        outside_changed += p != 128;
+      }
+    }
+  EXPECT_EQ(outside_changed, 0);
+  const double mean = sum / n, sigma = std::sqrt(sum2 / n - mean * mean);
+  EXPECT_NEAR(mean, 128, 0.03);
+  EXPECT_NEAR(sigma, std::sqrt(9 + 1.0 / 12), 0.03);  // rounded to whole levels: σ² + 1/12
+  b.render(away);
+  b.addNoise(window, 3, 11);
+  EXPECT_EQ(b.image().data, image.data);  // the same seed, the same noise
+  b.render(away);
+  b.addNoise(window, 3, 12);
+  EXPECT_NE(b.image().data, image.data);
+  EXPECT_EQ(a.lastRegion().empty(), true) << "the tag's region, not the noise's";
+}
+
+TEST(CameraDetector, AnExposureGivesTheCornersAtItsMiddle) {
+  // The tag crosses the image at Z* with the camera still (0.1 m/s: the belt's speed, 12 px over
+  // an 8 ms exposure; 0.15 m/s: 18 px). The integrated image's corners are those of the
+  // exposure's middle, not of its start or end (half the motion from either), within a fraction
+  // of a pixel, with one pose per pixel of motion (RenderedCamera's automatic count) and with 32.
+  // (Printed, not held to anything: 2 poses 6 px apart, two images libapriltag may choose from.)
+  TagDetector detector;
+  const double exposure_s = 0.008;
+  for (const double speed_mps : {0.1, 0.15}) {
+    Features8d middle, start, end;
+    ASSERT_TRUE(projectTagCorners(kCamera, slidingTag(0, speed_mps), kTagSize_m, middle));
+    ASSERT_TRUE(projectTagCorners(kCamera, slidingTag(-exposure_s / 2, speed_mps), kTagSize_m, start));
+    ASSERT_TRUE(projectTagCorners(kCamera, slidingTag(exposure_s / 2, speed_mps), kTagSize_m, end));
+    const double motion_px = (end - start).reshaped(2, 4).colwise().norm().maxCoeff();
+    for (const int n : {2, static_cast<int>(std::ceil(motion_px)), 32}) {
+      TagRenderer renderer(kCamera);
+      Features8d found;
+      const bool detected = detector.detect(renderer.render(slidingExposure(exposure_s, n, speed_mps)), 0, found);
+      auto farthest = [&](const Features8d& s) { return (found - s).reshaped(2, 4).colwise().norm().maxCoeff(); };
+      if (detected)
+        std::printf("exposure 8 ms, %.2f m/s (%.1f px of motion), %d poses: corners at most %.3f px from the middle's "
+                    "projection, %.2f px from the start's, %.2f px from the end's\n",
+                    speed_mps, motion_px, n, farthest(middle), farthest(start), farthest(end));
+      if (n == 2) continue;
+      ASSERT_TRUE(detected) << speed_mps << " m/s, " << n << " poses";
+      EXPECT_LT(farthest(middle), 0.5) << speed_mps << " m/s, " << n << " poses";
+      EXPECT_GT(farthest(start), motion_px / 2 - 0.5) << speed_mps << " m/s, " << n << " poses";
+      EXPECT_GT(farthest(end), motion_px / 2 - 0.5) << speed_mps << " m/s, " << n << " poses";
+    }
+  }
+}
+
 TEST(CameraDetector, RejectsBadConfigurationAndCanBeMoved) {
   TagDetectorConfig c;
   c.quad_decimate = 0.5f;

@@ -4,9 +4,13 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <vector>
 
 #include "arm_model.hpp"
 #include "arm_scene.hpp"
+#include "tag_detector.hpp"
+#include "tag_projection.hpp"
+#include "tag_renderer.hpp"
 #include "visp_controller.hpp"
 #include "model/default_model.hpp"
 #include "scenario.hpp"
@@ -129,6 +133,257 @@ TEST(Scenario, MistakesAreReportedWithLineAndKey) {
     }
   }
   EXPECT_THROW(readScenario("/nonexistent.toml"), ScenarioError);
+}
+
+TEST(Scenario, TheSensorModelsKeysAreReadAndCheckedForRange) {
+  const std::string good = "name = \"x\"\n[arm]\nq0 = [0, -0.7, 0, -2.3, 0, 1.5, 0.7]\n[conveyor]\nstart_m = [0.4, 0, 0.4]\n";
+  const Scenario plain = parseScenario(good, "t.toml");
+  EXPECT_EQ(plain.camera.image_noise, 0);
+  EXPECT_EQ(plain.camera.exposure_s, 0);
+  EXPECT_EQ(plain.camera.exposure_samples, 0);
+  const Scenario s = parseScenario(
+      good + "[camera]\nsource = \"rendered\"\nimage_noise = 2.5\nexposure_s = 0.008\nexposure_samples = 12\n", "t.toml");
+  EXPECT_DOUBLE_EQ(s.camera.image_noise, 2.5);
+  EXPECT_DOUBLE_EQ(s.camera.exposure_s, 0.008);
+  EXPECT_EQ(s.camera.exposure_samples, 12);
+  EXPECT_DOUBLE_EQ(parseScenario(good + "[camera]\nexposure_s = 0.05\nexposure_samples = 32\n", "t.toml").camera.exposure_s,
+                   0.05);
+  struct Case {
+    std::string camera;
+    std::string says;
+  };
+  const std::vector<Case> cases = {
+      {"image_noise = -1\n", "t.toml:7: camera.image_noise: must not be negative"},
+      {"image_noise = inf\n", "t.toml:7: camera.image_noise: expected a finite number"},
+      {"image_noise = nan\n", "t.toml:7: camera.image_noise: expected a finite number"},
+      {"exposure_s = -0.001\n", "t.toml:7: camera.exposure_s: must be in [0, 0.05] s"},
+      {"exposure_s = 0.0501\n", "t.toml:7: camera.exposure_s: must be in [0, 0.05] s"},
+      {"exposure_s = inf\n", "t.toml:7: camera.exposure_s: expected a finite number"},
+      {"exposure_samples = 33\n", "t.toml:7: camera.exposure_samples: must be in 0..32"},
+      {"exposure_samples = -1\n", "t.toml:7: camera.exposure_samples: must be in 0..32"},
+      {"exposure_samples = 2.5\n", "t.toml:7: camera.exposure_samples: expected a whole number"},
+      {"exposure = 0.01\n", "t.toml:7: camera.exposure: unknown key"},
+  };
+  for (const Case& c : cases) {
+    try {
+      parseScenario(good + "[camera]\n" + c.camera, "t.toml");
+      ADD_FAILURE() << "accepted " << c.camera << ", expected: " << c.says;
+    } catch (const ScenarioError& e) {
+      EXPECT_THAT(e.what(), HasSubstr(c.says)) << e.what();
+    }
+  }
+}
+
+// The rendered source's sensor model (RenderedCamera): pixel noise and the exposure.
+
+// An upright tag seen from the front at cam_p_tag_m (cam x = tag x, cam y = −tag y), turned in-plane.
+Eigen::Isometry3d tagAt(const Eigen::Vector3d& cam_p_tag_m, double inplane_rad = 0) {
+  Eigen::Isometry3d cam_T_tag = Eigen::Isometry3d::Identity();
+  cam_T_tag.linear() = (Eigen::AngleAxisd(inplane_rad, Eigen::Vector3d::UnitZ()) *
+                        Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX())).toRotationMatrix();
+  cam_T_tag.translation() = cam_p_tag_m;
+  return cam_T_tag;
+}
+
+CameraSettings renderedCamera(double image_noise = 0, double exposure_s = 0, int exposure_samples = 0) {
+  CameraSettings camera;
+  camera.source = FeatureSource::kRendered;
+  camera.image_noise = image_noise;
+  camera.exposure_s = exposure_s;
+  camera.exposure_samples = exposure_samples;
+  return camera;
+}
+
+TEST(RenderedCamera, WithoutNoiseOrExposureItIsTodaysRendererAndDetector) {
+  // The exposure overload with one pose and no noise: the renderer's image of that pose and
+  // libapriltag's corners on it, to the bit, at any frame index.
+  const GeometryTables& g = *defaultModel().geometry;
+  RenderedCamera camera(renderedCamera(), g, SimulationOptions{}, 7);
+  TagRenderer renderer({g.camera.fx_px, g.camera.fy_px, g.camera.cx_px, g.camera.cy_px, g.camera.width_px,
+                        g.camera.height_px});
+  TagDetector detector;
+  int detected = 0;
+  for (int i = 0; i < 6; ++i) {
+    const Eigen::Isometry3d pose = tagAt({0.004 * i - 0.01, 0.002 * i - 0.005, g.depth_m + 0.01 * i}, 0.2 * i);
+    const GrayImage& image = renderer.render(pose);
+    const TagRenderer::Rect r = renderer.lastRegion();
+    Features8d today = Features8d::Constant(-1), exposed = Features8d::Constant(-2), single = Features8d::Constant(-3);
+    const bool found = detector.detectWithin(image, r.x0, r.y0, r.x1, r.y1, 0, today);
+    EXPECT_EQ(camera.capture(std::vector<Eigen::Isometry3d>{pose}, 1000 + i, exposed), found) << i;
+    EXPECT_EQ(camera.capture(pose, single), found) << i;
+    for (int k = 0; k < kFeatureDim; ++k) {
+      EXPECT_EQ(exposed(k), today(k)) << i;
+      EXPECT_EQ(single(k), today(k)) << i;
+    }
+    detected += found;
+  }
+  EXPECT_EQ(detected, 6);
+}
+
+TEST(RenderedCamera, PixelNoiseScattersTheCornersAroundTheNoiseFreeDetection) {
+  // One static pose at Z*, 30 frames at each noise level: the corners' standard deviation over
+  // the frames (per coordinate, averaged) is 0 without noise and grows with it; their mean stays
+  // at the noise-free detection. The same seed and frame give the same corners. (Against the
+  // tag's full contrast, 0 to 255, libapriltag's corners move little: about 0.01 px at any noise,
+  // from its discrete steps, then growing with σ.)
+  const GeometryTables& g = *defaultModel().geometry;
+  const Eigen::Isometry3d pose = tagAt({0.003, -0.002, g.depth_m}, 0.3);
+  Features8d clean;
+  ASSERT_TRUE(RenderedCamera(renderedCamera(), g, SimulationOptions{}).capture(pose, clean));
+  double previous_sigma = -1;
+  for (const double noise : {0.0, 2.0, 8.0, 32.0}) {
+    RenderedCamera camera(renderedCamera(noise), g, SimulationOptions{}, 3);
+    std::vector<Features8d> detected;
+    const int frames = 30;
+    for (int f = 0; f < frames; ++f) {
+      Features8d corners;
+      ASSERT_TRUE(camera.capture(std::vector<Eigen::Isometry3d>{pose}, f, corners))
+          << "noise " << noise << ", frame " << f;
+      if (noise == 0) {
+        EXPECT_EQ(corners, clean) << "frame " << f;
+      }
+      detected.push_back(corners);
+    }
+    Features8d mean = Features8d::Zero(), variance = Features8d::Zero();
+    for (const Features8d& c : detected) mean += c / frames;
+    for (const Features8d& c : detected) variance += (c - mean).cwiseAbs2() / frames;
+    const double sigma = variance.cwiseSqrt().mean();
+    const double offset = (mean - clean).cwiseAbs().maxCoeff();
+    std::printf("image noise %2.0f gray levels: corner standard deviation %.4f px over %d frames, mean %.4f px from "
+                "the noise-free corners at most\n",
+                noise, sigma, frames, offset);
+    if (noise == 0) {
+      EXPECT_LT(sigma, 1e-9);
+    } else {
+      EXPECT_GT(sigma, previous_sigma) << "noise " << noise;
+      EXPECT_LT(offset, 0.1) << "noise " << noise;
+      EXPECT_LT(sigma, 0.2) << "noise " << noise;
+    }
+    previous_sigma = sigma;
+  }
+  // Seeded: the same frame of the same seed again, another seed's differs.
+  RenderedCamera a(renderedCamera(2), g, SimulationOptions{}, 3), b(renderedCamera(2), g, SimulationOptions{}, 4);
+  Features8d a5, a5_again, b5;
+  ASSERT_TRUE(a.capture(std::vector<Eigen::Isometry3d>{pose}, 5, a5));
+  ASSERT_TRUE(a.capture(std::vector<Eigen::Isometry3d>{pose}, 6, b5));
+  ASSERT_TRUE(a.capture(std::vector<Eigen::Isometry3d>{pose}, 5, a5_again));
+  EXPECT_EQ(a5, a5_again);
+  EXPECT_NE(a5, b5) << "another frame, other noise";
+  ASSERT_TRUE(b.capture(std::vector<Eigen::Isometry3d>{pose}, 5, b5));
+  EXPECT_NE(a5, b5) << "another seed, other noise";
+}
+
+TEST(RenderedCamera, ExposurePosesAreTheMidpointsOfTheExposureOnePerPixelOfMotion) {
+  const GeometryTables& g = *defaultModel().geometry;
+  std::vector<double> asked;
+  double speed_mps = 0;
+  auto sliding = [&](double t_s) {
+    asked.push_back(t_s);
+    return tagAt({speed_mps * t_s, 0, g.depth_m});
+  };
+  auto posesOf = [&](const CameraSettings& settings) {
+    asked.clear();
+    return RenderedCamera(settings, g, SimulationOptions{}).exposurePoses(sliding, 2.0);
+  };
+  // exposure_samples = 4 over [1.992, 2]: at 1.993, 1.995, 1.997, 1.999, in time order.
+  std::vector<Eigen::Isometry3d> poses = posesOf(renderedCamera(0, 0.008, 4));
+  ASSERT_EQ(poses.size(), 4u);
+  ASSERT_EQ(asked.size(), 4u);
+  for (int i = 0; i < 4; ++i) EXPECT_NEAR(asked[i], 1.993 + 0.002 * i, 1e-12);
+  // No exposure: the pose at t alone.
+  poses = posesOf(renderedCamera(0, 0, 0));
+  ASSERT_EQ(poses.size(), 1u);
+  EXPECT_EQ(asked, std::vector<double>{2.0});
+  // Automatic: one pose per pixel the corners move, at least 2, at most 32.
+  const double px_per_mps = g.camera.fx_px * 0.008 / g.depth_m;  // image motion over 8 ms per m/s
+  for (const auto& [motion_px, expected] : std::vector<std::pair<double, std::size_t>>{{0, 2}, {10.5, 11}, {100, 32}}) {
+    speed_mps = motion_px / px_per_mps;
+    poses = posesOf(renderedCamera(0, 0.008, 0));
+    EXPECT_EQ(poses.size(), expected) << motion_px << " px";
+    const double n = static_cast<double>(poses.size());
+    EXPECT_NEAR(poses.front().translation().x(), speed_mps * (2.0 - 0.008 + 0.004 / n), 1e-12);
+    EXPECT_NEAR(poses.back().translation().x(), speed_mps * (2.0 - 0.004 / n), 1e-12);
+  }
+  EXPECT_EQ(RenderedCamera::automaticExposureSamples(0.3), 2);
+  EXPECT_EQ(RenderedCamera::automaticExposureSamples(7.2), 8);
+  EXPECT_EQ(RenderedCamera::automaticExposureSamples(1e9), 32);
+}
+
+// Records what a controller behind the bus receives: the camera time of each delivered set.
+class StampRecorder : public ExternalController {
+ public:
+  void beginRun(const Scenario&) override {}
+  Twist6d tick(std::uint64_t now_us, bool, const FeatureSet* features, ControllerState* state) override {
+    if (state != nullptr) *state = ControllerState::kServoing;
+    if (features != nullptr) delivered.emplace_back(now_us, features->camera_time_ms);
+    return Twist6d::Zero();  // the camera stays where it is
+  }
+  std::vector<std::pair<std::uint64_t, std::uint16_t>> delivered;
+};
+
+TEST(Scene, AFrameIntegratesItsExposureAndIsStampedAtItsMiddle) {
+  // The camera holds still, the box passes under it at 0.1 m/s (12 px in 8 ms). A frame due at t
+  // integrates [t − 8 ms, t]: it is stamped t − 4 ms (modulo 4096 ms, so the first frame, due at
+  // 0, says 4092), delivered at t + latency, and its corners are the box's at t − 4 ms.
+  Scenario s = scenarioFile("oracle.toml");
+  s.controller.kind = ControllerKind::kIlvs;  // behind the "bus": the recorder
+  s.camera.source = FeatureSource::kRendered;
+  s.camera.rate_hz = 50;  // a frame every 20 ms, on a control tick (every 2 ms)
+  s.conveyor.ramp_s = 0;
+  s.duration_s = 0.2;
+  struct Case {
+    double exposure_s, latency_s;
+    int exposure_samples;
+  };
+  for (const Case& c : {Case{0, 0, 0}, Case{0, 0.01, 0}, Case{0.008, 0, 0}, Case{0.008, 0.01, 0}, Case{0.008, 0, 32}}) {
+    const double exposure_s = c.exposure_s, latency_s = c.latency_s;
+    s.camera.exposure_s = exposure_s;
+    s.camera.latency_s = latency_s;
+    s.camera.exposure_samples = c.exposure_samples;
+    StampRecorder recorder;
+    ArmScene scene(s, defaultModel(), defaultPandaUrdfPath());
+    scene.setExternalController(&recorder);
+    const RunResult r = scene.run(s.q0);
+    ASSERT_EQ(r.frames_missed, 0) << exposure_s << " s exposure";
+    ASSERT_EQ(recorder.delivered.size(), 10u);  // due at 0, 20, ..., 180 ms
+    const auto age_ms = static_cast<std::uint64_t>(std::llround(1000 * (latency_s + exposure_s / 2)));
+    for (const auto& [now_us, camera_time_ms] : recorder.delivered)
+      EXPECT_EQ((now_us / 1000 + 4096 - camera_time_ms) % 4096, age_ms)
+          << "delivered at " << now_us << " us, exposure " << exposure_s << " s, latency " << latency_s << " s";
+    if (latency_s == 0) {
+      EXPECT_EQ(recorder.delivered.front().second, exposure_s > 0 ? 4092 : 0);
+    }
+    // One sample per 2 ms control step: the truth 4 and 8 ms before a delivery is 2 and 4 samples
+    // back. The blurred edges are found to within a pixel, by libapriltag's 2-pixel decimated
+    // segmentation (the tag's edges lie along the image axes here; the error follows the
+    // edges' sub-pixel phase, the same with 32 poses), and without bias.
+    double to_middle = 0, to_start = INFINITY, to_end = INFINITY, mean_u_to_middle = 0;
+    int frames = 0;
+    for (std::size_t i = 4; i < r.samples.size(); ++i) {
+      if (!r.samples[i].frame || latency_s > 0) continue;
+      const Features8d from_middle = r.samples[i].measured_px - r.samples[i - 2].s_px;
+      to_middle = std::max(to_middle, from_middle.cwiseAbs().maxCoeff());
+      to_start = std::min(to_start, (r.samples[i].measured_px - r.samples[i - 4].s_px).cwiseAbs().maxCoeff());
+      to_end = std::min(to_end, (r.samples[i].measured_px - r.samples[i].s_px).cwiseAbs().maxCoeff());
+      for (int k = 0; k < 4; ++k) mean_u_to_middle += from_middle(2 * k) / 4;
+      ++frames;
+    }
+    if (frames > 0) mean_u_to_middle /= frames;
+    if (latency_s == 0 && exposure_s > 0) {
+      std::printf("exposure 8 ms (%s poses), box at 0.1 m/s: corners at most %.3f px from the truth at the "
+                  "exposure's middle (along the motion %.3f px on average), at least %.2f px from the truth at its "
+                  "start and %.2f px from the truth at its end (%d frames)\n",
+                  c.exposure_samples == 0 ? "automatic" : std::to_string(c.exposure_samples).c_str(), to_middle,
+                  mean_u_to_middle, to_start, to_end, frames);
+      EXPECT_EQ(frames, 9);
+      EXPECT_LT(to_middle, 1.5);
+      EXPECT_LT(std::fabs(mean_u_to_middle), 0.3);
+      EXPECT_GT(to_start, 4.0);
+      EXPECT_GT(to_end, 4.0);
+    } else if (latency_s == 0) {
+      EXPECT_LT(to_end, 0.5) << "without an exposure, the corners at t";
+    }
+  }
 }
 
 RunResult runScenario(Scenario s) {
