@@ -849,7 +849,6 @@ TEST(HostRx, StatusFieldRanges) {
                            &RejectCounters::out_of_range))
         << "reason " << reason;
   }
-  EXPECT_TRUE(rejectedBy(rx, variant(3, 0x80), FrameCheck::kOutOfRange, &RejectCounters::out_of_range));  // fault bit 7
   for (int bit = 5; bit < 8; ++bit) {  // bits 37–39 (bit 36 is the authenticated flag)
     EXPECT_TRUE(rejectedBy(rx, variant(4, static_cast<std::uint8_t>(1u << bit)), FrameCheck::kOutOfRange,
                            &RejectCounters::out_of_range))
@@ -911,10 +910,10 @@ TEST(HostRx, EncoderMasksFieldsToTheirWidth) {
   HostRx rx;
   E2eSender tx;
   ControllerStatus status{};
-  status.fault_bits = 0xFF;  // bit 7 is reserved: not sent
+  status.fault_bits = 0xFF;  // every bit assigned: all sent
   const HostRxEvent event = acceptOk(rx, encodeStatus(status, tx));
   ASSERT_TRUE(event.has_status);
-  EXPECT_EQ(event.status.fault_bits, kFaultBitsMask);
+  EXPECT_EQ(event.status.fault_bits, 0xFF);
   const float twist[kTwistDim] = {};
   const auto frames = encodeTwist(twist, 0x1F, tx);  // pair sequence: low 4 bits
   acceptOk(rx, frames[0]);

@@ -47,6 +47,8 @@ template <typename T> struct CameraIntrinsicsT {
 };
 using CameraIntrinsics = CameraIntrinsicsT<Scalar>;
 
+inline constexpr std::uint32_t kCameraClockModulo_ms = 4096;  // camera times wrap at 4096 ms (12 bits on the bus)
+
 // One complete set of tag corners, as measured at camera time `camera_time_ms`
 // (the camera's clock, modulo 4096 ms on the bus) and tagged with the camera's frame sequence.
 struct FeatureSet {
@@ -123,6 +125,9 @@ inline constexpr std::uint8_t kModelIntegrity = 1u << 3;
 inline constexpr std::uint8_t kModelUnavailable = 1u << 4;
 inline constexpr std::uint8_t kOutputSaturated = 1u << 5;  // saturation or rate limit was active
 inline constexpr std::uint8_t kOverrun = 1u << 6;          // the loop missed a deadline (set by the port)
+// ILVS+: its estimate of the sensor (corner noise, the sets' age, the camera's period) is outside
+// what its trust was trained on (IlvsPlusTables::sensor_*): the law still runs, its trust unproven.
+inline constexpr std::uint8_t kSensorOutsideModel = 1u << 7;
 }  // namespace fault_bits
 
 // Counters of frames the decoder dropped, by cause. They only go up (and wrap on the bus).

@@ -106,7 +106,7 @@ FrameCheck decodeStatus(const CanFrame& frame, ControllerStatus& out) {
   bool valid = true;
   valid = valid && (state < kControllerStateCount);    // bits 12–15: ControllerState 0..3
   valid = valid && (reason < kStopReasonCount);        // byte 2: StopReason 0..8
-  valid = valid && ((faults & ~kFaultBitsMask) == 0);  // byte 3: fault bits 0–6, bit 7 reserved 0
+  valid = valid && ((faults & ~kFaultBitsMask) == 0);  // byte 3: fault bits 0–7
   valid = valid && (mode < kCompensationModeCount);    // bits 32–34: CompensationMode 0..4, 5..7 rejected
   valid = valid && ((frame.data[4] & 0xE0u) == 0);     // bits 37–39: reserved, 0
   out.state = static_cast<ControllerState>(state);

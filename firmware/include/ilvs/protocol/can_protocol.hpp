@@ -188,7 +188,7 @@ inline constexpr std::uint16_t kPxRawMax = 0xFFFF;        // 2047.96875 px
 inline constexpr double kTwistPerLsb = 1e-4;              // [m/s] or [rad/s]
 inline constexpr std::int16_t kTwistRawMax = 32767;       // ±3.2767 m/s, rad/s
 inline constexpr std::int16_t kTwistRawInvalid = -32768;  // reserved, never a value
-inline constexpr std::uint16_t kCameraTimeModulo_ms = 4096;  // 12-bit camera time on the bus
+inline constexpr std::uint16_t kCameraTimeModulo_ms = kCameraClockModulo_ms;  // 12-bit camera time on the bus
 inline constexpr std::uint8_t kTwistPairSequenceModulo = 16; // 4-bit pair sequence
 inline constexpr std::uint8_t kSequenceNewerWindow = 127;    // seq newer if (seq − last) mod 256 ∈ 1..127
 inline constexpr std::uint16_t kDefaultImageWidth_px = 1920;
@@ -197,7 +197,7 @@ inline constexpr std::uint16_t kDefaultImageHeight_px = 1080;
 // Enum ranges as carried on the bus (values above are out_of_range).
 // (kControllerStateCount, kStopReasonCount and kCompensationModeCount come from types.hpp; the
 // Status frame's 2-bit mode field holds every CompensationMode 0..3, HostCommand's byte rejects 4..255.)
-inline constexpr std::uint8_t kFaultBitsMask = 0x7F;  // bits 0–6 assigned (fault_bits::*), bit 7 reserved
+inline constexpr std::uint8_t kFaultBitsMask = 0xFF;  // bits 0–7 assigned (fault_bits::*)
 
 // Pixel coordinate → raw u16: nearest 1/32 px, clamped to 0..kPxRawMax. NaN → kPxRawMax (outside
 // any image narrower than 2048 px, so the receiver rejects it).
