@@ -4,7 +4,10 @@ namespace ilvs {
 
 ModelCheck CanNode::init(const ModelView& model, const CanNodeConfig& config, const LinkKey* key) {
   config_ = config;
-  const ModelCheck check = controller_.init(model, config.controller);
+  ControllerConfig controller = config.controller;
+  // Bus-synchronous, the step's time is the host's Sync time: the camera times are on this clock.
+  if (config.bus_synchronous) controller.camera_time_on_controller_clock = true;
+  const ModelCheck check = controller_.init(model, controller);
   rx_ = model.geometry != nullptr ? can::ControllerRx(model.geometry->camera.width_px, model.geometry->camera.height_px)
                                   : can::ControllerRx();
   tx_ = can::E2eSender{};

@@ -40,7 +40,7 @@ __attribute__((cold, noinline)) ModelCheck Controller::init(const ModelView& mod
   law_config_.integral_gain = config.integral_gain;
   law_config_.integral_limit = config.integral_limit;
   law_config_.kalman = config.kalman;
-  if (model_ok_ && model.hasIlvsPlus()) setIlvsPlusFilters(*model.plus, law_config_);
+  if (model_ok_ && model.hasIlvsPlus()) setIlvsPlusFilters(*model.geometry, *model.plus, law_config_);
   enabled_ = config.start_enabled;
   supervisor_ = SupervisorState{};
   law_state_ = LawState{};
@@ -109,6 +109,15 @@ void Controller::stepInto(std::uint64_t now_us, const ControllerInputs& inputs, 
     if (featuresValid(*inputs.features)) {
       for (int i = 0; i < kFeatureDim; ++i) last_features_px_(i) = Scalar(inputs.features->corners_px[i]);
       last_features_us_ = now_us;
+      // The set's age: the controller's time less its camera time, both modulo 4096 ms (an age of a
+      // second or more, a camera clock ahead of this one, is kept as it is: ILVS+ reports it in Status).
+      last_features_timing_.camera_time_ms = inputs.features->camera_time_ms;
+      last_features_timing_.age_known = config_.camera_time_on_controller_clock;
+      const auto now_ms = static_cast<std::uint32_t>((now_us / 1000u) % kCameraClockModulo_ms);
+      last_features_timing_.age_s =
+          Scalar((now_ms + kCameraClockModulo_ms - inputs.features->camera_time_ms % kCameraClockModulo_ms) %
+                 kCameraClockModulo_ms) *
+          Scalar(1e-3);
       have_features_ = true;
       seen.fresh_valid_features = true;
     } else {
@@ -126,7 +135,7 @@ void Controller::stepInto(std::uint64_t now_us, const ControllerInputs& inputs, 
     if (supervisor_.state != ControllerState::kServoing) law_state_.restart();
     // output_ is still the previous step's command: what moved the camera since the last step.
     computeLawInto(last_features_px_, model_, law_config_, law_state_, dt_s_, output_limited_, seen.fresh_valid_features,
-                   output_.velocity, out.law);
+                   output_.velocity, out.law, last_features_timing_);
     out.law_evaluated = true;
     if (out.law.gmr_status == GmrStatus::kOk && out.law.velocity.allFinite()) {
       desired = out.law.velocity;
@@ -151,6 +160,9 @@ void Controller::stepInto(std::uint64_t now_us, const ControllerInputs& inputs, 
   if (!seen.mode_available) faults |= fault_bits::kModelUnavailable;
   if (limit_report.limited) faults |= fault_bits::kOutputSaturated;
   if (inputs.overruns != last_overruns_) faults |= fault_bits::kOverrun;
+  if (out.law_evaluated && law_config_.mode == CompensationMode::kIlvsPlus && out.law.sensor_outside) {
+    faults |= fault_bits::kSensorOutsideModel;
+  }
   last_overruns_ = inputs.overruns;
 
   out.status.state = supervisor_.state;

@@ -31,6 +31,14 @@ LoadedModel::LoadedModel(const model_export::ModelFile& file) {
     plus_.error_gain = p.error_gain;
     plus_.fade_full_log_density = p.fade_full_log_density;
     plus_.fade_zero_log_density = p.fade_zero_log_density;
+    plus_.input_normalized = p.input_normalized;
+    plus_.estimate_noise = p.estimate_noise;
+    plus_.delay_update = p.delay_update;
+    for (int i = 0; i < 2; ++i) {
+      plus_.sensor_noise_px[i] = p.sensor_noise_px[i];
+      plus_.sensor_latency_s[i] = p.sensor_latency_s[i];
+      plus_.sensor_period_s[i] = p.sensor_period_s[i];
+    }
     view_.plus_gmr = plus_gmr_.view();
     view_.plus = &plus_;
   }

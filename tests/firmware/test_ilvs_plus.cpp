@@ -56,7 +56,7 @@ Twist untrustedFeedback(const Twist& epsilon, const LawConfig& law, Scalar kappa
 LawConfig plusLaw(const PlusModel& m) {
   LawConfig law;
   law.mode = CompensationMode::kIlvsPlus;
-  setIlvsPlusFilters(m.tables, law);
+  setIlvsPlusFilters(*m.view.geometry, m.tables, law);
   return law;
 }
 
@@ -373,7 +373,7 @@ TEST(IlvsPlus, TheTrustIsEvaluatedOncePerSetInTheStepAfterIt) {
   ASSERT_TRUE(model.hasIlvsPlus());
   LawConfig law;
   law.mode = CompensationMode::kIlvsPlus;
-  setIlvsPlusFilters(*model.plus, law);
+  setIlvsPlusFilters(*model.geometry, *model.plus, law);
   LawState state;
   Twist command = Twist::Zero();
   int evaluated = 0, trusted = 0;

@@ -132,11 +132,25 @@ struct LawConfig {
   // g_lag = 0: no lag test. Measured (docs/ilvs_plus.md).
   Scalar plus_lag_filter_s = 1;
   Scalar plus_lag_gate = Scalar(0.25);
+  // kIlvsPlus: the sensor (IlvsPlusSensor). r₁ and 1/√r₁ per axis: ε's variance for 1 px² of
+  // corner noise (setIlvsPlusFilters()). The noise estimate's low-pass T_σ [s] and its range [px].
+  Twist plus_unit_measurement_variance = Twist::Ones();
+  Twist plus_unit_inverse_std = Twist::Ones();
+  Scalar plus_model_noise_var_px2 = Scalar(0.25);  // σ₀²: the model's r over r₁, averaged over the axes
+  Scalar plus_noise_filter_s = 2;
+  Scalar plus_noise_min_px = Scalar(0.05);
+  Scalar plus_noise_max_px = 5;
+  // kIlvsPlus: σ_κ [px]: above this estimated corner noise, κ and κ_u fall as (σ_κ / σ̂)² (they pass
+  // the noise on to the command); 0: never.
+  Scalar plus_gain_noise_px = Scalar(0.5);
+  // kIlvsPlus: the age taken for a set whose camera time is not on the controller's clock [s].
+  Scalar plus_assumed_latency_s = 0;
 };
 
 // Sets the two ILVS+ filters of `config` from a model's tables: the kKalman defaults with the
-// model's q (fast, slow) and r, and ln(q_f / q_s).
-void setIlvsPlusFilters(const IlvsPlusTables& tables, LawConfig& config);
+// model's q (fast, slow) and r, ln(q_f / q_s), and r₁, ε's variance per px² of corner noise through
+// the model's L̂⁺ (the sensor estimate's unit, IlvsPlusSensor).
+void setIlvsPlusFilters(const GeometryTables& geometry, const IlvsPlusTables& tables, LawConfig& config);
 
 // ILVS+'s fade weight for the GMM's log-density of its input (model.hpp, IlvsPlusTables).
 Scalar ilvsPlusFade(const IlvsPlusTables& tables, Scalar log_density);
@@ -175,14 +189,61 @@ struct IlvsPlusTrustCache {
   Scalar slow_restart_left_s = 0;  // the slow filter's q schedule: T_u left after its last restart
   Twist lag = Twist::Zero();  // Δ low-passed over LawConfig::plus_lag_filter_s, from 0 at each restart
   bool lagging = false;       // the held set's lag test failed
+  Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1> input = Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1>::Zero();  // x of the held set
 };
 
 // ILVS+'s filters predict ε̇ = M v + d, M = L̂⁺ L(s, Z*): how the camera's twist v moves ε at the
 // held feature set s (M = I at s*). L's translation columns x and y do not depend on s at a fixed
 // depth, so M's first two columns are those of L̂⁺ L(s*, Z*) = I; the other four are computed at
 // each set, in its own step (and in the step that starts the filters).
+//
+// The depth: a point's translation columns of L scale with 1/Z, its rotation columns do not depend on
+// it, so with every corner at a depth Ẑ, L̂⁺ L(s, Ẑ) is M* (at Z*) with its translation columns times
+// k = Z*/Ẑ. Ẑ from the tag's image area A (shoelace formula over the 4 corners): A ∝ 1/Z², so
+// k = √(A / A*) (A* at s*; a tilt of 8° shrinks A by 1 %). With Z* for Z, a start 5 cm above Z*
+// (9 cm) showed the camera's own translation as target motion, ω_y included (the 4 points couple v_x
+// with ω_y), which the slow filter then held for seconds.
 struct IlvsPlusCameraModel {
-  Scalar columns[kTwistDim - 2][kTwistDim] = {};  // M's columns 2..5 (v_z, ω_x, ω_y, ω_z)
+  Scalar columns[kTwistDim - 2][kTwistDim] = {};  // M*'s columns 2..5 (v_z, ω_x, ω_y, ω_z)
+  Scalar depth_ratio = 1;                          // k = Z*/Ẑ
+};
+
+// ILVS+'s camera motion in ε, summed: U(t) = ∫ M v dt from the filters' start, one entry per control
+// step for the last kIlvsPlusMotionSteps steps, so that U(t) − U(t − age) is how far the camera's own
+// motion moved ε since a set was taken (its age: MeasurementDelay). 128 steps: 256 ms at 500 Hz.
+inline constexpr int kIlvsPlusMotionSteps = 128;
+struct IlvsPlusMotionHistory {
+  Twist total = Twist::Zero();          // U(now)
+  Twist sums[kIlvsPlusMotionSteps] = {};  // U at the last steps, a ring; sums[newest] = U(now)
+  int newest = 0;
+  int filled = 0;  // steps recorded since the start (saturates at kIlvsPlusMotionSteps)
+};
+
+// ILVS+'s estimate of its sensor, per feature set. The corner noise σ̂² [px²] from how ε moves between
+// sets beyond what the camera's own motion explains: per set k, at its capture time t_k (its camera
+// time; the arrival less its age), w_k = (ε_k − ε_{k−1} − (U(t_k) − U(t_{k−1}))) / (t_k − t_{k−1})
+// is the target's motion d plus the noise's difference over the period, so w_k − w_{k−1} has no d (at
+// a constant speed) and variance σ² r₁ (2/T_k² + 2/T_{k−1}² + 2/(T_k T_{k−1})) per axis (independent
+// noise n_k: n_k/T_k − n_{k−1}(1/T_k + 1/T_{k−1}) + n_{k−2}/T_{k−1}). Its squares over r₁ and that
+// factor, averaged over the six axes, each at most 16 σ̂², averaged (the model's r as the first
+// sample) until T_σ's share of a period is the larger weight, then low-passed over T_σ, while the loop tracks
+// (every |εᵢ| within LawConfig::plus_error_bound + 4 σ̂ √r₁ᵢ: a start's transient moves ε in ways
+// M v does not model). Model-free: the filters' own innovations depend on their q and on the age. The filters' r
+// is σ̂² r₁. The camera's period from consecutive camera times, low-passed over 8 sets.
+struct IlvsPlusSensor {
+  bool started = false;         // false: σ̂² starts at the model's r (over r₁)
+  Scalar noise_var_px2 = 0;     // σ̂² [px²]
+  int history = 0;              // consecutive sets in the difference history (0..2)
+  std::uint32_t samples = 0;    // σ̂² samples so far
+  Twist last_epsilon = Twist::Zero();   // ε_{k−1}
+  Twist last_moved = Twist::Zero();     // U(t_{k−1})
+  Twist last_rate = Twist::Zero();      // w_{k−1}
+  Scalar last_interval_s = 0;           // T_{k−1}
+  Scalar period_s = 0;          // 0: fewer than two sets seen
+  Scalar latency_s = 0;         // the held set's age when it arrived
+  std::uint16_t last_camera_time_ms = 0;
+  bool have_camera_time = false;
+  bool outside = false;         // σ̂, the age or the period outside the model's sensor (IlvsPlusTables)
 };
 
 struct LawState {
@@ -191,6 +252,8 @@ struct LawState {
   KalmanState slow{};              // ILVS+'s slow filter
   IlvsPlusTrustCache trust{};      // ILVS+
   IlvsPlusCameraModel camera{};    // ILVS+
+  IlvsPlusMotionHistory motion{};  // ILVS+
+  IlvsPlusSensor sensor{};         // ILVS+: kept over restarts (the sensor does not change with servoing)
 
   // Servoing starts over: a zero integral, the filters restart from the next measured ε (their
   // other fields are set then; M is computed in that step), no trust until the first set's is
@@ -207,6 +270,8 @@ struct LawState {
     trust.slow_restart_left_s = 0;
     trust.lag.setZero();
     trust.lagging = false;
+    motion.total.setZero();
+    motion.filled = 0;
   }
 };
 
@@ -224,7 +289,30 @@ struct LawOutput {
   Scalar trust = 0;
   Scalar fade = 0;
   Scalar slow_weight = 0;  // kIlvsPlus: t, the weight of the slow filter's estimate fed forward
+  // kIlvsPlus: the trust's input x of the held set (as the GMR sees it: raw or normalized) and the
+  // sensor estimate (IlvsPlusSensor): σ̂ [px], the held set's age at arrival and the camera's period [s].
+  Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1> trust_input = Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1>::Zero();
+  Scalar noise_px = 0;
+  Scalar latency_s = 0;
+  Scalar period_s = 0;
+  bool sensor_outside = false;
+  bool slow_settling = false;  // kIlvsPlus: within T_u of the slow filter's last restart (its q schedule)
 };
+
+// When the held feature set was taken, as the controller knows it (kIlvsPlus uses it).
+struct SetTiming {
+  std::uint16_t camera_time_ms = 0;  // the set's camera time (modulo 4096 ms)
+  Scalar age_s = 0;                  // at its arrival: the controller's time − the camera time [s]
+  bool age_known = false;            // the camera's clock is the controller's (bus-synchronous, in-process)
+};
+
+// A measurement used `age_s` after it was taken, the camera's own motion having moved ε by `moved`
+// (∫ u dt over that age) meanwhile.
+struct MeasurementDelay {
+  Scalar age_s = 0;
+  Twist moved = Twist::Zero();
+};
+
 
 // One control period of the kKalman filters. Not started: starts at ε̂ = ε, d̂ = 0, P = P₀ (if ε is
 // finite). Otherwise predicts over dt [s] with `camera_motion` u [m/s, rad/s], the rate of ε that
@@ -235,6 +323,12 @@ void stepKalman(const KalmanConfig& config, KalmanState& state, const Twist& eps
 // The same with the process noise q given here instead of config's (ILVS+'s slow filter).
 void stepKalman(const KalmanConfig& config, const Twist& process_noise, KalmanState& state, const Twist& epsilon,
                 const Twist& camera_motion, Scalar dt, bool fresh);
+// The same with q and r given here and a measurement taken `delay.age_s` before this step (ILVS+:
+// the sets' latency). With age 0 it is the update above. Model: ε measured at t − a is
+// ε(t) − moved − a d(t) (d constant over a), so H = [1, −a] on (ε̂, d̂).
+void stepKalman(const KalmanConfig& config, const Twist& process_noise, const Twist& measurement_variance,
+                KalmanState& state, const Twist& epsilon, const Twist& camera_motion, Scalar dt, bool fresh,
+                const MeasurementDelay& delay);
 
 // One evaluation of the law for features s, updating the PI or Kalman state over dt [s].
 // `output_limited` says whether the output stage limited the previous command (anti-windup).
@@ -244,13 +338,15 @@ void stepKalman(const KalmanConfig& config, const Twist& process_noise, KalmanSt
 // `model`: its geometry (s*, L̂⁺), its GMR (kGmr) and its ILVS+ tables (kIlvsPlus).
 // computeLawInto() writes every field of `out` its mode uses (the controller's own, fresh each
 // step, so no temporary is zeroed and copied in the control loop); computeLaw() returns a fresh one.
+// `timing`: when the held set was taken (kIlvsPlus; its default: a set of age 0, camera time 0).
 void computeLawInto(const FeatureVector& s_px, const ModelView& model, const LawConfig& config, LawState& state,
-                    Scalar dt, bool output_limited, bool fresh_features, const Twist& previous_command, LawOutput& out);
+                    Scalar dt, bool output_limited, bool fresh_features, const Twist& previous_command, LawOutput& out,
+                    const SetTiming& timing = SetTiming{});
 inline LawOutput computeLaw(const FeatureVector& s_px, const ModelView& model, const LawConfig& config,
                             LawState& state, Scalar dt, bool output_limited, bool fresh_features = true,
-                            const Twist& previous_command = Twist::Zero()) {
+                            const Twist& previous_command = Twist::Zero(), const SetTiming& timing = SetTiming{}) {
   LawOutput out;
-  computeLawInto(s_px, model, config, state, dt, output_limited, fresh_features, previous_command, out);
+  computeLawInto(s_px, model, config, state, dt, output_limited, fresh_features, previous_command, out, timing);
   return out;
 }
 

@@ -34,6 +34,10 @@ struct ControllerConfig {
   std::uint32_t feature_timeout_us = 100000;    // watchdog: a 30 Hz camera may miss 2 frames
   OutputLimits limits = pandaCartesianLimits();
   bool start_enabled = false;                   // true: no host enable needed (in-process use)
+  // The feature sets' camera times are on this controller's clock (in-process, or bus-synchronous:
+  // the host's Sync time is the step's time): a set's age at arrival is measured and ILVS+ uses it.
+  // Otherwise ILVS+ takes every set as LawConfig::plus_assumed_latency_s old.
+  bool camera_time_on_controller_clock = false;
 };
 
 inline constexpr int kMaxCommandsPerStep = 4;
@@ -94,6 +98,7 @@ class Controller {
   bool output_limited_ = false;
   bool have_features_ = false;
   FeatureVector last_features_px_ = FeatureVector::Zero();
+  SetTiming last_features_timing_{};
   std::uint64_t last_features_us_ = 0;
   std::uint32_t last_overruns_ = 0;
 };

@@ -53,6 +53,19 @@ template <typename T> struct IlvsPlusTablesT {
   // it is ≤ fade_zero_log_density, linear between (gmr.hpp's log p, standardized units).
   T fade_full_log_density;
   T fade_zero_log_density;
+  // 1: the trust's input is x in units of the sensor's noise (ε/√r̂, Δ/√p_dd,f: control_law.hpp);
+  // 0: x = (ε, Δ) as measured (models trained before the sensor estimate). Trained that way.
+  T input_normalized;
+  // 1: the filters' r (and q, in proportion) follow the estimated corner noise σ̂, and a set updates
+  // them at its measured age; 0: the model's r and q throughout, and every set as if taken now.
+  T estimate_noise;
+  T delay_update;
+  // The sensor the trust was trained on, as the law itself estimated it over the training samples
+  // (1st and 99th percentiles): corner noise σ̂ [px], a set's age at arrival [s], the camera's
+  // period [s], each {low, high}. Outside it the Status frame says so (fault bit 7).
+  T sensor_noise_px[2];
+  T sensor_latency_s[2];
+  T sensor_period_s[2];
 };
 
 template <typename T> struct ModelViewT {
@@ -125,6 +138,12 @@ template <typename T, typename Visitor> void forEachTableValue(const ModelViewT<
   visit(p.error_gain);
   visit(p.fade_full_log_density);
   visit(p.fade_zero_log_density);
+  visit(p.input_normalized);
+  visit(p.estimate_noise);
+  visit(p.delay_update);
+  for (T v : p.sensor_noise_px) visit(v);
+  for (T v : p.sensor_latency_s) visit(v);
+  for (T v : p.sensor_period_s) visit(v);
 }
 
 template <typename T, int In, int Out>
@@ -187,6 +206,12 @@ template <typename T> ModelCheck validateModel(const ModelViewT<T>& model) {
       }
     }
     if (!(p.fade_full_log_density > p.fade_zero_log_density) || !(p.error_gain >= T(0))) return ModelCheck::kBadIlvsPlus;
+    for (T flag : {p.input_normalized, p.estimate_noise, p.delay_update}) {
+      if (!(flag == T(0) || flag == T(1))) return ModelCheck::kBadIlvsPlus;
+    }
+    for (const T* range : {p.sensor_noise_px, p.sensor_latency_s, p.sensor_period_s}) {
+      if (!(range[0] >= T(0) && range[1] >= range[0] && range[1] < T(1e30))) return ModelCheck::kBadIlvsPlus;
+    }
   }
   if (modelCrc(model) != model.crc32) return ModelCheck::kCrcMismatch;
   return ModelCheck::kOk;

@@ -115,6 +115,12 @@ IlvsPlusTablesT<float> roundToFloat(const IlvsPlusTablesT<double>& tables) {
   out.error_gain = static_cast<float>(tables.error_gain);
   out.fade_full_log_density = static_cast<float>(tables.fade_full_log_density);
   out.fade_zero_log_density = static_cast<float>(tables.fade_zero_log_density);
+  out.input_normalized = static_cast<float>(tables.input_normalized);
+  out.estimate_noise = static_cast<float>(tables.estimate_noise);
+  out.delay_update = static_cast<float>(tables.delay_update);
+  toFloat(tables.sensor_noise_px, out.sensor_noise_px);
+  toFloat(tables.sensor_latency_s, out.sensor_latency_s);
+  toFloat(tables.sensor_period_s, out.sensor_period_s);
   return out;
 }
 
@@ -227,6 +233,12 @@ std::string generateModelHeader(const ModelData& data, const std::string& name) 
         << "    " << literal(p.error_gain) << ",  // kappa [1/s]\n"
         << "    " << literal(p.fade_full_log_density) << ",  // full weight from this log-density\n"
         << "    " << literal(p.fade_zero_log_density) << ",  // zero weight below this one\n"
+        << "    " << literal(p.input_normalized) << ",  // 1: the trust's input in units of the noise\n"
+        << "    " << literal(p.estimate_noise) << ",  // 1: r and q follow the estimated noise\n"
+        << "    " << literal(p.delay_update) << ",  // 1: a set updates the filters at its age\n"
+        << "    " << row(p.sensor_noise_px) << ",  // trained corner noise [px]\n"
+        << "    " << row(p.sensor_latency_s) << ",  // trained set age [s]\n"
+        << "    " << row(p.sensor_period_s) << ",  // trained camera period [s]\n"
         << "};\n\n";
   }
   out << "inline ModelView view() {\n"
