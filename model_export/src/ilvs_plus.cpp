@@ -22,7 +22,7 @@ namespace {
 
 const char* const kPlusColumns =
     "time_s,demo,eps0,eps1,eps2,eps3,eps4,eps5,fast0,fast1,fast2,fast3,fast4,fast5,slow0,slow1,slow2,slow3,slow4,slow5,"
-    "rho0,rho1,rho2,rho3,rho4,rho5";
+    "rho0,rho1,rho2,rho3,rho4,rho5,x0,x1,x2,x3,x4,x5,x6,x7,x8,x9,x10,x11,noise_px,latency_s,period_s";
 constexpr const char* kFilterKeys[3] = {"fast_process_noise", "slow_process_noise", "measurement_variance"};
 
 double (&filterField(IlvsPlusTablesT<double>& t, int which))[kTwistDim] {
@@ -89,9 +89,23 @@ PlusSamples parsePlusSamples(const std::string& text, const std::string& name) {
   schema.magic = kPlusSamplesMagic;
   schema.what = "ILVS+ samples";
   schema.columns = kPlusColumns;
-  schema.extra_required = {kFilterKeys[0], kFilterKeys[1], kFilterKeys[2], "error_gain"};
-  schema.extra_keys = ", fast_process_noise, slow_process_noise, measurement_variance, error_gain";
+  schema.extra_required = {kFilterKeys[0], kFilterKeys[1], kFilterKeys[2], "error_gain", "trust_input", "sensor_handling"};
+  schema.extra_keys = ", fast_process_noise, slow_process_noise, measurement_variance, error_gain, trust_input, sensor_handling";
   schema.extra_key = [&out](const std::string& key, const std::string& value, const detail::LineError& where) {
+    if (key == "sensor_handling") {  // "estimate_noise delay_update", each 0 or 1
+      const auto v = detail::parseValues(value, 2, where, key);
+      for (double flag : v) {
+        if (flag != 0 && flag != 1) where.fail("sensor_handling: two flags, each 0 or 1 (estimate_noise delay_update)");
+      }
+      out.filters.estimate_noise = v[0];
+      out.filters.delay_update = v[1];
+      return true;
+    }
+    if (key == "trust_input") {
+      if (value != "normalized" && value != "raw") where.fail("trust_input must be normalized or raw");
+      out.filters.input_normalized = value == "normalized" ? 1 : 0;
+      return true;
+    }
     if (key == "error_gain") {
       out.filters.error_gain = detail::parseValues(value, 1, where, key)[0];
       if (!(out.filters.error_gain >= 0)) where.fail("error_gain must not be negative");
@@ -118,6 +132,10 @@ PlusSamples parsePlusSamples(const std::string& text, const std::string& name) {
       s.slow(i) = v[static_cast<std::size_t>(14 + i)];
       s.rho(i) = v[static_cast<std::size_t>(20 + i)];
     }
+    for (int i = 0; i < kIlvsPlusInputDim; ++i) s.input(i) = v[static_cast<std::size_t>(26 + i)];
+    s.noise_px = v[38];
+    s.latency_s = v[39];
+    s.period_s = v[40];
     out.samples.push_back(s);
   };
   out.metadata = detail::parseSampleTable(text, name, schema);
@@ -136,12 +154,16 @@ std::string formatPlusSamples(const PlusSamples& samples) {
     for (double v : filterField(filters, which)) out << " " << v;
     out << "\n";
   }
-  out << "# error_gain: " << filters.error_gain << "\n" << kPlusColumns << "\n";
+  out << "# error_gain: " << filters.error_gain << "\n";
+  out << "# trust_input: " << (filters.input_normalized != 0 ? "normalized" : "raw") << "\n";
+  out << "# sensor_handling: " << filters.estimate_noise << " " << filters.delay_update << "\n" << kPlusColumns << "\n";
   for (const PlusSample& s : samples.samples) {
     out << s.t_s << "," << s.demo;
     for (const Vector6d* v : {&s.epsilon, &s.fast, &s.slow, &s.rho}) {
       for (int i = 0; i < kTwistDim; ++i) out << "," << (*v)(i);
     }
+    for (int i = 0; i < kIlvsPlusInputDim; ++i) out << "," << s.input(i);
+    out << "," << s.noise_px << "," << s.latency_s << "," << s.period_s;
     out << "\n";
   }
   return out.str();
@@ -164,7 +186,9 @@ PlusSamples mergePlusSamples(const std::vector<PlusSamples>& parts) {
       if (part.filters.fast_process_noise[i] != out.filters.fast_process_noise[i] ||
           part.filters.slow_process_noise[i] != out.filters.slow_process_noise[i] ||
           part.filters.measurement_variance[i] != out.filters.measurement_variance[i] ||
-          part.filters.error_gain != out.filters.error_gain) {
+          part.filters.error_gain != out.filters.error_gain ||
+          part.filters.input_normalized != out.filters.input_normalized ||
+          part.filters.estimate_noise != out.filters.estimate_noise || part.filters.delay_update != out.filters.delay_update) {
         throw TrainingError("ILVS+ samples recorded behind different filters cannot be trained together");
       }
     }
@@ -188,8 +212,7 @@ SampleMatrix plusJoint(const PlusSamples& samples, std::vector<int>* demo_of_row
   if (demo_of_row != nullptr) demo_of_row->clear();
   Eigen::Index row = 0;
   for (const PlusSample& s : samples.samples) {
-    joint.row(row).segment<kTwistDim>(0) = s.epsilon.transpose();
-    joint.row(row).segment<kTwistDim>(kTwistDim) = (s.fast - s.slow).transpose();  // Δ
+    joint.row(row).head<kIlvsPlusInputDim>() = s.input.transpose();  // x, as the law formed it
     joint(row, kIlvsPlusInputDim) = trustLabel(s, samples.filters);                // τ*
     if (demo_of_row != nullptr) demo_of_row->push_back(s.demo);
     ++row;
@@ -219,6 +242,25 @@ IlvsPlusModel trainIlvsPlus(const PlusSamples& samples, int components, const Pl
   if (log_densities.empty()) throw TrainingError("ILVS+: no training input has a finite density under the fit");
   model.tables.fade_full_log_density = quantile(log_densities, options.fade_full_quantile);
   model.tables.fade_zero_log_density = model.tables.fade_full_log_density - options.fade_width;
+  // The sensor it was trained on: the law's own estimates over the samples, 1st to 99th percentile.
+  std::vector<double> noise, latency, period;
+  for (const PlusSample& s : samples.samples) {
+    noise.push_back(s.noise_px);
+    latency.push_back(s.latency_s);
+    if (s.period_s > 0) period.push_back(s.period_s);
+  }
+  const auto range = [](std::vector<double> v, double (&out)[2]) {
+    if (v.empty()) {
+      out[0] = 0;
+      out[1] = 1e6;  // not seen: any
+      return;
+    }
+    out[0] = quantile(v, 0.01);
+    out[1] = quantile(v, 0.99);
+  };
+  range(noise, model.tables.sensor_noise_px);
+  range(latency, model.tables.sensor_latency_s);
+  range(period, model.tables.sensor_period_s);
   model.training = {
       {"components", components},
       {"samples", joint.rows()},

@@ -26,7 +26,7 @@
 
 namespace ilvs::model_export {
 
-inline constexpr const char* kPlusSamplesMagic = "# ilvs-plus-samples 1";
+inline constexpr const char* kPlusSamplesMagic = "# ilvs-plus-samples 2";
 
 using Vector6d = Eigen::Matrix<double, kTwistDim, 1>;
 
@@ -37,11 +37,16 @@ struct PlusSample {
   Vector6d fast = Vector6d::Zero();       // d̂_f [m/s, rad/s]
   Vector6d slow = Vector6d::Zero();       // d̂_s
   Vector6d rho = Vector6d::Zero();        // ρ* = −L̂⁺ ∂e/∂t, the oracle's [m/s, rad/s]
+  // The trust's input x as the firmware's law formed it (raw (ε, Δ) or in units of the noise), and
+  // the law's estimate of the sensor: corner noise σ̂ [px], the set's age at arrival, the period [s].
+  Eigen::Matrix<double, kIlvsPlusInputDim, 1> input = Eigen::Matrix<double, kIlvsPlusInputDim, 1>::Zero();
+  double noise_px = 0, latency_s = 0, period_s = 0;
 };
 
 struct PlusSamples {
   DemoMetadata metadata;                   // λ, Z*, camera, s*, tag size, source
-  IlvsPlusTablesT<double> filters{};       // the filters the samples were recorded behind (fade unused)
+  IlvsPlusTablesT<double> filters{};       // the filters the samples were recorded behind (fade unused);
+                                           // filters.input_normalized: how the samples' x was formed
   std::vector<PlusSample> samples;
   std::vector<int> demoIds() const;
 };
@@ -69,7 +74,7 @@ TrainingSet paperTrainingSet(const PlusSamples& samples);
 // The label τ* of a sample (above), given the filters' measurement variances.
 double trustLabel(const PlusSample& sample, const IlvsPlusTablesT<double>& filters);
 
-// N × 13: x = (ε, Δ), then τ*; and the demonstration of each row.
+// N × 13: x (the law's, PlusSample::input), then τ*; and the demonstration of each row.
 SampleMatrix plusJoint(const PlusSamples& samples, std::vector<int>* demo_of_row = nullptr);
 
 // Fits the GMM with K components, fills the filters and the fade. `samples` must hold at least

@@ -146,13 +146,43 @@ IlvsPlusModel parsePlus(const Field& at) {
   if (!(plus.tables.fade_full_log_density > plus.tables.fade_zero_log_density)) {
     fade.fail("full_log_density must be above zero_log_density");
   }
+  // Optional (models trained before the sensor estimate): x = (ε, Δ) raw, any sensor.
+  const std::pair<const char*, double*> flags[] = {{"input_normalized", &plus.tables.input_normalized},
+                                                   {"estimate_noise", &plus.tables.estimate_noise},
+                                                   {"delay_update", &plus.tables.delay_update}};
+  for (const auto& [key, flag] : flags) {
+    *flag = 0;
+    if (!at.has(key)) continue;
+    const Field field = at.at(key);
+    if (!field.raw().is_boolean()) field.fail("must be true or false");
+    *flag = field.raw().get<bool>() ? 1 : 0;
+  }
+  for (double* range : {plus.tables.sensor_noise_px, plus.tables.sensor_latency_s, plus.tables.sensor_period_s}) {
+    range[0] = 0;
+    range[1] = 1e6;
+  }
+  if (at.has("sensor")) {
+    const Field sensor = at.at("sensor");
+    const std::pair<const char*, double*> ranges[] = {{"noise_px", plus.tables.sensor_noise_px},
+                                                      {"latency_s", plus.tables.sensor_latency_s},
+                                                      {"period_s", plus.tables.sensor_period_s}};
+    for (const auto& [key, range] : ranges) {
+      const Field field = sensor.at(key);
+      const Eigen::VectorXd v = field.vector(2);
+      if (!(v(0) >= 0 && v(1) >= v(0) && v(1) <= 1e6)) field.fail("must be [low, high] with 0 <= low <= high <= 1e6");
+      range[0] = v(0);
+      range[1] = v(1);
+    }
+  }
   if (at.has("training")) plus.training = at.at("training").raw();
   return plus;
 }
 
 json plusJson(const IlvsPlusModel& plus) {
   json section;
-  section["input"] = "epsilon (6), Delta = fast - slow motion estimate (6)";
+  section["input"] = plus.tables.input_normalized != 0
+                         ? "epsilon / sqrt(r) (6), Delta / sqrt(p_dd of the fast filter) (6): in units of the noise"
+                         : "epsilon (6), Delta = fast - slow motion estimate (6)";
   section["output"] = "tau: trust in the slow estimate, fast error^2 / (fast error^2 + slow error^2) against the truth";
   gmmJson(plus.gmm, plus.scaling, section);
   const auto& t = plus.tables;
@@ -162,6 +192,12 @@ json plusJson(const IlvsPlusModel& plus) {
                          std::vector<double>(std::begin(t.measurement_variance), std::end(t.measurement_variance))}};
   section["error_gain"] = t.error_gain;
   section["fade"] = {{"full_log_density", t.fade_full_log_density}, {"zero_log_density", t.fade_zero_log_density}};
+  section["input_normalized"] = t.input_normalized != 0;
+  section["estimate_noise"] = t.estimate_noise != 0;
+  section["delay_update"] = t.delay_update != 0;
+  section["sensor"] = {{"noise_px", {t.sensor_noise_px[0], t.sensor_noise_px[1]}},
+                       {"latency_s", {t.sensor_latency_s[0], t.sensor_latency_s[1]}},
+                       {"period_s", {t.sensor_period_s[0], t.sensor_period_s[1]}}};
   section["training"] = plus.training;
   return section;
 }
