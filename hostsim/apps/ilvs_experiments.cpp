@@ -53,6 +53,8 @@ int main(int argc, char** argv) {
   app.add_flag("--quick-envelope", options.quick_envelope,
                "with --quick: experiment 7 on a handful of fixed cases too; exit status 1 if ILVS+ misses a target");
   app.add_flag("--envelope-only", options.envelope_only, "experiment 7 alone");
+  bool no_sensor_sweeps = false;
+  app.add_flag("--no-sensor-sweeps", no_sensor_sweeps, "experiment 7 without its sensor figures (error against noise and latency)");
   app.add_option("--envelope-cases", options.envelope_cases, "random cases in experiment 7")->check(CLI::Range(1, 100000))->capture_default_str();
   app.add_option("--envelope-rows", options.envelope_rows,
                  "the first N controllers of experiment 7 only (oracle, ILVS+, Kalman, ILVS, PI, ViSP, then the ablation; 0: all; "
@@ -69,6 +71,12 @@ int main(int argc, char** argv) {
                  "experiment 7 on these drawn cases only, e.g. 20,31,117 (the ids docs/results.md names)")
       ->delimiter(',')
       ->excludes("--quick-envelope");
+  app.add_option("--plus-raw-input-model", options.plus_raw_input_model,
+                 "experiment 7's ablation: ILVS+'s oracle round trained with the trust's input raw (ilvs-experiments --plus-raw-input)")
+      ->check(CLI::ExistingFile);
+  app.add_option("--plus-fixed-sensor-model", options.plus_fixed_sensor_model,
+                 "experiment 7's ablation: ILVS+'s oracle round trained at one sensor (--plan-fixed-sensor)")
+      ->check(CLI::ExistingFile);
   app.add_option("--plus-first-round", options.plus_first_round_model,
                  "experiment 7's ablation: ILVS+ trained on the oracle's round only (a model file)")->check(CLI::ExistingFile);
   app.add_option("--envelope-ilvs", options.envelope_ilvs_model,
@@ -91,18 +99,23 @@ int main(int argc, char** argv) {
   app.add_option("--record-plus", record_plus_path, "record ILVS+'s demonstrations over a plan of envelope cases to this file");
   app.add_option("--plan-count", plan.count, "cases in the demonstration plan")->check(CLI::Range(2, 100000))->capture_default_str();
   app.add_option("--plan-seed", plan.seed, "seed of the demonstration plan")->capture_default_str();
+  bool fixed_sensor = false;
+  app.add_flag("--plan-fixed-sensor", fixed_sensor, "the plan's sensor fixed at 0.3 px, 30 Hz, no latency (not drawn per case)");
   app.add_option("--learner", learner_path, "DAgger: ILVS+ with this model drives, the oracle labels")->check(CLI::ExistingFile);
   ilvs::IlvsPlusTables filters = ilvs::defaultIlvsPlusFilters();
   double fast_q = filters.fast_process_noise[0], slow_q = filters.slow_process_noise[0];
   app.add_option("--plus-fast-q", fast_q, "the first round's fast filter q, every axis [m^2/s^3, rad^2/s^3]")->capture_default_str();
   app.add_option("--plus-slow-q", slow_q, "the first round's slow filter q")->capture_default_str();
   app.add_option("--plus-error-gain", filters.error_gain, "the first round's feedback gain kappa on eps [1/s]")->capture_default_str();
+  bool raw_input = false;
+  app.add_flag("--plus-raw-input", raw_input, "the first round's trust input x = (eps, Delta) as measured, not in units of the noise");
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     return app.exit(e) == 0 ? 0 : 2;
   }
   options.visp = !without_visp;
+  options.sensor_sweeps = !no_sensor_sweeps;
   try {
     std::unique_ptr<ilvs::sim::LoadedModel> loaded;
     if (!model_path.empty()) loaded = ilvs::sim::LoadedModel::fromFile(model_path);
@@ -112,6 +125,7 @@ int main(int argc, char** argv) {
       if (!learner_path.empty()) learner = ilvs::sim::LoadedModel::fromFile(learner_path);
       if (learner && !learner->view().hasIlvsPlus()) throw std::runtime_error(learner_path + ": no ILVS+ part to drive with");
       const ilvs::sim::Scenario base = ilvs::sim::readScenario(options.scenario_dir + "/similar_start.toml");
+      plan.sensor = !fixed_sensor;
       const auto cases = ilvs::sim::drawEnvelope(base, model.geometry->depth_m, options.urdf_path, plan);
       ilvs::sim::PlusRecording how;
       how.geometry = &model;
@@ -119,6 +133,7 @@ int main(int argc, char** argv) {
         filters.fast_process_noise[i] = static_cast<ilvs::Scalar>(fast_q);
         filters.slow_process_noise[i] = static_cast<ilvs::Scalar>(slow_q);
       }
+      if (raw_input) filters.input_normalized = 0;
       how.filters = filters;
       how.learner = learner ? &learner->view() : nullptr;
       how.urdf_path = options.urdf_path;

@@ -52,31 +52,6 @@ void printSummary(const ilvs::sim::Scenario& sc, const ilvs::sim::RunResult& res
   std::printf("  final state: %s\n", ilvs::toString(result.samples.back().state));
 }
 
-// ILVS+'s law replayed on the run (ilvs_plus_replay.hpp): exactly the firmware's filters, trust and
-// fade at each step, which the run log (what the arm did) does not show.
-void writeLawLog(const std::string& path, const ilvs::sim::RunResult& result, const ilvs::ModelView& model,
-                 const ilvs::sim::Scenario& sc) {
-  if (sc.controller.kind != ilvs::sim::ControllerKind::kIlvsPlus) throw ilvs::sim::ScenarioError("--law-log needs an ilvs-plus run");
-  const auto steps = ilvs::sim::replayIlvsPlus(result, model, sc.controller.rate_hz, sc.controller.lambda);
-  std::FILE* out = std::fopen(path.c_str(), "w");
-  if (out == nullptr) throw ilvs::sim::ScenarioError(path + ": cannot write");
-  std::fprintf(out, "time_s,frame,error_rms_px");
-  for (const char* name : {"eps", "fast", "slow", "rho"}) {
-    for (int i = 0; i < ilvs::kTwistDim; ++i) std::fprintf(out, ",%s%d", name, i);
-  }
-  std::fprintf(out, ",trust,fade,slow_weight\n");
-  for (std::size_t k = 0; k < steps.size(); ++k) {
-    if (!steps[k].law_evaluated) continue;
-    const ilvs::LawOutput& law = steps[k].law;
-    std::fprintf(out, "%.3f,%d,%.4f", result.samples[k].t_s, int(result.samples[k].frame), result.samples[k].error_rms_px);
-    for (const ilvs::Twist* v : {&law.epsilon, &law.fast_motion, &law.slow_motion, &law.compensation}) {
-      for (int i = 0; i < ilvs::kTwistDim; ++i) std::fprintf(out, ",%.7g", double((*v)(i)));
-    }
-    std::fprintf(out, ",%.4f,%.4f,%.4f\n", double(law.trust), double(law.fade), double(law.slow_weight));
-  }
-  if (std::fclose(out) != 0) throw ilvs::sim::ScenarioError(path + ": cannot write");
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -268,7 +243,7 @@ int main(int argc, char** argv) {
       printSummary(sc, result);
       if (link) std::printf("ilvs-sim: link metrics %s\n", link->metricsLine().c_str());
       if (!log_path.empty()) ilvs::sim::writeRunLog(log_path, result, *model.geometry, sc);
-      if (!law_log_path.empty()) writeLawLog(law_log_path, result, model, sc);
+      if (!law_log_path.empty()) ilvs::sim::writeIlvsPlusLawLog(law_log_path, result, model, sc);
       if (!plot_prefix.empty()) {
         if (log_path.empty()) throw ilvs::sim::ScenarioError("--plot needs --log");
         std::string command = std::string("/usr/bin/python3 ") + ILVS_PLOT_SCRIPT + " '" + log_path + "' -o '" +

@@ -54,7 +54,14 @@ std::string EnvelopeCase::label() const {
       std::snprintf(text, sizeof text, "%.3f m/s, yaw %+.0f°, %s", speed_mps, yaw_deg, source);
       break;
   }
-  return text;
+  char sensor[96];
+  if (scenario.camera.source == FeatureSource::kRendered) {
+    std::snprintf(sensor, sizeof sensor, " (%.1f levels, %.0f ms exposure), %.0f Hz, %.0f ms", image_noise,
+                  exposure_s * 1e3, rate_hz, latency_s * 1e3);
+  } else {
+    std::snprintf(sensor, sizeof sensor, " %.2f px, %.0f Hz, %.0f ms", noise_px, rate_hz, latency_s * 1e3);
+  }
+  return std::string(text) + sensor;
 }
 
 namespace {
@@ -85,7 +92,13 @@ bool completeCase(EnvelopeCase& c, const Scenario& base, double depth_m, ArmSim&
       break;
   }
   c.scenario.duration_s = durationFor(belt, options);
-  c.scenario.camera.pixel_noise_px = c.scenario.camera.source == FeatureSource::kRendered ? 0.0 : options.pixel_noise_px;
+  CameraSettings& camera = c.scenario.camera;
+  const bool rendered = camera.source == FeatureSource::kRendered;
+  camera.pixel_noise_px = rendered ? 0.0 : c.noise_px;
+  camera.image_noise = rendered ? c.image_noise : 0.0;
+  camera.exposure_s = rendered ? c.exposure_s : 0.0;
+  camera.rate_hz = c.rate_hz;
+  camera.latency_s = c.latency_s;
   // The start: the camera above the tag's centre at t = 0, offset and turned.
   const Eigen::Vector3d p = belt.start_m + Eigen::Vector3d(c.lateral_x_m, c.lateral_y_m, depth_m + c.above_m);
   const Eigen::Isometry3d target = cameraLookingDown(p, (90.0 + c.yaw_deg) * kDeg, c.tilt_x_deg * kDeg, c.tilt_y_deg * kDeg);
@@ -104,6 +117,10 @@ std::vector<EnvelopeCase> drawEnvelope(const Scenario& base, double depth_m, con
   ArmSim arm(urdf_path);
   std::mt19937_64 rng(options.seed);
   auto uniform = [&rng](double lo, double hi) { return std::uniform_real_distribution<double>(lo, hi)(rng); };
+  std::mt19937_64 sensor_rng(options.seed ^ 0x5E4502ull);  // its own stream (envelope.hpp)
+  auto sensor_uniform = [&sensor_rng](double lo, double hi) {
+    return std::uniform_real_distribution<double>(lo, hi)(sensor_rng);
+  };
   std::vector<EnvelopeCase> cases;
   for (int id = 0; id < options.count; ++id) {
     EnvelopeCase c;
@@ -124,6 +141,21 @@ std::vector<EnvelopeCase> drawEnvelope(const Scenario& base, double depth_m, con
       c.speed_mps = uniform(0.05, 0.2);
     }
     const bool rendered = !options.ideal_only && uniform(0, 1) < options.rendered_fraction;
+    // Drawn for every case, used or not, so that each case's sensor does not depend on the others'.
+    const double noise_px = std::exp(sensor_uniform(std::log(0.1), std::log(2.0)));
+    const double image_noise = sensor_uniform(0.5, 6.0);
+    const double exposure_s = sensor_uniform(0.002, 0.012);
+    const double rate_hz = sensor_uniform(15, 60);
+    const double latency_s = sensor_uniform(0, 0.1);
+    if (options.sensor) {
+      c.noise_px = noise_px;
+      c.image_noise = image_noise;
+      c.exposure_s = exposure_s;
+      c.rate_hz = rate_hz;
+      c.latency_s = latency_s;
+    } else {
+      c.noise_px = options.pixel_noise_px;
+    }
     bool solved = false;
     for (int attempt = 0; attempt < 50 && !solved; ++attempt) {
       c.lateral_x_m = uniform(-0.03, 0.03);

@@ -1,9 +1,11 @@
 // Experiment 7: every controller on the same seeded cases over the envelope (envelope.hpp), judged
 // against the oracle case by case, and the ablation of ILVS+ (which part earns what). A case the
 // oracle fails is infeasible: reported, counted against no one.
+#include <fstream>
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <fstream>
 #include <limits>
 #include <memory>
 #include <stdexcept>
@@ -29,6 +31,11 @@ constexpr const char* kPaperIlvsRow = "ILVS (paper)";
 constexpr const char* kEnvelopeIlvsRow = "ILVS (paper), envelope demonstrations";
 constexpr const char* kVispRow = "ViSP (vpServo, adaptive gain)";
 constexpr const char* kTrustPinnedRow = "ILVS+, trust pinned to 1 (the lag test alone)";
+constexpr const char* kNoiseOffRow = "ILVS+, no noise estimate";
+constexpr const char* kDelayOffRow = "ILVS+, sets taken as if now";
+constexpr const char* kFirstRoundRow = "ILVS+, oracle round only";
+constexpr const char* kRawInputRow = "ILVS+ oracle round, raw trust input";
+constexpr const char* kFixedSensorRow = "ILVS+ oracle round, one sensor";
 
 // A controller of the table: a kind and the model it runs (ILVS+ variants differ in their tables).
 struct Row {
@@ -76,6 +83,30 @@ struct PinnedTrust {
   }
 };
 
+// ILVS+'s tables with a part of its sensor handling off (IlvsPlusTables::estimate_noise,
+// delay_update), the model otherwise the same (not retrained).
+struct SensorHandlingOff {
+  IlvsPlusTables tables{};
+  ModelView view;
+  SensorHandlingOff(const ModelView& base, bool noise_off, bool delay_off) : tables(*base.plus), view(base) {
+    if (noise_off) tables.estimate_noise = 0;
+    if (delay_off) tables.delay_update = 0;
+    view.plus = &tables;
+    view.crc32 = modelCrc(view);
+  }
+};
+
+// Ideal cases' corner noise bins for the per-level medians [px]: [0.1, 0.2), [0.2, 0.5), [0.5, 1), [1, 2].
+constexpr double kNoiseBinEdges[] = {0.1, 0.2, 0.5, 1.0, 2.0001};
+constexpr int kNoiseBins = 4;
+constexpr const char* kNoiseBinNames[kNoiseBins] = {"0.1–0.2 px", "0.2–0.5 px", "0.5–1 px", "1–2 px"};
+int noiseBinOf(const EnvelopeCase& c) {
+  if (c.scenario.camera.source != FeatureSource::kIdeal) return -1;
+  for (int b = 0; b < kNoiseBins; ++b)
+    if (c.noise_px >= kNoiseBinEdges[b] && c.noise_px < kNoiseBinEdges[b + 1]) return b;
+  return -1;
+}
+
 struct CaseRun {
   bool success = false;
   TrackingOutcome outcome;
@@ -89,6 +120,11 @@ CaseRun runCase(const EnvelopeCase& c, const Row& row, const ExperimentOptions& 
   sc.stop_when_lost = true;
   ArmScene scene(sc, *row.model, options.urdf_path);
   const RunResult result = runOverLink(scene, sc, *row.model, options.link, sc.q0);
+  // Named cases with a logs folder: ILVS+'s law replayed, to see why it did what it did.
+  if (!options.envelope_case_ids.empty() && !options.logs_dir.empty() && row.kind == ControllerKind::kIlvsPlus &&
+      row.name == "ILVS+") {
+    writeIlvsPlusLawLog(options.logs_dir + "/envelope_" + std::to_string(c.id) + "_law.csv", result, *row.model, sc);
+  }
   CaseRun out;
   out.outcome = outcomeOf(result, sc.duration_s);
   out.success = !out.outcome.lost && out.outcome.steady_state_px < kConvergedPx;
@@ -116,10 +152,18 @@ std::string sOrDash(double v) { return std::isfinite(v) ? fmt("%.2f s", v) : std
 
 // What a row measured over the feasible cases.
 struct Summary {
-  int feasible = 0, success = 0, within_ratio = 0, ideal_feasible = 0;
+  int feasible = 0, success = 0, within_ratio = 0, error_cases = 0;
   int steps = 0, steps_recovered = 0;
   double median_px = NAN, p90_px = NAN, median_5px_s = NAN, worst_recovery_s = NAN, faded_percent = NAN;
+  std::array<double, kNoiseBins> bin_median_px{NAN, NAN, NAN, NAN};
+  std::array<int, kNoiseBins> bin_cases{0, 0, 0, 0};
 };
+
+// A speed step the oracle itself tracks below kStepRecoveryPx within kStepRecoveryLimit_s: at high
+// corner noise the oracle's own error stays above 1 px, and a step it does not recover is no target.
+bool stepFeasible(const CaseRun& oracle) {
+  return oracle.recovered_s >= 0 && oracle.recovered_s <= kStepRecoveryLimit_s;
+}
 
 // Over every `stride`-th case (a row run on those only, or another row on the same ones); `feasible`
 // per case (see feasibleCases()), `oracle` the reference row's runs.
@@ -127,6 +171,7 @@ Summary summarize(const std::vector<CaseRun>& runs, const std::vector<CaseRun>& 
                   const std::vector<EnvelopeCase>& cases, std::size_t stride = 1) {
   Summary s;
   std::vector<double> errors, times;
+  std::array<std::vector<double>, kNoiseBins> bin_errors;
   long steps = 0, faded = 0;
   double worst = 0;
   for (std::size_t i = 0; i < runs.size(); i += stride) {
@@ -136,18 +181,22 @@ Summary summarize(const std::vector<CaseRun>& runs, const std::vector<CaseRun>& 
     ++s.feasible;
     s.success += runs[i].success;
     if (runs[i].outcome.first_below_5px_s >= 0 && !runs[i].outcome.lost) times.push_back(runs[i].outcome.first_below_5px_s);
-    if (cases[i].profile == SpeedProfile::kStep) {
+    if (cases[i].profile == SpeedProfile::kStep && stepFeasible(oracle[i])) {
       ++s.steps;
       const double r = runs[i].recovered_s;
       const bool ok = runs[i].success && r >= 0 && r <= kStepRecoveryLimit_s;
       s.steps_recovered += ok;
       worst = std::max(worst, r >= 0 ? r : std::numeric_limits<double>::infinity());
     }
-    if (cases[i].scenario.camera.source != FeatureSource::kIdeal) continue;  // the error targets: 0.3 px noise
-    ++s.ideal_feasible;
+    ++s.error_cases;  // every feasible case, rendered too: the targets are the oracle's on the same sensor
     const double e = runs[i].success ? runs[i].outcome.steady_state_px : std::numeric_limits<double>::infinity();
     errors.push_back(e);
     s.within_ratio += e <= kErrorRatio * oracle[i].outcome.steady_state_px + kErrorSlackPx;
+    if (const int b = noiseBinOf(cases[i]); b >= 0) bin_errors[static_cast<std::size_t>(b)].push_back(e);
+  }
+  for (int b = 0; b < kNoiseBins; ++b) {
+    s.bin_cases[static_cast<std::size_t>(b)] = static_cast<int>(bin_errors[static_cast<std::size_t>(b)].size());
+    s.bin_median_px[static_cast<std::size_t>(b)] = percentile(bin_errors[static_cast<std::size_t>(b)], 0.5);
   }
   s.median_px = percentile(errors, 0.5);
   s.p90_px = percentile(errors, 0.9);
@@ -205,11 +254,14 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
 
   // The ablation's models: the paper's GMM trained on the oracle's envelope runs, ILVS+ after its
   // first (oracle) round only, and ILVS+ with its fade pinned.
-  std::unique_ptr<LoadedModel> first_round, envelope_ilvs;
+  std::unique_ptr<LoadedModel> first_round, envelope_ilvs, raw_input, fixed_sensor;
   if (!options.plus_first_round_model.empty()) first_round = LoadedModel::fromFile(options.plus_first_round_model);
+  if (!options.plus_raw_input_model.empty()) raw_input = LoadedModel::fromFile(options.plus_raw_input_model);
+  if (!options.plus_fixed_sensor_model.empty()) fixed_sensor = LoadedModel::fromFile(options.plus_fixed_sensor_model);
   if (!options.envelope_ilvs_model.empty()) envelope_ilvs = LoadedModel::fromFile(options.envelope_ilvs_model);
   const PinnedFade fallback_only(model, false), never_faded(model, true);
   const PinnedTrust trust_pinned(model);
+  const SensorHandlingOff noise_off(model, true, false), delay_off(model, false, true);
   std::vector<Row> rows = {
       {"oracle (eq. 3)", "knows the belt's velocity: the reference", ControllerKind::kOracle, &model},
       {"ILVS+", "everything below together", ControllerKind::kIlvsPlus, &model},
@@ -235,9 +287,22 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
     rows.push_back({kTrustPinnedRow,
                     "the learned trust pinned to 1 (τ = 1): the slow filter trusted wherever the lag test and the fade allow",
                     ControllerKind::kIlvsPlus, &trust_pinned.view});
+    rows.push_back({kNoiseOffRow,
+                    "the filters' r and q the model's throughout, no estimate of the corner noise (the same model)",
+                    ControllerKind::kIlvsPlus, &noise_off.view});
+    rows.push_back({kDelayOffRow, "every set taken as if now: the filters ignore its measured age (the same model)",
+                    ControllerKind::kIlvsPlus, &delay_off.view});
     if (first_round && first_round->view().hasIlvsPlus()) {
-      rows.push_back({"ILVS+, oracle round only", "trained on the oracle's runs alone (no DAgger round)",
-                      ControllerKind::kIlvsPlus, &first_round->view()});
+      rows.push_back({kFirstRoundRow, "trained on the oracle's runs alone (no DAgger round)", ControllerKind::kIlvsPlus,
+                      &first_round->view()});
+    }
+    if (raw_input && raw_input->view().hasIlvsPlus()) {
+      rows.push_back({kRawInputRow, "the oracle round, its trust's input x = (ε, Δ) as measured, not in units of the noise",
+                      ControllerKind::kIlvsPlus, &raw_input->view()});
+    }
+    if (fixed_sensor && fixed_sensor->view().hasIlvsPlus()) {
+      rows.push_back({kFixedSensorRow, "the oracle round on demonstrations at 0.3 px, 30 Hz, no latency (one sensor)",
+                      ControllerKind::kIlvsPlus, &fixed_sensor->view()});
     }
   }
   // The report judges ILVS+ (row 1) against the oracle (row 0) and Kalman (row 2): never fewer rows.
@@ -286,6 +351,21 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
   }
 
   const std::vector<bool> feasible = feasibleCases(runs[0], cases);
+  if (!options.logs_dir.empty()) {  // every run's outcome beside its case, for analysis
+    std::ofstream csv(options.logs_dir + "/envelope_cases.csv");
+    csv << "case,row,profile,speed_mps,source,noise_px,image_noise,exposure_s,rate_hz,latency_s,feasible,success,"
+           "steady_state_px,recovered_s\n";
+    for (std::size_t r = 0; r < rows.size(); ++r) {
+      for (std::size_t i = 0; i < cases.size(); i += rows[r].case_stride) {
+        const EnvelopeCase& c = cases[i];
+        csv << c.id << ",\"" << rows[r].name << "\"," << toString(c.profile) << "," << c.speed_mps << ","
+            << (c.scenario.camera.source == FeatureSource::kRendered ? "rendered" : "ideal") << "," << c.noise_px << ","
+            << c.image_noise << "," << c.exposure_s << "," << c.rate_hz << "," << c.latency_s << "," << feasible[i]
+            << "," << runs[r][i].success << "," << runs[r][i].outcome.steady_state_px << "," << runs[r][i].recovered_s
+            << "\n";
+      }
+    }
+  }
   std::vector<Summary> summaries;
   for (std::size_t r = 0; r < rows.size(); ++r)
     summaries.push_back(summarize(runs[r], runs[0], feasible, cases, rows[r].case_stride));
@@ -305,8 +385,10 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
     md << "Cases drawn with seed " << envelope.seed << " (`hostsim/experiments/envelope.hpp`): belt speed constant in "
        << "0.02–0.2 m/s (" << profile_count[0] << "), a step of ±0.05 m/s at 3.5 s (" << profile_count[1]
        << "), a stop and restart (" << profile_count[2] << "), a slow 4 s ramp (" << profile_count[3]
-       << "); camera start ±3 cm lateral, 0–5 cm above Z*, yaw ±30°, tilt ±8°; " << rendered
-       << " cases with rendered images and AprilTag detection, the rest the ideal projection with 0.3 px noise. "
+       << "); camera start ±3 cm lateral, 0–5 cm above Z*, yaw ±30°, tilt ±8°; the sensor drawn per case: camera rate "
+       << "15–60 Hz, latency 0–100 ms, " << rendered
+       << " cases with rendered images (pixel noise 0.5–6 gray levels, exposure 2–12 ms while the camera and the box "
+          "move) and AprilTag detection, the rest the ideal projection with 0.1–2 px of corner noise (log-uniform). "
        << "Each run ends after " << fmt("%.0f", envelope.max_travel_m) << " m of travel or " << fmt("%.0f", envelope.max_duration_s)
        << " s. ILVS+'s demonstrations came from another seed's plan.\n\n";
   }
@@ -322,15 +404,16 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
   md << "A case is infeasible when the oracle fails it (" << oracle_failed << ") or when the start's first frame does "
      << "not show the tag (" << unseen_at_start.size() << " more, listed below: until the tag is found, no controller "
      << "measures anything; the oracle is told the belt's velocity): "
-     << cases.size() - oracle.feasible << " of " << cases.size() << ". Over the " << oracle.feasible << " feasible cases (the error columns: the " << oracle.ideal_feasible
-     << " with ideal features; a failed run counts as an infinite error):\n\n"
+     << cases.size() - oracle.feasible << " of " << cases.size() << ". Over the " << oracle.feasible << " feasible cases "
+     << "(a failed run counts as an infinite error; the speed steps: the " << oracle.steps << " the oracle itself recovers "
+     << "below 1 px within 1.5 s, at its own sensor):\n\n"
      << "| controller | what it adds | success | steady-state error, median (p90) | within 1.5 × oracle + 0.1 px | "
         "after a speed step, < 1 px within 1.5 s | time to < 5 px, median | learned term faded |\n"
      << "|---|---|---|---|---|---|---|---|\n";
   for (std::size_t r = 0; r < rows.size(); ++r) {
     const Summary& s = summaries[r];
     md << "| " << rows[r].name << " | " << rows[r].what << " | " << s.success << " / " << s.feasible << " | "
-       << pxOrDash(s.median_px) << " (" << pxOrDash(s.p90_px) << ") | " << s.within_ratio << " / " << s.ideal_feasible
+       << pxOrDash(s.median_px) << " (" << pxOrDash(s.p90_px) << ") | " << s.within_ratio << " / " << s.error_cases
        << " | " << s.steps_recovered << " / " << s.steps << " (worst " << sOrDash(s.worst_recovery_s) << ") | "
        << sOrDash(s.median_5px_s) << " | "
        << (std::isfinite(s.faded_percent) ? fmt("%.1f %% of steps", s.faded_percent) : "—") << " |\n";
@@ -408,7 +491,15 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
       md << "  (Never faded differs from ILVS+ only in runs where ILVS+'s fade engaged: " << never_faded_run << " of "
          << cases.size() << " were run; the others are ILVS+'s own runs, identical step for step.)\n";
     }
-    line("the DAgger rounds (against the oracle round only)", find("ILVS+, oracle round only"));
+    line("the noise estimate (r and q from σ̂, against the model's throughout)", find(kNoiseOffRow));
+    line("the sets' measured age (against every set taken as if now)", find(kDelayOffRow));
+    line("the DAgger rounds (against the oracle round only)", find(kFirstRoundRow));
+    if (const Summary* first = find(kFirstRoundRow)) {
+      md << "  ";
+      line("the trust's input in units of the noise (oracle rounds: against it raw)", find(kRawInputRow), first);
+      md << "  ";
+      line("demonstrations over the sensor envelope (oracle rounds: against one sensor)", find(kFixedSensorRow), first);
+    }
     line("all of it against the Kalman feedforward", &kalman);
   }
 
@@ -439,14 +530,14 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
   for (std::size_t i = 0; i < cases.size(); ++i) {
     const CaseRun& o = runs[0][i];
     const CaseRun& p = runs[1][i];
-    if (!feasible[i] || !p.success || cases[i].scenario.camera.source != FeatureSource::kIdeal) continue;
+    if (!feasible[i] || !p.success) continue;
     if (p.outcome.steady_state_px <= kErrorRatio * o.outcome.steady_state_px + kErrorSlackPx) continue;
     beyond.push_back("case " + std::to_string(cases[i].id) + " (" + cases[i].label() + "): " +
                      fmt("%.3f px against the oracle's %.3f px", p.outcome.steady_state_px, o.outcome.steady_state_px));
   }
   for (std::size_t i = 0; i < cases.size(); ++i) {
     const CaseRun& p = runs[1][i];
-    if (!feasible[i] || cases[i].profile != SpeedProfile::kStep || !p.success) continue;
+    if (!feasible[i] || cases[i].profile != SpeedProfile::kStep || !p.success || !stepFeasible(runs[0][i])) continue;
     if (p.recovered_s >= 0 && p.recovered_s <= kStepRecoveryLimit_s) continue;
     beyond.push_back("case " + std::to_string(cases[i].id) + " (" + cases[i].label() + "): below 1 px " +
                      (p.recovered_s >= 0 ? fmt("%.2f s after the step", p.recovered_s) : std::string("never after the step")) +
@@ -463,11 +554,11 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
     std::string what, measured;
     bool met;
   };
-  const std::vector<Target> targets = {
+  std::vector<Target> targets = {
       {"success on every feasible case", std::to_string(plus.success) + " / " + std::to_string(plus.feasible),
        plus.success == plus.feasible},
-      {"per case ≤ 1.5 × the oracle's + 0.1 px", std::to_string(plus.within_ratio) + " / " + std::to_string(plus.ideal_feasible),
-       plus.within_ratio == plus.ideal_feasible},
+      {"per case ≤ 1.5 × the oracle's + 0.1 px", std::to_string(plus.within_ratio) + " / " + std::to_string(plus.error_cases),
+       plus.within_ratio == plus.error_cases},
       {"median ≤ 1.5 × the oracle's", pxOrDash(plus.median_px) + " vs " + pxOrDash(kErrorRatio * oracle.median_px),
        plus.median_px <= kErrorRatio * oracle.median_px},
       {"p90 ≤ 1.5 × the oracle's", pxOrDash(plus.p90_px) + " vs " + pxOrDash(kErrorRatio * oracle.p90_px),
@@ -477,6 +568,15 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
        plus.steps_recovered == plus.steps},
       {"time to < 5 px, median, no slower than Kalman's", sOrDash(plus.median_5px_s) + " vs " + sOrDash(kalman.median_5px_s),
        plus.median_5px_s <= kalman.median_5px_s}};
+  // Per corner-noise level (ideal cases): the median within 1.5 × the oracle's on the same cases.
+  for (int b = 0; b < kNoiseBins; ++b) {
+    const auto k = static_cast<std::size_t>(b);
+    if (oracle.bin_cases[k] == 0) continue;
+    targets.push_back({std::string("median at ") + kNoiseBinNames[b] + " of corner noise (" +
+                           std::to_string(oracle.bin_cases[k]) + " cases) ≤ 1.5 × the oracle's",
+                       pxOrDash(plus.bin_median_px[k]) + " vs " + pxOrDash(kErrorRatio * oracle.bin_median_px[k]),
+                       plus.bin_median_px[k] <= kErrorRatio * oracle.bin_median_px[k]});
+  }
   md << "\nILVS+'s targets:\n\n| target | measured | met |\n|---|---|---|\n";
   int failures = 0;
   for (const Target& t : targets) {

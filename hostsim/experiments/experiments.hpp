@@ -52,6 +52,9 @@ struct ExperimentOptions {
   int envelope_cases = 200;
   std::uint64_t envelope_seed = 11;
   std::string plus_first_round_model;  // ILVS+ trained on the oracle's round only (empty: row left out)
+  // ILVS+'s oracle round trained with its trust's input raw, and at one sensor (empty: rows left out)
+  std::string plus_raw_input_model;
+  std::string plus_fixed_sensor_model;
   std::string envelope_ilvs_model;     // the paper's GMM trained on the oracle's envelope runs (empty: row left out)
   int envelope_rows = 0;               // the first this many controllers of experiment 7 (0: all)
   std::vector<int> envelope_case_ids;  // only these of the drawn cases, their ids kept (empty: all)

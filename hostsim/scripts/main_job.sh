@@ -57,6 +57,17 @@ for round in $(seq 0 "$dagger_rounds"); do
     | tee "$out/train_plus$round.log"
 done
 cp "$out/plus_round$dagger_rounds.json" "$out/default_model.json"
+# Experiment 7's ablation of the sensor handling: the oracle round again, its trust's input raw
+# (not in units of the noise), and on a plan at one sensor (0.3 px, 30 Hz, no latency).
+for variant in raw-input fixed-sensor; do
+  flag=--plus-raw-input
+  [ "$variant" = fixed-sensor ] && flag=--plan-fixed-sensor
+  echo "the oracle round, $variant (experiment 7's ablation)"
+  build/host/bin/ilvs-experiments --model "$out/model.json" --record-plus "$out/plus_samples_$variant.csv" \
+    --plan-count "$plan_cases" --plan-seed 101 "$flag"
+  build/host/bin/ilvs-export train-plus "$out/plus_samples_$variant.csv" --base "$out/model.json" \
+    -o "$out/plus_$variant.json" -q | tee "$out/train_plus_$variant.log" | tail -1
+done
 
 step "5/6 compile the model's tables (the paper's GMM and ILVS+'s) into the firmware"
 # The build is deterministic: tables equal to build/host's compiled-in ones (the checked-in model,
@@ -85,5 +96,6 @@ if [ -n "$vcan" ]; then
 fi
 "$bin/ilvs-experiments" "${link[@]}" --out docs/results.md --figures docs/results --logs "$out/logs" \
   --demos "$out/demos.csv" --plus-first-round "$out/plus_round0.json" --envelope-ilvs "$out/envelope_ilvs.json" \
+  --plus-raw-input-model "$out/plus_raw-input.json" --plus-fixed-sensor-model "$out/plus_fixed-sensor.json" \
   --model-note "trained by this run: the paper's GMM on its own 3 oracle demonstrations (${chosen#chosen }, \`ilvs-export train --components auto\`, defaults); ILVS+'s on the oracle's $plan_cases envelope cases and $dagger_rounds DAgger rounds of $plan_cases (${chosen_plus#chosen }, \`ilvs-export train-plus\`, defaults); both compiled into the firmware build in ${bin%/bin}."
 step "done: docs/results.md"

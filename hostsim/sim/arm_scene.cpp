@@ -220,6 +220,7 @@ RunResult ArmScene::run(const JointVector& q0) {
     config.integral_gain = static_cast<Scalar>(sc.controller.integral_gain);
     config.mode = compensationModeOf(sc.controller.kind);
     config.start_enabled = true;
+    config.camera_time_on_controller_clock = true;  // the step's time is the simulation's, as the camera's
     const ModelCheck check = controller.init(s.model, config);
     if (check != ModelCheck::kOk) throw ScenarioError(std::string("the controller rejected the model: ") + toString(check));
     policy = controllerPolicy(controller);
@@ -314,6 +315,7 @@ RunResult ArmScene::run(const JointVector& q0) {
       sample.frame = delivered.has_value();
       if (delivered) {
         for (int i = 0; i < kFeatureDim; ++i) sample.measured_px(i) = delivered->corners_px[i];
+        sample.camera_time_ms = delivered->camera_time_ms;
       }
       sample.s_px = truth;
       sample.twist = twist;

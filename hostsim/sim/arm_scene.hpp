@@ -83,6 +83,7 @@ struct RunSample {
   bool frame = false;     // a feature set was delivered to the controller in this step
   Features8d s_px = Features8d::Zero();         // true (ideal) corner positions
   Features8d measured_px = Features8d::Zero();  // what the controller received (valid when `frame`)
+  std::uint16_t camera_time_ms = 0;             // its camera time (valid when `frame`)
   Twist6d twist = Twist6d::Zero();       // commanded camera twist
   Eigen::Isometry3d world_T_cam = Eigen::Isometry3d::Identity();
   Eigen::Vector3d tag_m = Eigen::Vector3d::Zero();  // tag centre, world

@@ -5,6 +5,7 @@
 // the simulation's truth; and how often an ILVS+ run's learned term was faded out.
 #pragma once
 
+#include <string>
 #include <vector>
 
 #include "arm_scene.hpp"
@@ -29,6 +30,11 @@ void appendIlvsPlusSamples(const RunResult& run, const ModelView& model, double 
 
 // The metadata of a sample file recorded with `model`'s geometry behind `filters`.
 model_export::PlusSamples emptyIlvsPlusSamples(const ModelView& model, const IlvsPlusTables& filters, const std::string& source);
+
+// The law replayed on an ILVS+ run (`ilvs-sim run --law-log`), one CSV row per step: the filters,
+// the trust, the fade and the sensor estimate, which the run log (what the arm did) does not show.
+// Throws ScenarioError if the run is not ILVS+'s or the file cannot be written.
+void writeIlvsPlusLawLog(const std::string& path, const RunResult& result, const ModelView& model, const Scenario& sc);
 
 // `base` with `tables` as its ILVS+ tables and no regression, for recording behind those filters.
 struct FiltersOnlyModel {
