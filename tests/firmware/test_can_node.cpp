@@ -2,6 +2,8 @@
 // in-process loopback bus a host peer uses.
 #include <gtest/gtest.h>
 
+#include <vector>
+
 #include "ilvs/can_node.hpp"
 #include "ilvs/supervisor.hpp"
 #include "model/default_model.hpp"
@@ -217,6 +219,66 @@ TEST_F(SyncNodeTest, TheWatchdogRunsOnHostTime) {
   for (std::uint32_t t = 3000; t <= 103000; t += 2000) feed({sync(t)});
   EXPECT_EQ(node_.outputs().status.state, ControllerState::kSafeStop);
   EXPECT_EQ(node_.outputs().status.reason, StopReason::kStaleFeatures);
+}
+
+// Bus-synchronous, the step's time is the host's Sync time, so the camera times are on the node's
+// clock: a set stamped 80 ms before the Sync it is stepped at is 80 ms old to ILVS+. With a model
+// trained on sets of 0–50 ms the Status frame on the bus carries fault bit 7 (bit 31); a
+// free-running node does not know the camera's clock, takes the set as of now and says nothing.
+TEST(CanNodeIlvsPlus, ABusSynchronousNodeMeasuresTheSetsAgeAndReportsItOverCan) {
+  IlvsPlusTables plus = *defaultModel().plus;
+  plus.sensor_latency_s[0] = 0;
+  plus.sensor_latency_s[1] = Scalar(0.05);
+  plus.sensor_noise_px[0] = plus.sensor_period_s[0] = 0;  // any noise and period: the age alone is judged
+  plus.sensor_noise_px[1] = plus.sensor_period_s[1] = Scalar(1e6);
+  ModelView model = defaultModel();
+  model.plus = &plus;
+  model.crc32 = modelCrc(model);
+  for (const bool bus_synchronous : {true, false}) {
+    SCOPED_TRACE(bus_synchronous ? "bus-synchronous" : "free-running");
+    CanNodeConfig config;
+    config.bus_synchronous = bus_synchronous;
+    config.status_period_steps = 1;
+    config.controller.mode = CompensationMode::kIlvsPlus;
+    config.controller.start_enabled = true;
+    CanNode node;
+    ASSERT_EQ(node.init(model, config), ModelCheck::kOk);
+    can::E2eSender host_tx;
+    can::HostRx host_rx;
+    const std::uint32_t time_us = 7000000;  // 7000 ms: 2904 ms modulo 4096
+    FeatureSet set{};
+    set.sequence = 1;
+    set.camera_time_ms = static_cast<std::uint16_t>((time_us / 1000 - 80) % 4096);
+    for (int i = 0; i < kFeatureDim; ++i) set.corners_px[i] = defaultModel().geometry->desired_px[i] + 2.0f;
+    std::vector<can::CanFrame> rx;
+    ControllerStatus status{};
+    bool status_seen = false;
+    for (int k = 0; k < 2; ++k) {  // boot, then the set
+      rx.clear();
+      if (k == 1) {
+        const auto frames = can::encodeFeatureSet(set, host_tx);
+        rx.assign(frames.begin(), frames.end());
+      }
+      const std::uint32_t now_us = time_us - 2000 + 2000u * std::uint32_t(k);
+      if (bus_synchronous) rx.push_back(can::encodeSync(now_us, host_tx));
+      can::CanFrame tx[kMaxTxFramesPerStep];
+      const std::size_t sent = node.step(now_us, rx.data(), rx.size(), 0, tx, kMaxTxFramesPerStep);
+      status_seen = false;
+      for (std::size_t i = 0; i < sent; ++i) {
+        can::HostRxEvent event;
+        ASSERT_EQ(host_rx.accept(tx[i], event), can::FrameCheck::kOk);
+        if (event.has_status) {
+          status = event.status;
+          status_seen = true;
+        }
+      }
+    }
+    ASSERT_TRUE(node.outputs().law_evaluated);
+    EXPECT_NEAR(node.outputs().law.latency_s, bus_synchronous ? 0.080 : 0.0, 1e-6);
+    ASSERT_TRUE(status_seen);
+    EXPECT_EQ(status.state, ControllerState::kServoing);
+    EXPECT_EQ((status.fault_bits & fault_bits::kSensorOutsideModel) != 0, bus_synchronous);
+  }
 }
 
 TEST_F(CanNodeTest, AStopRequestRampsTheCommandToRest) {

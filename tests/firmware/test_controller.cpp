@@ -6,8 +6,12 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <random>
+#include <cstdlib>
+#include <vector>
 
 #include "ilvs/controller.hpp"
+#include "ilvs/interaction.hpp"
 #include "kinematic_loop.hpp"
 #include "model/default_model.hpp"
 #include "random_gmm.hpp"
@@ -453,6 +457,184 @@ TEST(ControllerInit, NonFiniteGmrOutputBecomesASafeStop) {
   EXPECT_TRUE(out.status.fault_bits & fault_bits::kNonFiniteCommand);
   EXPECT_TRUE(out.velocity.allFinite());
   EXPECT_TRUE(out.velocity.isZero(0));
+}
+
+// --- ILVS+'s sensor through the controller: the sets' age and Status fault bit 7 ----------------
+
+// The default model with its ILVS+ part trained, as its tables say, at 0.3 px of corner noise
+// (r = 0.09 r₁) behind the sensor estimate and the delayed update, on a sensor of 0.2–0.4 px,
+// 0–50 ms of age and any period (unless a test narrows it).
+struct SensorModel {
+  IlvsPlusTables plus = *defaultModel().plus;
+  ModelView view = defaultModel();
+  SensorModel() {
+    const Twist r = kalmanMeasurementVariance(*view.geometry, Scalar(0.3));
+    for (int i = 0; i < kTwistDim; ++i) plus.measurement_variance[i] = r(i);
+    plus.estimate_noise = 1;
+    plus.delay_update = 1;
+    plus.sensor_noise_px[0] = Scalar(0.2);
+    plus.sensor_noise_px[1] = Scalar(0.4);
+    plus.sensor_latency_s[0] = 0;
+    plus.sensor_latency_s[1] = Scalar(0.05);
+    plus.sensor_period_s[0] = 0;
+    plus.sensor_period_s[1] = Scalar(1e6);
+    view.plus = &plus;
+    reseal();
+  }
+  SensorModel(const SensorModel&) = delete;  // the view points into this object
+  void reseal() { view.crc32 = modelCrc(view); }
+};
+
+struct SensorRun {
+  double first_flag_s = -1;   // when fault bit 7 was first set (−1: never)
+  double flagged_share = 0;   // of the servoing steps over the last second
+  LawOutput last_law;         // the last evaluation's
+};
+
+// A camera of `rate_hz` over the tag at s* (the camera moved by its command: ṡ = L(s, Z*) v), each
+// coordinate with Gaussian noise of `noise_px`, each set taken `age_ms` before it arrives (the
+// features of then, stamped with then on the controller's clock). `duration_s` of a 500 Hz
+// controller in kIlvsPlus (or `mode`).
+SensorRun runSensor(const ModelView& model, double noise_px, double rate_hz, int age_ms, double duration_s,
+                    bool on_controller_clock = true, CompensationMode mode = CompensationMode::kIlvsPlus) {
+  const GeometryTables& g = *model.geometry;
+  const CameraIntrinsicsT<double> camera{g.camera.fx_px, g.camera.fy_px, g.camera.cx_px, g.camera.cy_px,
+                                         g.camera.width_px, g.camera.height_px};
+  ControllerConfig config = configFor(mode);
+  config.camera_time_on_controller_clock = on_controller_clock;
+  Controller controller;
+  EXPECT_EQ(controller.init(model, config), ModelCheck::kOk);
+  std::mt19937 rng(static_cast<unsigned>(noise_px * 1000) + static_cast<unsigned>(rate_hz));
+  std::normal_distribution<double> noise(0, noise_px);
+  Eigen::Matrix<double, kFeatureDim, 1> s = Eigen::Map<const FeatureVector>(g.desired_px).cast<double>();
+  std::vector<Eigen::Matrix<double, kFeatureDim, 1>> history;  // s at each step so far
+  const long age_steps = std::lround(age_ms * 1e-3 * kRateHz);
+  SensorRun run;
+  double next_frame_s = 0;
+  int last_second = 0, last_second_flagged = 0;
+  std::uint8_t sequence = 0;
+  const long steps = std::lround(duration_s * kRateHz);
+  for (long k = 0; k < steps; ++k) {
+    const double t = double(k) / kRateHz;
+    const std::uint64_t now_us = 1000000 + std::uint64_t(k) * 2000;
+    history.push_back(s);
+    FeatureSet set{};
+    ControllerInputs in;
+    if (t + 1e-9 >= next_frame_s + age_ms * 1e-3) {  // the frame taken at next_frame_s arrives
+      next_frame_s += 1 / rate_hz;
+      set.sequence = ++sequence;
+      set.camera_time_ms = static_cast<std::uint16_t>((now_us / 1000 + 4096 - std::uint64_t(age_ms)) % 4096);
+      const auto& then = history[std::size_t(std::max(k - age_steps, 0L))];
+      for (int i = 0; i < kFeatureDim; ++i) set.corners_px[i] = float(then(i) + noise(rng));
+      in.features = &set;
+    }
+    const ControllerOutputs out = controller.step(now_us, in);
+    EXPECT_NE(out.status.state, ControllerState::kSafeStop) << toString(out.status.reason);
+    if (out.law_evaluated) run.last_law = out.law;
+    if (std::getenv("DBG") && in.features && t < 1.0) std::printf("t %.3f noise %.4f lat %.3f per %.4f out %d eps0 %.2e v0 %.2e\n", t, double(out.law.noise_px), double(out.law.latency_s), double(out.law.period_s), int(out.law.sensor_outside), double(out.law.epsilon(0)), double(out.velocity(0)));
+    const bool flagged = (out.status.fault_bits & fault_bits::kSensorOutsideModel) != 0;
+    if (flagged && run.first_flag_s < 0) run.first_flag_s = t;
+    if (t >= duration_s - 1 && out.status.state == ControllerState::kServoing) {
+      ++last_second;
+      last_second_flagged += flagged;
+    }
+    s += interactionMatrixPx<double>(s, g.depth_m, camera) * out.velocity.cast<double>() / kRateHz;
+  }
+  run.flagged_share = last_second > 0 ? double(last_second_flagged) / last_second : -1;
+  return run;
+}
+
+// The sets' age, measured when the camera's clock is the controller's: a set stamped 40 ms before
+// the step it arrives in is 40 ms old (LawOutput::latency_s), also where the controller's time has
+// just wrapped past a multiple of 4096 ms and the camera time has not; otherwise every set is taken
+// as LawConfig::plus_assumed_latency_s old.
+TEST(ControllerIlvsPlus, ASetsAgeIsMeasuredOnTheControllersClock) {
+  const SensorModel model;
+  for (const bool on_clock : {true, false}) {
+    // Step times whose millisecond count modulo 4096 is 1000 (no wrap) and 20 (the set at 4076).
+    for (const std::uint64_t now_ms : {std::uint64_t(5096), std::uint64_t(3 * 4096 + 20)}) {
+      ControllerConfig config = configFor(CompensationMode::kIlvsPlus);
+      config.camera_time_on_controller_clock = on_clock;
+      Controller controller;
+      ASSERT_EQ(controller.init(model.view, config), ModelCheck::kOk);
+      ControllerInputs in;
+      controller.step((now_ms - 2) * 1000, in);  // boot
+      FeatureSet set = centredSet(1, 5);
+      set.camera_time_ms = static_cast<std::uint16_t>((now_ms - 40) % 4096);
+      in.features = &set;
+      const ControllerOutputs out = controller.step(now_ms * 1000, in);
+      ASSERT_TRUE(out.law_evaluated);
+      const Scalar expected = on_clock ? Scalar(0.040) : LawConfig{}.plus_assumed_latency_s;
+      EXPECT_NEAR(out.law.latency_s, expected, 1e-6)
+          << (on_clock ? "on the controller's clock" : "another clock") << ", step at " << now_ms << " ms, set at "
+          << set.camera_time_ms << " ms";
+      // A later step without a set keeps the held set's age.
+      in.features = nullptr;
+      EXPECT_NEAR(controller.step((now_ms + 2) * 1000, in).law.latency_s, expected, 1e-6);
+    }
+  }
+}
+
+// Status fault bit 7 (kSensorOutsideModel): a model trained on 0.2–0.4 px of corner noise, fed
+// sets with 2 px of noise, says so within a few seconds (σ̂ above 0.4 px × 1.25) and keeps saying it;
+// with 0.3 px it never does. The law keeps running either way (no stop).
+TEST(ControllerIlvsPlus, ANoiseOutsideTheTrainedSensorSetsFaultBit7) {
+  const SensorModel model;
+  const SensorRun noisy = runSensor(model.view, 2.0, 30, 0, 6.0);
+  std::printf("2 px: fault bit 7 first at %.2f s, noise estimate %.2f px\n", noisy.first_flag_s,
+              double(noisy.last_law.noise_px));
+  EXPECT_GE(noisy.first_flag_s, 0);
+  EXPECT_LT(noisy.first_flag_s, 3.0);
+  EXPECT_EQ(noisy.flagged_share, 1.0) << "set in every step once σ̂ is off";
+  EXPECT_TRUE(noisy.last_law.sensor_outside);
+  EXPECT_GT(noisy.last_law.noise_px, Scalar(1.5));
+  const SensorRun trained = runSensor(model.view, 0.3, 30, 0, 6.0);
+  EXPECT_LT(trained.first_flag_s, 0) << "first set at " << trained.first_flag_s << " s; σ̂ "
+                                     << trained.last_law.noise_px << " px";
+  EXPECT_NEAR(trained.last_law.noise_px, 0.3, 0.05);
+}
+
+// The same bit for the sets' age and the camera's period: 80 ms old sets against a model trained
+// on 0–50 ms, judged only when the age is measured (on the controller's clock); a 15 Hz camera
+// against a model trained at 30 Hz. Other modes never set it.
+TEST(ControllerIlvsPlus, AnAgeOrAPeriodOutsideTheTrainedSensorSetsFaultBit7) {
+  SensorModel model;
+  const SensorRun late = runSensor(model.view, 0.3, 30, 80, 3.0);
+  EXPECT_EQ(late.flagged_share, 1.0);
+  EXPECT_NEAR(late.last_law.latency_s, 0.080, 1e-6);
+  const SensorRun in_time = runSensor(model.view, 0.3, 30, 30, 3.0);
+  EXPECT_LT(in_time.first_flag_s, 0) << "30 ms is within 0-50 ms";
+  EXPECT_NEAR(in_time.last_law.latency_s, 0.030, 1e-6);
+  // An 80 ms old set, its age measured or not: only a measured age is judged. (One set: the
+  // unmeasured 80 ms would, in a closed loop, be a latency the law does not know of.)
+  for (const bool on_clock : {true, false}) {
+    ControllerConfig config = configFor(CompensationMode::kIlvsPlus);
+    config.camera_time_on_controller_clock = on_clock;
+    Controller controller;
+    ASSERT_EQ(controller.init(model.view, config), ModelCheck::kOk);
+    ControllerInputs in;
+    controller.step(998000, in);  // boot
+    FeatureSet set = centredSet(1, 3);
+    set.camera_time_ms = static_cast<std::uint16_t>(1000 - 80);
+    in.features = &set;
+    const ControllerOutputs out = controller.step(1000000, in);
+    ASSERT_TRUE(out.law_evaluated);
+    EXPECT_EQ(out.law.sensor_outside, on_clock);
+    EXPECT_EQ((out.status.fault_bits & fault_bits::kSensorOutsideModel) != 0, on_clock)
+        << (on_clock ? "measured" : "not measured");
+  }
+  const SensorRun kalman = runSensor(model.view, 2.0, 30, 0, 3.0, true, CompensationMode::kKalman);
+  EXPECT_LT(kalman.first_flag_s, 0) << "ILVS+'s bit only";
+
+  model.plus.sensor_period_s[0] = Scalar(1.0 / 33);
+  model.plus.sensor_period_s[1] = Scalar(1.0 / 27);
+  model.reseal();
+  const SensorRun slow_camera = runSensor(model.view, 0.3, 15, 0, 3.0);
+  EXPECT_EQ(slow_camera.flagged_share, 1.0);
+  EXPECT_NEAR(slow_camera.last_law.period_s, 1.0 / 15, 2e-3);
+  const SensorRun trained_camera = runSensor(model.view, 0.3, 30, 0, 3.0);
+  EXPECT_LT(trained_camera.first_flag_s, 0);
+  EXPECT_NEAR(trained_camera.last_law.period_s, 1.0 / 30, 2e-3);
 }
 
 }  // namespace

@@ -4,8 +4,11 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <random>
+#include <string>
+#include <utility>
 
 #include <Eigen/LU>
 
@@ -26,7 +29,11 @@ struct PlusModel {
   IlvsPlusTables tables = defaultIlvsPlusFilters();
   ModelView view = defaultModel();
 
-  PlusModel(Scalar trust, Scalar fade) {
+  // `sensor_handling` false: a model trained before the sensor estimate (estimate_noise = 0,
+  // delay_update = 0): the filters run on the model's r and q, every set as if taken now.
+  PlusModel(Scalar trust, Scalar fade, bool sensor_handling = true) {
+    tables.estimate_noise = sensor_handling ? 1 : 0;
+    tables.delay_update = sensor_handling ? 1 : 0;
     for (int i = 0; i < kIlvsPlusInputDim; ++i) {
       scaling.input_inv_scale[i] = 1;
       component.input_inv_chol[i][i] = 1;
@@ -40,7 +47,20 @@ struct PlusModel {
     view.plus = &tables;
     view.crc32 = modelCrc(view);
   }
+  PlusModel(const PlusModel&) = delete;  // the view points into this object
+  PlusModel& operator=(const PlusModel&) = delete;
+  void reseal() { view.crc32 = modelCrc(view); }
 };
+
+// The timing of a set taken at step k (2 ms steps) on the controller's clock, `age_ms` before it
+// arrived: what the controller passes when the camera's clock is its own.
+SetTiming timingAt(long k, int age_ms = 0) {
+  SetTiming t;
+  t.camera_time_ms = static_cast<std::uint16_t>((2 * k - age_ms + 4 * 4096) % 4096);
+  t.age_s = Scalar(age_ms) * Scalar(1e-3);
+  t.age_known = true;
+  return t;
+}
 
 // The ε the κ term acts on: bounded per axis (LawConfig::plus_error_bound).
 Twist saturated(const Twist& epsilon, const LawConfig& law) {
@@ -170,50 +190,64 @@ TEST(IlvsPlus, TheUntrustedGainsHoldIsReArmedByEveryUntrustedStep) {
 // with h the share of T_u left: never restarted it keeps q_s; restarted (an untrusted set as the
 // target's speed changes), it is the filter stepped here from the restart on that schedule, and it
 // ends T_u with under a quarter of the error of a filter on q_s alone (which still carries the
-// transient the fast one handed it); with ln(q_f / q_s) = 0 it is that filter.
+// transient the fast one handed it); with ln(q_f / q_s) = 0 it is that filter. The filter stepped
+// here uses the law's own r and q: with a model trained before the sensor estimate
+// (estimate_noise = delay_update = 0) the model's; with them, r = σ̂² r₁ and the schedule's q times
+// σ̂²/σ₀², σ̂ the law's estimate at that set (the sets' camera times are given, so it runs).
 TEST(IlvsPlus, TheSlowFiltersMemoryLengthensAfterARestart) {
-  const PlusModel trusted(Scalar(0.8), 1), untrusted(Scalar(0.2), 1);
-  const LawConfig law = plusLaw(trusted);
-  LawConfig fixed_memory = law;
-  fixed_memory.plus_slow_log_q_ratio.setZero();
-  const Scalar hold_s = law.plus_untrusted_hold_s;
-  ASSERT_GT(hold_s, 0);
-  const int hold_steps = static_cast<int>(std::lround(hold_s / kDt));
-  LawState state, fixed_state;
-  KalmanState expected;
-  // The target at 10 px/s from step 0, at 30 px/s from `change` on; sets every 17 steps; the set
-  // after the change is not trusted (both laws restart their slow filter from the fast one).
-  const int change = 2 * hold_steps + 3 * 17;
-  int restart = -1;
-  double u = 4;
-  for (int k = 0; k <= change + 17 + hold_steps; ++k) {
-    const bool fresh = k % 17 == 0;
-    const PlusModel& m = k > change && k <= change + 17 ? untrusted : trusted;
-    u -= k < change ? 0.02 : 0.06;
-    const LawOutput out = computeLaw(offset(u, 1), m.view, law, state, kDt, false, fresh, Twist::Zero());
-    computeLaw(offset(u, 1), m.view, fixed_memory, fixed_state, kDt, false, fresh, Twist::Zero());
-    if (restart < 0) {
-      ASSERT_TRUE(state.slow.disturbance.isApprox(fixed_state.slow.disturbance, Scalar(1e-6))) << "step " << k;
-      if (k > change && out.slow_weight < 1) {
-        ASSERT_EQ(state.slow.disturbance, state.kalman.disturbance) << "step " << k << ": no restart";
-        restart = k;
-        expected = state.slow;
+  for (const bool sensor_handling : {false, true}) {
+    SCOPED_TRACE(sensor_handling ? "the law's noise estimate" : "the model's r and q");
+    const PlusModel trusted(Scalar(0.8), 1, sensor_handling), untrusted(Scalar(0.2), 1, sensor_handling);
+    const LawConfig law = plusLaw(trusted);
+    LawConfig fixed_memory = law;
+    fixed_memory.plus_slow_log_q_ratio.setZero();
+    const Scalar hold_s = law.plus_untrusted_hold_s;
+    ASSERT_GT(hold_s, 0);
+    const int hold_steps = static_cast<int>(std::lround(hold_s / kDt));
+    LawState state, fixed_state;
+    KalmanState expected;
+    // The target at 10 px/s from step 0, at 30 px/s from `change` on; sets every 17 steps; the set
+    // after the change is not trusted (both laws restart their slow filter from the fast one).
+    const int change = 2 * hold_steps + 3 * 17;
+    int restart = -1;
+    double u = 4;
+    bool estimate_moved = false;  // σ̂ left the model's σ₀ (it should only with the sensor handling)
+    for (int k = 0; k <= change + 17 + hold_steps; ++k) {
+      const bool fresh = k % 17 == 0;
+      const PlusModel& m = k > change && k <= change + 17 ? untrusted : trusted;
+      u -= k < change ? 0.02 : 0.06;
+      const LawOutput out = computeLaw(offset(u, 1), m.view, law, state, kDt, false, fresh, Twist::Zero(), timingAt(k));
+      computeLaw(offset(u, 1), m.view, fixed_memory, fixed_state, kDt, false, fresh, Twist::Zero(), timingAt(k));
+      estimate_moved |= std::abs(state.sensor.noise_var_px2 - law.plus_model_noise_var_px2) > Scalar(1e-3);
+      if (restart < 0) {
+        ASSERT_TRUE(state.slow.disturbance.isApprox(fixed_state.slow.disturbance, Scalar(1e-6))) << "step " << k;
+        if (k > change && out.slow_weight < 1) {
+          ASSERT_EQ(state.slow.disturbance, state.kalman.disturbance) << "step " << k << ": no restart";
+          restart = k;
+          expected = state.slow;
+        }
+        continue;
       }
-      continue;
+      // The law's r and q scale in this step (σ̂² is updated at a set before the filters step).
+      const Scalar noise_var = state.sensor.noise_var_px2;
+      const Twist r = sensor_handling ? Twist(noise_var * law.plus_unit_measurement_variance)
+                                      : Twist(Eigen::Map<const Twist>(m.tables.measurement_variance));
+      const Scalar q_scale = sensor_handling ? noise_var / law.plus_model_noise_var_px2 : Scalar(1);
+      // Step restart + 1 has h = 1; each step after, dt less.
+      const Scalar h = std::max(hold_s - Scalar(k - restart - 1) * kDt, Scalar(0)) / hold_s;
+      Twist q;
+      for (int i = 0; i < kTwistDim; ++i) {
+        q(i) = q_scale * std::pow(law.plus_slow.process_noise(i), 1 - h) * std::pow(law.plus_fast.process_noise(i), h);
+      }
+      stepKalman(law.plus_slow, q, r, expected, out.epsilon, Twist::Zero(), kDt, fresh, MeasurementDelay{});
+      ASSERT_TRUE(state.slow.disturbance.isApprox(expected.disturbance, Scalar(1e-3))) << "step " << k;
+      ASSERT_TRUE(state.slow.p_dd.isApprox(expected.p_dd, Scalar(1e-3))) << "step " << k;
     }
-    // Step restart + 1 has h = 1; each step after, dt less.
-    const Scalar h = std::max(hold_s - Scalar(k - restart - 1) * kDt, Scalar(0)) / hold_s;
-    Twist q;
-    for (int i = 0; i < kTwistDim; ++i) {
-      q(i) = std::pow(law.plus_slow.process_noise(i), 1 - h) * std::pow(law.plus_fast.process_noise(i), h);
-    }
-    stepKalman(law.plus_slow, q, expected, out.epsilon, Twist::Zero(), kDt, fresh);
-    ASSERT_TRUE(state.slow.disturbance.isApprox(expected.disturbance, Scalar(1e-3))) << "step " << k;
-    ASSERT_TRUE(state.slow.p_dd.isApprox(expected.p_dd, Scalar(1e-3))) << "step " << k;
+    ASSERT_GT(restart, change);
+    EXPECT_EQ(estimate_moved, sensor_handling) << "estimate_noise = 0 keeps σ̂ at the model's; 1 estimates it";
+    const Twist truth = epsilonRate(u, -0.06, trusted, law);  // the target at 30 px/s
+    EXPECT_LT((state.slow.disturbance - truth).norm(), Scalar(0.25) * (fixed_state.slow.disturbance - truth).norm());
   }
-  ASSERT_GT(restart, change);
-  const Twist truth = epsilonRate(u, -0.06, trusted, law);  // the target at 30 px/s
-  EXPECT_LT((state.slow.disturbance - truth).norm(), Scalar(0.25) * (fixed_state.slow.disturbance - truth).norm());
 }
 
 // The lag test (LawConfig::plus_lag_gate): on a slow ramp of the target's speed the slow filter
@@ -364,46 +398,71 @@ TEST(IlvsPlus, TheCamerasOwnMotionAtAYawedStartIsNotTakenForTargetMotion) {
 }
 
 // The trust GMR is evaluated once per feature set, in the step after the set (its own step updates
-// the filters): there τ and w are the GMR's on that step's x = (ε, Δ), and in every other step they
-// are held. Sets 17 steps apart, and from step 1500 on pairs of sets in consecutive steps, whose
-// second is evaluated in its own step (so again at k % 17 == 1). With the default model's own
-// trust GMR (12 → 1), so the trust and the fade vary.
+// the filters): there τ and w are the GMR's on the set's x, and in every other step they are held.
+// x is formed in the set's own step: (ε, Δ) raw, or, for a model trained so (input_normalized),
+// in units of the noise, (ε/√r̂, Δ/√p_dd,f) with r̂ = σ̂² r₁ and p_dd,f the fast filter's variance of
+// d̂ after that step. Sets 17 steps apart, and from step 1500 on pairs of sets in consecutive steps,
+// whose second is evaluated in its own step (so again at k % 17 == 1). With the default model's own
+// trust GMR (12 → 1), so the trust and the fade vary; and with that model's x formed the other way
+// (its flag flipped), so both forms are checked whichever the checked-in model was trained with.
 TEST(IlvsPlus, TheTrustIsEvaluatedOncePerSetInTheStepAfterIt) {
-  const ModelView model = defaultModel();
-  ASSERT_TRUE(model.hasIlvsPlus());
-  LawConfig law;
-  law.mode = CompensationMode::kIlvsPlus;
-  setIlvsPlusFilters(*model.geometry, *model.plus, law);
-  LawState state;
-  Twist command = Twist::Zero();
-  int evaluated = 0, trusted = 0;
-  Scalar held_trust = 0, held_fade = 0;
-  FeatureVector s = offset(0, 0);
-  for (int k = 0; k < 3000; ++k) {
-    const bool fresh = k % 17 == 0 || (k >= 1500 && k % 17 == 1);
-    if (fresh) s = offset(2 * std::sin(0.004 * k), 1.5 * std::cos(0.003 * k));  // held between sets, as the controller does
-    const LawOutput out = computeLaw(s, model, law, state, kDt, false, fresh, command);
-    ASSERT_EQ(out.gmr_status, GmrStatus::kOk);
-    if (k % 17 == 1) {
-      Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1> x;
-      x << out.epsilon, out.fast_motion - out.slow_motion;
-      Eigen::Matrix<Scalar, kIlvsPlusOutputDim, 1> trust;
-      Scalar log_density = 0;
-      ASSERT_EQ(evaluateGmr(model.plus_gmr, x, trust, &log_density), GmrStatus::kOk);
-      ASSERT_EQ(out.trust, std::min(std::max(trust(0), Scalar(0)), Scalar(1))) << "step " << k;
-      ASSERT_EQ(out.fade, ilvsPlusFade(*model.plus, log_density)) << "step " << k;
-      evaluated += out.trust != held_trust;
-    } else {
-      ASSERT_EQ(out.trust, held_trust) << "step " << k << ": the trust changed without an evaluation";
-      ASSERT_EQ(out.fade, held_fade) << "step " << k;
+  const ModelView default_model = defaultModel();
+  ASSERT_TRUE(default_model.hasIlvsPlus());
+  IlvsPlusTables flipped = *default_model.plus;
+  flipped.input_normalized = flipped.input_normalized != 0 ? 0 : 1;
+  ModelView flipped_model = default_model;
+  flipped_model.plus = &flipped;
+  flipped_model.crc32 = modelCrc(flipped_model);
+  for (const ModelView* model_ptr : {&default_model, static_cast<const ModelView*>(&flipped_model)}) {
+    const ModelView& model = *model_ptr;
+    const bool normalized = model.plus->input_normalized != 0;
+    SCOPED_TRACE(normalized ? "x in units of the noise" : "x = (ε, Δ)");
+    LawConfig law;
+    law.mode = CompensationMode::kIlvsPlus;
+    setIlvsPlusFilters(*model.geometry, *model.plus, law);
+    LawState state;
+    Twist command = Twist::Zero();
+    int evaluated = 0, trusted = 0;
+    Scalar held_trust = 0, held_fade = 0;
+    Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1> x = Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1>::Zero();
+    FeatureVector s = offset(0, 0);
+    for (int k = 0; k < 3000; ++k) {
+      const bool fresh = k % 17 == 0 || (k >= 1500 && k % 17 == 1);
+      if (fresh) s = offset(2 * std::sin(0.004 * k), 1.5 * std::cos(0.003 * k));  // held between sets, as the controller does
+      const LawOutput out = computeLaw(s, model, law, state, kDt, false, fresh, command);
+      ASSERT_EQ(out.gmr_status, GmrStatus::kOk);
+      if (fresh) {  // the set's x, as the law should have formed it in this step
+        const Twist delta = out.fast_motion - out.slow_motion;
+        if (normalized) {
+          const Scalar inverse_noise = Scalar(1) / std::sqrt(state.sensor.noise_var_px2);
+          x.head<kTwistDim>() = out.epsilon.cwiseProduct(law.plus_unit_inverse_std) * inverse_noise;
+          x.tail<kTwistDim>() = delta.array() / state.kalman.p_dd.array().sqrt();
+        } else {
+          x << out.epsilon, delta;
+        }
+        ASSERT_TRUE(out.trust_input.isApprox(x, Scalar(1e-6))) << "step " << k << ": " << out.trust_input.transpose();
+      }
+      if (k % 17 == 1) {
+        Eigen::Matrix<Scalar, kIlvsPlusOutputDim, 1> trust;
+        Scalar log_density = 0;
+        ASSERT_EQ(evaluateGmr(model.plus_gmr, x, trust, &log_density), GmrStatus::kOk);
+        ASSERT_EQ(out.trust, std::min(std::max(trust(0), Scalar(0)), Scalar(1))) << "step " << k;
+        ASSERT_EQ(out.fade, ilvsPlusFade(*model.plus, log_density)) << "step " << k;
+        evaluated += out.trust != held_trust;
+      } else {
+        ASSERT_EQ(out.trust, held_trust) << "step " << k << ": the trust changed without an evaluation";
+        ASSERT_EQ(out.fade, held_fade) << "step " << k;
+      }
+      held_trust = out.trust;
+      held_fade = out.fade;
+      trusted += out.slow_weight > 0;
+      command = out.velocity * Scalar(0.5);
     }
-    held_trust = out.trust;
-    held_fade = out.fade;
-    trusted += out.slow_weight > 0;
-    command = out.velocity * Scalar(0.5);
+    EXPECT_GT(evaluated, 150) << "the evaluations gave new values (of 177 evaluations)";
+    if (model_ptr == &default_model) {
+      EXPECT_GT(trusted, 0) << "the trust never passed ½: the test did not exercise it";
+    }
   }
-  EXPECT_GT(evaluated, 150) << "the evaluations gave new values (of 177 evaluations)";
-  EXPECT_GT(trusted, 0) << "the trust never passed ½: the test did not exercise it";
 }
 
 // A non-finite ε never reaches the filters, and the compensation stays finite.
@@ -424,6 +483,170 @@ TEST(IlvsPlus, NonFiniteFeaturesNeverReachTheState) {
   EXPECT_EQ(state.slow.disturbance, before.slow.disturbance + Twist::Zero()) << "a NaN set moved the slow filter's estimate";
 }
 
+// --- The sensor estimate (IlvsPlusSensor) ------------------------------------------------------
+
+// A 30 Hz camera on the 2 ms control grid: step k carries a set when t has reached the next frame.
+struct Camera30Hz {
+  double next_s = 0;
+  bool tick(long k) {
+    if (double(k) * double(kDt) + 1e-9 < next_s) return false;
+    next_s += 1.0 / 30;
+    return true;
+  }
+};
+
+// The corner noise σ̂ from the sets' second difference: the camera at rest (no command), features
+// s* + Gaussian noise of σ per coordinate, 30 Hz sets stamped with their camera time. Over 8–12 s
+// LawOutput::noise_px is within ±15 % of σ, for σ below, at and above the model's σ₀ = 0.5 px.
+// With the target moving at a constant velocity (every corner drifting 8 px/s along u and 3 px/s
+// along v, from −48 px to +48 px: as far as the loop's tracking gate lets ε go) the second
+// difference cancels the rate and the estimate is still within ±15 %.
+TEST(IlvsPlus, TheNoiseEstimateFindsTheCornerNoise) {
+  const PlusModel m(Scalar(0.8), 1);
+  const LawConfig law = plusLaw(m);
+  ASSERT_NEAR(law.plus_model_noise_var_px2, 0.25, 1e-4) << "the default filters' r: 0.5 px of noise";
+  for (const bool moving : {false, true}) {
+    for (const double sigma : {0.2, 1.0, 2.0}) {
+      SCOPED_TRACE(std::string(moving ? "moving target" : "still target") + ", σ = " + std::to_string(sigma));
+      std::mt19937 rng(static_cast<unsigned>(100 * sigma) + (moving ? 7 : 0));
+      std::normal_distribution<double> noise(0, sigma);
+      LawState state;
+      Camera30Hz camera;
+      FeatureVector held = offset(0, 0);
+      double estimate_sum = 0;
+      int estimates = 0;
+      Scalar last_noise = 0;
+      for (long k = 0; k < long(12.0 / kDt); ++k) {
+        const double t = double(k) * double(kDt);
+        const bool fresh = camera.tick(k);
+        if (fresh) {
+          held = moving ? offset(-48 + 8 * t, -18 + 3 * t) : offset(0, 0);
+          for (int i = 0; i < kFeatureDim; ++i) held(i) += Scalar(noise(rng));
+        }
+        const LawOutput out = computeLaw(held, m.view, law, state, kDt, false, fresh, Twist::Zero(), timingAt(k));
+        ASSERT_TRUE(std::isfinite(out.noise_px));
+        if (!fresh) continue;
+        if (t >= 8) {
+          estimate_sum += double(out.noise_px);
+          ++estimates;
+        }
+        last_noise = out.noise_px;
+      }
+      const double mean_estimate = estimate_sum / estimates;
+      std::printf("%s, sigma %.1f px: noise_px %.3f over 8-12 s (last %.3f)\n", moving ? "moving" : "still", sigma,
+                  mean_estimate, double(last_noise));
+      EXPECT_NEAR(mean_estimate, sigma, 0.15 * sigma);
+      EXPECT_NEAR(last_noise, sigma, 0.15 * sigma);
+    }
+  }
+}
+
+// Without the sets' camera times (SetTiming's default: every set at camera time 0) no period is
+// measured and σ̂ stays at the model's σ₀; so does it with a model trained before the estimate
+// (estimate_noise = 0), whatever the noise.
+TEST(IlvsPlus, TheNoiseEstimateNeedsCameraTimesAndAModelThatUsesIt) {
+  const PlusModel estimating(Scalar(0.8), 1), fixed(Scalar(0.8), 1, false);
+  for (const PlusModel* m : {&estimating, &fixed}) {
+    const LawConfig law = plusLaw(*m);
+    const bool timed = m == &fixed;  // the fixed model gets the camera times, the other does not
+    std::mt19937 rng(3);
+    std::normal_distribution<double> noise(0, 2.0);
+    LawState state;
+    Camera30Hz camera;
+    FeatureVector held = offset(0, 0);
+    LawOutput out;
+    for (long k = 0; k < long(4.0 / kDt); ++k) {
+      const bool fresh = camera.tick(k);
+      if (fresh) {
+        held = offset(0, 0);
+        for (int i = 0; i < kFeatureDim; ++i) held(i) += Scalar(noise(rng));
+      }
+      out = computeLaw(held, m->view, law, state, kDt, false, fresh, Twist::Zero(), timed ? timingAt(k) : SetTiming{});
+    }
+    EXPECT_FLOAT_EQ(out.noise_px, std::sqrt(law.plus_model_noise_var_px2)) << (timed ? "estimate_noise = 0" : "no camera times");
+    if (!timed) {
+      EXPECT_EQ(out.period_s, Scalar(0)) << "no camera times, no period";
+    }
+    if (timed) {
+      EXPECT_NEAR(out.period_s, 1.0 / 30, 1e-3) << "the period is measured either way";
+    }
+  }
+}
+
+// --- The depth from the tag's image area (IlvsPlusCameraModel::depth_ratio) ----------------------
+
+// The tag imaged at `area_ratio` of s*'s area, around s*'s centre (the camera further away or nearer).
+FeatureVector scaledTag(double area_ratio) {
+  const GeometryTables& g = *defaultModel().geometry;
+  double cu = 0, cv = 0;
+  for (int c = 0; c < kCorners; ++c) {
+    cu += g.desired_px[2 * c] / kCorners;
+    cv += g.desired_px[2 * c + 1] / kCorners;
+  }
+  const double k = std::sqrt(area_ratio);
+  FeatureVector s;
+  for (int c = 0; c < kCorners; ++c) {
+    s(2 * c) = Scalar(cu + k * (g.desired_px[2 * c] - cu));
+    s(2 * c + 1) = Scalar(cv + k * (g.desired_px[2 * c + 1] - cv));
+  }
+  return s;
+}
+
+// M v for a pure v_x: at s* it is (v_x, 0, ...) (M* = I there); at a tag of half s*'s area the
+// camera is √2 × Z* away, a point's translation columns of L scale with 1/Z, and so M v scales by
+// √(1/2). Seen in the law's own record of the camera's motion in ε (LawState::motion, ∫ M v dt)
+// after one step with that command.
+TEST(IlvsPlus, TheCamerasMotionInEpsilonScalesWithTheDepthFromTheTagsArea) {
+  const PlusModel m(1, 0);
+  const LawConfig law = plusLaw(m);
+  Twist v = Twist::Zero();
+  v(0) = Scalar(0.02);
+  auto motionAfterOneStep = [&](const FeatureVector& s) {
+    LawState state;
+    computeLaw(s, m.view, law, state, kDt, false, true, v);
+    return std::make_pair(state.motion.total / kDt, state.camera.depth_ratio);
+  };
+  const auto [at_desired, k_desired] = motionAfterOneStep(offset(0, 0));
+  const auto [at_half, k_half] = motionAfterOneStep(scaledTag(0.5));
+  const auto [at_double, k_double] = motionAfterOneStep(scaledTag(2.0));
+  EXPECT_NEAR(k_desired, 1, 1e-5);
+  EXPECT_NEAR(k_half, std::sqrt(0.5), 1e-4);
+  EXPECT_NEAR(k_double, std::sqrt(2.0), 1e-4);
+  EXPECT_NEAR(at_desired(0), v(0), 1e-4 * v(0));
+  EXPECT_NEAR(at_half(0), std::sqrt(0.5) * at_desired(0), 1e-4 * v(0));
+  EXPECT_NEAR(at_double(0), std::sqrt(2.0) * at_desired(0), 1e-4 * v(0));
+  for (int i = 1; i < kTwistDim; ++i) {
+    EXPECT_NEAR(at_half(i), 0, 1e-3 * v(0)) << "axis " << i << ": a centred tag, a pure v_x moves ε along x only";
+  }
+}
+
+// And through the filters: the camera moves at a constant pure v_x over a still tag imaged at half
+// s*'s area (Z = √2 Z*); the features move by ṡ = L(s, Z) v. With the depth from the area the fast
+// filter's d̂ stays near 0; a model at Z* would take (1 − √(1/2)) v_x ≈ 0.29 v_x for target motion.
+TEST(IlvsPlus, AFartherTagsImageMotionIsNotTakenForTargetMotion) {
+  const PlusModel m(1, 0);
+  const LawConfig law = plusLaw(m);
+  const GeometryTables& g = *defaultModel().geometry;
+  const CameraIntrinsicsT<double> camera{g.camera.fx_px, g.camera.fy_px, g.camera.cx_px, g.camera.cy_px,
+                                         g.camera.width_px, g.camera.height_px};
+  const double depth = std::sqrt(2.0) * g.depth_m;
+  Twist v = Twist::Zero();
+  v(0) = Scalar(0.02);
+  FeatureVectorT<double> s = scaledTag(0.5).cast<double>();
+  FeatureVector held = s.cast<Scalar>();
+  LawState state;
+  for (int k = 0; k < 400; ++k) {
+    const bool fresh = k % 17 == 0;
+    if (fresh) held = s.cast<Scalar>();
+    const LawOutput out = computeLaw(held, m.view, law, state, kDt, false, fresh, v, timingAt(k));
+    ASSERT_TRUE(out.velocity.allFinite());
+    s += interactionMatrixPx<double>(s, depth, camera) * v.cast<double>() * kDt;
+  }
+  const double misattributed = (1 - std::sqrt(0.5)) * double(v(0));
+  EXPECT_NEAR(state.camera.depth_ratio, std::sqrt(0.5), 1e-3);
+  EXPECT_LT(state.kalman.disturbance.norm(), 0.1 * misattributed) << state.kalman.disturbance.transpose();
+}
+
 // A model's ILVS+ tables are validated and covered by its CRC, κ included.
 TEST(IlvsPlus, TablesAreValidatedAndInTheCrc) {
   PlusModel m(1, 1);
@@ -438,6 +661,38 @@ TEST(IlvsPlus, TablesAreValidatedAndInTheCrc) {
   m.tables.slow_process_noise[2] = Scalar(1e-9);
   std::swap(m.tables.fade_full_log_density, m.tables.fade_zero_log_density);
   EXPECT_EQ(validateModel(m.view), ModelCheck::kBadIlvsPlus);
+  std::swap(m.tables.fade_full_log_density, m.tables.fade_zero_log_density);
+  m.reseal();
+  ASSERT_EQ(validateModel(m.view), ModelCheck::kOk);
+  // The flags and the trained sensor: in the CRC, the flags 0 or 1, each range 0 <= low <= high.
+  const std::uint32_t sealed = m.view.crc32;
+  Scalar* const values[] = {&m.tables.input_normalized, &m.tables.estimate_noise, &m.tables.delay_update,
+                            &m.tables.sensor_noise_px[1], &m.tables.sensor_latency_s[0], &m.tables.sensor_period_s[1]};
+  for (Scalar* value : values) {
+    const Scalar kept = *value;
+    *value = kept == 0 ? Scalar(0.5) : kept * Scalar(0.5);  // a valid range, or a flag neither 0 nor 1
+    EXPECT_NE(modelCrc(m.view), sealed);
+    *value = kept;
+  }
+  for (Scalar* flag : {&m.tables.input_normalized, &m.tables.estimate_noise, &m.tables.delay_update}) {
+    const Scalar kept = *flag;
+    *flag = Scalar(0.5);
+    m.reseal();
+    EXPECT_EQ(validateModel(m.view), ModelCheck::kBadIlvsPlus);
+    *flag = kept;
+  }
+  for (Scalar* range : {m.tables.sensor_noise_px, m.tables.sensor_latency_s, m.tables.sensor_period_s}) {
+    const Scalar low = range[0], high = range[1];
+    range[0] = Scalar(1), range[1] = Scalar(0.5);  // low above high
+    m.reseal();
+    EXPECT_EQ(validateModel(m.view), ModelCheck::kBadIlvsPlus);
+    range[0] = Scalar(-0.1), range[1] = Scalar(0.5);  // negative
+    m.reseal();
+    EXPECT_EQ(validateModel(m.view), ModelCheck::kBadIlvsPlus);
+    range[0] = low, range[1] = high;
+  }
+  m.reseal();
+  EXPECT_EQ(validateModel(m.view), ModelCheck::kOk);
 }
 
 }  // namespace

@@ -3,10 +3,12 @@
 // The closed loops are in test_controller.cpp (ControllerLoop.Kalman*).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <limits>
 #include <random>
+#include <vector>
 
 #include "ilvs/control_law.hpp"
 #include "model/default_model.hpp"
@@ -274,6 +276,179 @@ TEST(Kalman, CompensationIsMinusTheEstimateClampedToTheLimit) {
   EXPECT_TRUE(out.compensation.isApprox(twistOf(-0.5, 0.5, -0.1, 0.1, -0.2, 0.2)));
   EXPECT_TRUE(out.velocity.isApprox(-law.lambda * out.epsilon + out.compensation));
   EXPECT_TRUE(state.kalman.disturbance.isApprox(twistOf(0.8, -0.8, 0.1, -0.1, 0.3, -0.25))) << "d̂ is not clamped";
+}
+
+// --- A set used at its age (MeasurementDelay: ILVS+'s latency) -------------------------------------
+
+// ε of a target at the constant rate d, the camera's twist v (in ε, as the filter's u) moving it too:
+// ε̇ = v + d. The camera's sets reach the filter `age_steps` control steps after they were taken; a
+// record of ε and of ∫ v dt per step gives both the late set and the camera's motion since.
+struct LatePlant {
+  explicit LatePlant(const Twist& start) { epsilon.push_back(start.cast<double>()), moved.push_back(Vec6::Zero()); }
+  using Vec6 = Eigen::Matrix<double, kTwistDim, 1>;
+  std::vector<Vec6> epsilon;  // ε at each step so far
+  std::vector<Vec6> moved;    // ∫ v dt from the start to each step
+  void advance(const Twist& v, const Twist& d) {
+    epsilon.push_back(epsilon.back() + (v + d).cast<double>() * kDt);
+    moved.push_back(moved.back() + v.cast<double>() * kDt);
+  }
+  long now() const { return long(epsilon.size()) - 1; }
+  Twist seenLate(long age_steps) const { return epsilon[std::size_t(std::max(now() - age_steps, 0L))].cast<Scalar>(); }
+  // The camera's own motion over the last `age_steps` steps (U(t) − U(t − a)).
+  Twist movedOver(long age_steps) const {
+    return (moved.back() - moved[std::size_t(std::max(now() - age_steps, 0L))]).cast<Scalar>();
+  }
+};
+
+// Open loop: the camera swings at 0.5 Hz (a known twist), the target moves at a constant rate, and
+// every set arrives 100 ms after it was taken. Updated at its age (H = [1, −a], the camera's motion
+// over the age known) the filter's d̂ is the target's rate; the same sets taken as if now see the
+// camera's swing over the last 100 ms as target motion: d̂ off by a share of the swing.
+TEST(KalmanDelay, ASetUpdatedAtItsAgeGivesTheTargetsRateWithTheCameraMoving) {
+  const KalmanConfig config;
+  constexpr long kAgeSteps = 50;  // 100 ms
+  const Scalar age = Scalar(kAgeSteps * kDt);
+  LatePlant plant(twistOf(0.002, -0.001, 0.0005, 0.01, 0.02, -0.03));
+  KalmanState at_age, as_if_now;
+  FrameClock clock;
+  double error_at_age = 0, error_as_if_now = 0;  // max |d̂ − d| over 3–10 s, every axis
+  Twist v = Twist::Zero();
+  for (long k = 0; k < long(10.0 / kDt); ++k) {
+    const bool fresh = clock.tick(k) && k >= kAgeSteps;  // the first set arrives after its age
+    const Twist late = plant.seenLate(kAgeSteps);
+    stepKalman(config, config.process_noise, config.measurement_variance, at_age, late, v, Scalar(kDt), fresh,
+               MeasurementDelay{age, plant.movedOver(kAgeSteps)});
+    stepKalman(config, config.process_noise, config.measurement_variance, as_if_now, late, v, Scalar(kDt), fresh,
+               MeasurementDelay{});
+    if (k * kDt >= 3.0) {
+      error_at_age = std::max(error_at_age, double((at_age.disturbance - kTargetRate).cwiseAbs().maxCoeff()));
+      error_as_if_now = std::max(error_as_if_now, double((as_if_now.disturbance - kTargetRate).cwiseAbs().maxCoeff()));
+    }
+    v = Twist::Constant(Scalar(0.05 * std::sin(kTwoPi * 0.5 * k * kDt)));  // the next period's twist
+    plant.advance(v, kTargetRate);
+  }
+  std::printf("open loop, 100 ms late: max |d̂ − d| %.2e at the age, %.2e as if now\n", error_at_age, error_as_if_now);
+  EXPECT_LT(error_at_age, 1e-3) << "within 1 % of the belt's top speed";
+  EXPECT_GT(error_as_if_now, 5e-3) << "the set-up: as if now, the swing's last 100 ms read as target motion";
+}
+
+// Closed loop: the command feeds d̂ back, v = −λ ε̂ − d̂ (the Kalman feedforward), sets 50 or 100 ms
+// late. At their age the loop settles with d̂ on the target's rate and ε at 0; taken as if now, each
+// change of the command shows in the sets only an age later, meanwhile read as target motion and
+// fed back: at these ages that loop is unstable, d̂ swinging ever wider around d.
+TEST(KalmanDelay, ASetUpdatedAtItsAgeKeepsTheFeedforwardLoopUnbiased) {
+  const KalmanConfig config;
+  for (const long age_steps : {25L, 50L}) {  // 50 ms, 100 ms
+    const Scalar age = Scalar(age_steps * kDt);
+    const Twist start = twistOf(0.004, -0.003, 0.001, 0.02, -0.02, 0.03);
+    LatePlant at_age_plant(start), as_if_now_plant(start);
+    KalmanState at_age, as_if_now;
+    FrameClock clock;
+    Twist v_at_age = Twist::Zero(), v_as_if_now = Twist::Zero();
+    double sq_at_age = 0, sq_as_if_now = 0, eps_at_age = 0;
+    long samples = 0;
+    for (long k = 0; k < long(12.0 / kDt); ++k) {
+      const bool fresh = clock.tick(k) && k >= age_steps;
+      stepKalman(config, config.process_noise, config.measurement_variance, at_age, at_age_plant.seenLate(age_steps),
+                 v_at_age, Scalar(kDt), fresh, MeasurementDelay{age, at_age_plant.movedOver(age_steps)});
+      stepKalman(config, config.process_noise, config.measurement_variance, as_if_now,
+                 as_if_now_plant.seenLate(age_steps), v_as_if_now, Scalar(kDt), fresh, MeasurementDelay{});
+      if (k * kDt >= 4.0) {  // after the start's transient
+        sq_at_age += (at_age.disturbance - kTargetRate).cast<double>().squaredNorm();
+        sq_as_if_now += (as_if_now.disturbance - kTargetRate).cast<double>().squaredNorm();
+        eps_at_age = std::max(eps_at_age, at_age_plant.epsilon.back().cwiseAbs().maxCoeff());
+        ++samples;
+      }
+      if (at_age.started) v_at_age = -Scalar(2) * at_age.epsilon - at_age.disturbance;
+      if (as_if_now.started) v_as_if_now = -Scalar(2) * as_if_now.epsilon - as_if_now.disturbance;
+      at_age_plant.advance(v_at_age, kTargetRate);
+      as_if_now_plant.advance(v_as_if_now, kTargetRate);
+    }
+    const double rms_at_age = std::sqrt(sq_at_age / double(samples));
+    const double rms_as_if_now = std::sqrt(sq_as_if_now / double(samples));
+    std::printf("closed loop, %ld ms late, 4-12 s: RMS |d̂ − d| %.2e at the age, %.2e as if now; max |ε| %.1e\n",
+                age_steps * 2, rms_at_age, rms_as_if_now, eps_at_age);
+    EXPECT_LT(rms_at_age, 1e-4) << "age " << age_steps;
+    EXPECT_LT(eps_at_age, 1e-4) << "age " << age_steps << ": the loop settled on the target";
+    EXPECT_FALSE(rms_as_if_now < 0.01) << "age " << age_steps << ": as if now, d̂ should swing (or overflow)";
+  }
+}
+
+// Age 0 is the update without a delay: the overloads without q, r and the delay give the same state,
+// bit for bit, at every step of a noisy run with the camera moving (the kKalman filters run them).
+TEST(KalmanDelay, AgeZeroIsTheUpdateWithoutADelayBitForBit) {
+  const KalmanConfig config;
+  std::mt19937 rng(31);
+  Noise noise(0.0, 1.0);
+  KalmanState plain, with_q, with_delay;
+  FrameClock clock;
+  Twist epsilon = twistOf(0.003, 0.001, -0.002, 0.02, 0.01, -0.01);
+  for (long k = 0; k < 3000; ++k) {
+    const bool fresh = clock.tick(k);
+    const Twist v = Twist::Constant(Scalar(0.03 * std::sin(0.01 * k)));
+    Twist measured = epsilon;
+    for (int i = 0; i < kTwistDim; ++i) measured(i) += Scalar(std::sqrt(config.measurement_variance(i)) * noise(rng));
+    stepKalman(config, plain, measured, v, Scalar(kDt), fresh);
+    stepKalman(config, config.process_noise, with_q, measured, v, Scalar(kDt), fresh);
+    stepKalman(config, config.process_noise, config.measurement_variance, with_delay, measured, v, Scalar(kDt), fresh,
+               MeasurementDelay{});
+    for (const KalmanState* other : {&with_q, &with_delay}) {
+      ASSERT_EQ(other->started, plain.started);
+      ASSERT_EQ(other->epsilon, plain.epsilon) << "step " << k;
+      ASSERT_EQ(other->disturbance, plain.disturbance) << "step " << k;
+      ASSERT_EQ(other->p_ee, plain.p_ee) << "step " << k;
+      ASSERT_EQ(other->p_ed, plain.p_ed) << "step " << k;
+      ASSERT_EQ(other->p_dd, plain.p_dd) << "step " << k;
+    }
+    epsilon += (v + kTargetRate) * Scalar(kDt);
+  }
+  // And that update is the textbook one, H = [1, 0]: one fresh step from a known state, in double.
+  KalmanState state;
+  state.started = true;
+  state.epsilon = twistOf(0.001, 0, 0, 0, 0, 0);
+  state.disturbance = twistOf(0.05, 0, 0, 0, 0, 0);
+  state.p_ee = config.measurement_variance;
+  state.p_ed = config.measurement_variance * Scalar(3);
+  state.p_dd = config.initial_disturbance_variance;
+  KalmanState delayed = state;
+  const Twist measured = twistOf(0.0012, 0, 0, 0, 0, 0);
+  stepKalman(config, config.process_noise, config.measurement_variance, delayed, measured, Twist::Zero(), Scalar(kDt),
+             true, MeasurementDelay{});
+  const double dt = kDt, q = config.process_noise(0), r = config.measurement_variance(0);
+  const double pee = state.p_ee(0) + 2 * dt * state.p_ed(0) + dt * dt * state.p_dd(0) + q * dt * dt * dt / 3;
+  const double ped = state.p_ed(0) + dt * state.p_dd(0) + q * dt * dt / 2;
+  const double eps_predicted = 0.001 + dt * 0.05;
+  const double innovation = 0.0012 - eps_predicted;
+  EXPECT_NEAR(delayed.epsilon(0), eps_predicted + pee / (pee + r) * innovation, 1e-9);
+  EXPECT_NEAR(delayed.disturbance(0), 0.05 + ped / (pee + r) * innovation, 1e-6);
+}
+
+// With an age, the filter's ε̂ stays the estimate of ε now: a still camera and a target at rate d,
+// each set a late: after it settles ε̂ is the true ε now (not the set's, a d behind), d̂ is d, and
+// P stays positive definite.
+TEST(KalmanDelay, WithAnAgeTheEstimateIsOfNowAndPStaysPositiveDefinite) {
+  const KalmanConfig config;
+  for (const long age_steps : {5L, 25L, 60L, 120L}) {
+    const Scalar age = Scalar(age_steps * kDt);
+    LatePlant plant(twistOf(0.002, 0.001, 0, 0.01, 0, -0.01));
+    KalmanState state;
+    FrameClock clock;
+    for (long k = 0; k < long(6.0 / kDt); ++k) {
+      const bool fresh = clock.tick(k) && k >= age_steps;
+      stepKalman(config, config.process_noise, config.measurement_variance, state, plant.seenLate(age_steps),
+                 Twist::Zero(), Scalar(kDt), fresh, MeasurementDelay{age, plant.movedOver(age_steps)});
+      for (int i = 0; i < kTwistDim; ++i) {
+        ASSERT_GT(state.p_ee(i), 0) << "age " << age_steps << " step " << k;
+        ASSERT_GT(double(state.p_ee(i)) * state.p_dd(i) - double(state.p_ed(i)) * state.p_ed(i), 0)
+            << "age " << age_steps << " step " << k << " axis " << i;
+      }
+      plant.advance(Twist::Zero(), kTargetRate);
+    }
+    const Twist now = plant.epsilon[std::size_t(plant.now() - 1)].cast<Scalar>();  // at the last step run
+    EXPECT_LT((state.epsilon - now).cwiseAbs().maxCoeff(), 1e-5) << "age " << age_steps;
+    EXPECT_GT((plant.seenLate(age_steps) - now).cwiseAbs().maxCoeff(), 1e-4) << "the set-up: a set is far behind";
+    EXPECT_LT((state.disturbance - kTargetRate).cwiseAbs().maxCoeff(), 1e-4) << "age " << age_steps;
+  }
 }
 
 // The other modes ignore the two new arguments.

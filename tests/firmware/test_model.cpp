@@ -197,6 +197,15 @@ TEST(Model, CodegenCrcAgreesWithTheFirmwareCrc) {
     data.plus.error_gain = p.error_gain;
     data.plus.fade_full_log_density = p.fade_full_log_density;
     data.plus.fade_zero_log_density = p.fade_zero_log_density;
+    // The flags and the sensor the trust was trained on are tables too (in the CRC).
+    data.plus.input_normalized = p.input_normalized;
+    data.plus.estimate_noise = p.estimate_noise;
+    data.plus.delay_update = p.delay_update;
+    for (int i = 0; i < 2; ++i) {
+      data.plus.sensor_noise_px[i] = p.sensor_noise_px[i];
+      data.plus.sensor_latency_s[i] = p.sensor_latency_s[i];
+      data.plus.sensor_period_s[i] = p.sensor_period_s[i];
+    }
   }
   data.model_version = model.model_version;
   EXPECT_EQ(codegen::tablesCrc(data), model.crc32);

@@ -4,7 +4,9 @@
 // EIGEN_RUNTIME_NO_MALLOC check armed (this target compiles the core with it, asserts on).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <atomic>
+#include <cmath>
 #include <cstdlib>
 #include <new>
 #include <vector>
@@ -234,6 +236,106 @@ TEST(NoAlloc, AuthenticatedCanNodeStepFreeRunningAndBusSynchronous) {
     EXPECT_GT(servoing_steps, 1000) << "the test really servoed, authenticated";
     EXPECT_GT(node.rejects().unauthenticated, 100u) << "the forged authenticators were counted";
   }
+}
+
+// ILVS+ with every part of its sensor handling on (the noise estimate, the update at the set's age,
+// x in noise units, the sensor check against the model's range): a bus-synchronous node, whose sets'
+// age is measured from the Sync time, fed noisy sets 60 ms old (some 300 ms, beyond the 128-step
+// motion history), and the law itself through computeLawInto() with a SetTiming of an age. The
+// run must really take those paths: the age, the period and a noise estimate off the model's σ₀,
+// and fault bit 7 both set and clear.
+TEST(NoAlloc, IlvsPlusWithItsSensorEstimateAndSetsOfAnAge) {
+  IlvsPlusTables plus = *defaultModel().plus;
+  plus.input_normalized = 1;
+  plus.estimate_noise = 1;
+  plus.delay_update = 1;
+  plus.sensor_latency_s[0] = 0;
+  plus.sensor_latency_s[1] = Scalar(0.1);  // the 300 ms sets are outside it
+  plus.sensor_noise_px[0] = plus.sensor_period_s[0] = 0;  // any noise and period
+  plus.sensor_noise_px[1] = plus.sensor_period_s[1] = Scalar(1e6);
+  ModelView model = defaultModel();
+  model.plus = &plus;
+  model.crc32 = modelCrc(model);
+  CanNodeConfig config;
+  config.bus_synchronous = true;
+  config.controller.mode = CompensationMode::kIlvsPlus;
+  config.controller.start_enabled = true;
+  CanNode node;
+  ASSERT_EQ(node.init(model, config), ModelCheck::kOk);
+  can::E2eSender host;
+  can::CanFrame tx[kMaxTxFramesPerStep];
+  // Pseudo-random corner noise drawn before the window (a generator is not under test).
+  float noise[64][kFeatureDim];
+  std::uint32_t seed = 12345;
+  for (auto& set_noise : noise) {
+    for (float& n : set_noise) {
+      seed = seed * 1664525u + 1013904223u;
+      n = (float(seed >> 8) / float(1u << 24) - 0.5f) * 1.5f;  // ±0.75 px
+    }
+  }
+  int flagged_steps = 0, clear_steps = 0;
+  Scalar noise_px = 0, latency_s = 0, period_s = 0;
+  std::uint8_t sequence = 0;
+  {
+    AllocationWindow window;
+    for (int step = 0; step < 3000; ++step) {
+      const auto now_us = static_cast<std::uint32_t>(1000000 + 2000 * step);
+      can::CanFrame rx[kCorners + 1];
+      std::size_t rx_count = 0;
+      if (step % 17 == 0) {
+        FeatureSet set{};
+        set.sequence = ++sequence;
+        const std::uint32_t age_ms = step >= 2000 && step < 2500 ? 300 : 60;
+        set.camera_time_ms = static_cast<std::uint16_t>((now_us / 1000 - age_ms) % 4096);
+        const GeometryTables& g = *model.geometry;
+        for (int i = 0; i < kFeatureDim; ++i) set.corners_px[i] = g.desired_px[i] + noise[sequence % 64][i];
+        for (const can::CanFrame& frame : can::encodeFeatureSet(set, host)) rx[rx_count++] = frame;
+      }
+      rx[rx_count++] = can::encodeSync(now_us, host);
+      node.step(now_us, rx, rx_count, 0, tx, kMaxTxFramesPerStep);
+      const ControllerOutputs& out = node.outputs();
+      if (out.law_evaluated) {
+        noise_px = out.law.noise_px;
+        latency_s = std::max(latency_s, out.law.latency_s);
+        period_s = out.law.period_s;
+        ((out.status.fault_bits & fault_bits::kSensorOutsideModel) != 0 ? flagged_steps : clear_steps) += 1;
+      }
+    }
+  }
+  EXPECT_EQ(g_new_calls, 0);
+  EXPECT_EQ(g_malloc_calls, 0);
+  EXPECT_NEAR(latency_s, 0.300, 1e-6) << "the sets' age was measured";
+  EXPECT_NEAR(period_s, 0.034, 1e-3) << "the camera's period was measured";
+  LawConfig law;
+  law.mode = CompensationMode::kIlvsPlus;
+  setIlvsPlusFilters(*model.geometry, plus, law);
+  const Scalar model_noise_px = std::sqrt(law.plus_model_noise_var_px2);
+  EXPECT_GT(std::abs(noise_px - model_noise_px), Scalar(0.05)) << "the noise estimate moved off σ₀ = " << model_noise_px;
+  EXPECT_GT(flagged_steps, 0) << "fault bit 7 was set (the 300 ms sets)";
+  EXPECT_GT(clear_steps, 1000);
+
+  // The law alone, stepped with an age (SetTiming) and a command (the motion history in use).
+  LawState state;
+  LawOutput out;
+  Twist command = Twist::Zero();
+  {
+    AllocationWindow window;
+    for (int step = 0; step < 2000; ++step) {
+      const bool fresh = step % 17 == 0;
+      FeatureVector s = Eigen::Map<const FeatureVector>(model.geometry->desired_px);
+      for (int i = 0; i < kFeatureDim; ++i) s(i) += Scalar(noise[(step / 17) % 64][i]);
+      SetTiming timing;
+      timing.camera_time_ms = static_cast<std::uint16_t>((2 * step - 40 + 4096) % 4096);
+      timing.age_s = Scalar(0.040);
+      timing.age_known = true;
+      computeLawInto(s, model, law, state, Scalar(0.002), false, fresh, command, out, timing);
+      command = out.velocity * Scalar(0.5);
+    }
+  }
+  EXPECT_EQ(g_new_calls, 0);
+  EXPECT_EQ(g_malloc_calls, 0);
+  EXPECT_NEAR(out.latency_s, 0.040, 1e-6);
+  EXPECT_EQ(state.motion.filled, kIlvsPlusMotionSteps) << "the motion history was filled and used";
 }
 
 }  // namespace

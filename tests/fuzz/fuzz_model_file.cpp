@@ -51,6 +51,14 @@ void checkParsed(const mx::ModelFile& model) {
       FUZZ_CHECK(p.tables.measurement_variance[i] > 0);
     }
     FUZZ_CHECK(p.tables.error_gain >= 0 && p.tables.fade_full_log_density > p.tables.fade_zero_log_density);
+    // The flags are 0 or 1 (booleans in the file, false when absent) and the trained sensor's
+    // ranges are [low, high] with 0 <= low <= high <= 1e6 ([0, 1e6] when absent).
+    for (double flag : {p.tables.input_normalized, p.tables.estimate_noise, p.tables.delay_update}) {
+      FUZZ_CHECK(flag == 0 || flag == 1);
+    }
+    for (const double* range : {p.tables.sensor_noise_px, p.tables.sensor_latency_s, p.tables.sensor_period_s}) {
+      FUZZ_CHECK(range[0] >= 0 && range[1] >= range[0] && range[1] <= 1e6);
+    }
   }
 }
 

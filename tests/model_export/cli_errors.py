@@ -45,8 +45,11 @@ expect(["select", one_demo], 1, "needs at least 2 demonstrations")
 expect(["train", one_demo, "-o", out, "-k", "3"], 1, "samples")  # 5 samples, hundreds of parameters
 expect(["train", one_demo, "-o", out, "-k", "many"], 1, "--components must be 'auto' or a whole number")
 # ILVS+ samples are read by their own reader (the paper's GMM on their epsilon and rho*), errors and all.
-expect(["train", write("bad_plus.csv", "# ilvs-plus-samples 1\nhello\n"), "-o", out], 1,
+expect(["train", write("bad_plus.csv", "# ilvs-plus-samples 2\nhello\n"), "-o", out], 1,
        "bad_plus.csv:2: metadata 'camera_px' is missing before the column header")
+# train-plus reads only format 2 (the law's x and sensor estimate per sample): a format-1 file is refused by name.
+expect(["train-plus", write("plus_format1.csv", "# ilvs-plus-samples 1\nhello\n"), "--base", default_model, "-o", out], 1,
+       "plus_format1.csv:1: not an ILVS+ samples file: the first line must be '# ilvs-plus-samples 2'")
 two_demos = write("two_demos.csv", good_demos + "".join(f"{i * 0.1},{i % 2},{i},2,3,4,5,6,7,8,0.1,0,0,0,0,0\n" for i in range(6)))
 expect(["select", two_demos, "--folds", "1"], 1, "needs at least 2 folds")
 if os.path.exists(out):

@@ -906,6 +906,36 @@ TEST(HostRx, RejectCountersCarryTheUnauthenticatedCount) {
   }
 }
 
+// Fault bit 7 (kSensorOutsideModel, ILVS+'s sensor outside what its trust was trained on) is
+// Status bit 31: byte 3's top bit, alone or with the others, and decoded as sent. Each of the 8
+// fault bits is its own bit of byte 3 (docs/protocol.md, docs/ilvs.dbc: bits 24-31).
+TEST(RoundTrip, StatusCarriesFaultBit7SensorOutsideModel) {
+  static_assert(fault_bits::kSensorOutsideModel == 0x80, "fault bit 7");
+  static_assert((kFaultBitsMask & fault_bits::kSensorOutsideModel) != 0, "sent, not masked");
+  E2eSender tx;
+  HostRx rx;
+  for (int bit = 0; bit < 8; ++bit) {
+    ControllerStatus status{};
+    status.state = ControllerState::kServoing;
+    status.mode = CompensationMode::kIlvsPlus;
+    status.fault_bits = static_cast<std::uint8_t>(1u << bit);
+    const CanFrame frame = encodeStatus(status, tx);
+    EXPECT_EQ(frame.data[3], status.fault_bits) << "bit " << bit << " is frame bit " << 24 + bit;
+    const HostRxEvent event = acceptOk(rx, frame);
+    ASSERT_TRUE(event.has_status);
+    EXPECT_EQ(event.status.fault_bits, status.fault_bits) << "bit " << bit;
+  }
+  ControllerStatus status{};
+  status.fault_bits = fault_bits::kSensorOutsideModel | fault_bits::kOutputSaturated;
+  const CanFrame frame = encodeStatus(status, tx);
+  EXPECT_EQ(frame.data[3] & 0x80, 0x80);
+  // A received bit 31 is a fault, not an out-of-range frame.
+  const HostRxEvent event = acceptOk(rx, frame);
+  ASSERT_TRUE(event.has_status);
+  EXPECT_TRUE(event.status.fault_bits & fault_bits::kSensorOutsideModel);
+  EXPECT_EQ(rx.rejects().out_of_range, 0u);
+}
+
 TEST(HostRx, EncoderMasksFieldsToTheirWidth) {
   HostRx rx;
   E2eSender tx;

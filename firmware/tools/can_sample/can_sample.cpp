@@ -159,7 +159,7 @@ void featureSets(E2eSender& tx, Printer& out, Random& random) {
 void statuses(E2eSender& tx, Printer& out, Random& random) {
   const char* const fault_names[] = {"FaultStaleFeatures",     "FaultInvalidFeatures", "FaultNonFiniteCommand",
                                      "FaultModelIntegrity",    "FaultModelUnavailable", "FaultOutputSaturated",
-                                     "FaultOverrun"};
+                                     "FaultOverrun",           "FaultSensorOutsideModel"};
   const std::uint32_t rejected[] = {0, 1, 65535, 65536, 65541, 0xFFFFFFFFu};
   const std::uint32_t overruns[] = {0, 1, 255, 256, 259, 0xFFFFFFFFu};
   for (int i = 0; i < 26; ++i) {
@@ -169,7 +169,7 @@ void statuses(E2eSender& tx, Printer& out, Random& random) {
     status.mode = static_cast<CompensationMode>(i % kCompensationModeCount);
     status.enabled = (i % 2) == 1;
     status.authenticated = (i % 4) == 1 || (i % 4) == 2;  // with and without enabled; i = 9: StopReason 9
-    // One fault bit at a time, then none, all, and pseudo-random sets (bit 7 is never sent).
+    // Fault bits 0-6 one at a time, then none, all 8, and pseudo-random sets (bit 7, SensorOutsideModel, in those).
     status.fault_bits = i < 7 ? static_cast<std::uint8_t>(1u << i)
                         : i == 7 ? 0x00
                         : i == 8 ? 0xFF
@@ -186,8 +186,7 @@ void statuses(E2eSender& tx, Printer& out, Random& random) {
     out.integer("State", static_cast<int>(status.state));
     out.integer("StopReason", static_cast<int>(status.reason));
     const std::uint8_t sent_faults = status.fault_bits & kFaultBitsMask;
-    for (int bit = 0; bit < 7; ++bit) out.integer(fault_names[bit], (sent_faults >> bit) & 1);
-    out.integer("FaultReserved", 0);
+    for (int bit = 0; bit < 8; ++bit) out.integer(fault_names[bit], (sent_faults >> bit) & 1);
     out.integer("Mode", static_cast<int>(status.mode));
     out.integer("Enabled", status.enabled ? 1 : 0);
     out.integer("Authenticated", status.authenticated ? 1 : 0);
