@@ -67,6 +67,7 @@ struct Options {
   double duration_s = 0;  // 0: until a signal
   double stop_timeout_s = 1.0;
   double time_scale = 1.0;  // > 1: slow motion (emulated targets), see --help
+  double set_age_ms = 0;    // ILVS+, free-running: the feature sets' age (the camera's latency)
   unsigned status_period = 50;
   bool quiet = false;
   std::string key_path;      // the link key (authenticated mode)
@@ -100,6 +101,8 @@ void usage(std::FILE* out) {
                "                       the firmware refuses to servo: Status safe-stop / missing-key)\n"
                "  --no-auth            unauthenticated protocol (debugging; the host must run without too)\n"
                "  --boot-seed N        --replay of an authenticated log: the run's boot seed (its start line)\n"
+               "  --set-age MS         ILVS+, free-running: the feature sets' age at arrival, the camera's latency\n"
+               "                       (--sync measures it from their camera times; default 0)\n"
                "  --quiet              only errors and the metrics line\n");
 }
 
@@ -111,7 +114,7 @@ bool parseNumber(const char* text, double& out) {
 
 int parseOptions(int argc, char** argv, Options& o) {
   enum { kRate = 1, kMode, kLambda, kKi, kSync, kLog, kStatus, kFifo, kLock, kDuration, kStopTimeout, kQuiet, kReplay, kCan, kHelp, kTimeScale,
-         kKey, kNoAuth, kBootSeed };
+         kKey, kNoAuth, kBootSeed, kSetAge };
   const option long_options[] = {{"can", required_argument, nullptr, kCan},         {"replay", required_argument, nullptr, kReplay},
                                  {"rate", required_argument, nullptr, kRate},       {"mode", required_argument, nullptr, kMode},
                                  {"lambda", required_argument, nullptr, kLambda},   {"ki", required_argument, nullptr, kKi},
@@ -124,6 +127,7 @@ int parseOptions(int argc, char** argv, Options& o) {
                                  {"quiet", no_argument, nullptr, kQuiet},           {"help", no_argument, nullptr, kHelp},
                                  {"key", required_argument, nullptr, kKey},         {"no-auth", no_argument, nullptr, kNoAuth},
                                  {"boot-seed", required_argument, nullptr, kBootSeed},
+                                 {"set-age", required_argument, nullptr, kSetAge},
                                  {nullptr, 0, nullptr, 0}};
   int c;
   double value = 0;
@@ -173,6 +177,9 @@ int parseOptions(int argc, char** argv, Options& o) {
       case kTimeScale:
         if (!parseNumber(optarg, o.time_scale) || !(o.time_scale >= 1 && o.time_scale <= 100)) return bad("--time-scale must be 1..100", optarg);
         break;
+      case kSetAge:
+        if (!parseNumber(optarg, o.set_age_ms) || !(o.set_age_ms >= 0 && o.set_age_ms <= 1000)) return bad("--set-age must be 0..1000 ms", optarg);
+        break;
       case kQuiet: o.quiet = true; break;
       case kKey: o.key_path = optarg; break;
       case kNoAuth: o.no_auth = true; break;
@@ -206,6 +213,7 @@ ilvs::CanNodeConfig nodeConfig(const Options& o) {
   config.controller.mode = o.mode;
   config.controller.lambda = static_cast<ilvs::Scalar>(o.lambda);
   config.controller.integral_gain = static_cast<ilvs::Scalar>(o.integral_gain);
+  config.controller.assumed_set_age_s = static_cast<ilvs::Scalar>(o.set_age_ms * 1e-3);
   config.status_period_steps = o.status_period;
   config.bus_synchronous = o.sync;
   config.authenticated = !o.no_auth;

@@ -86,7 +86,7 @@ void stepKalman(const KalmanConfig& config, const Twist& process_noise, KalmanSt
 
 void stepKalman(const KalmanConfig& config, const Twist& process_noise, const Twist& measurement_variance,
                 KalmanState& state, const Twist& epsilon, const Twist& camera_motion, Scalar dt, bool fresh,
-                const MeasurementDelay& delay) {
+                const MeasurementDelay& delay, Scalar* surprise) {
   if (!state.started) {
     if (!epsilon.allFinite()) return;  // nothing to start from: ρ̂ stays 0
     state.epsilon = epsilon;
@@ -143,6 +143,7 @@ void stepKalman(const KalmanConfig& config, const Twist& process_noise, const Tw
   state.epsilon = epsilon_updated.matrix();
   state.disturbance = disturbance_updated.matrix();
   state.p_dd = p_dd.matrix();
+  if (surprise != nullptr) *surprise = (innovation.head<3>().square() / s.head<3>()).maxCoeff();
 }
 
 void setIlvsPlusFilters(const GeometryTables& geometry, const IlvsPlusTables& tables, LawConfig& config) {
@@ -279,13 +280,13 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
           sensor.history = tracking && state.kalman.started ? 1 : 0;  // this set starts a new history
         } else {
           const Twist rate = (out.epsilon - sensor.last_epsilon - (moved_at_capture - sensor.last_moved)) / interval_s;
-          if (sensor.history >= 2 && estimate_noise) {
+          if (sensor.history >= 2 && estimate_noise && !cache.surprised) {  // not across a speed step
             const Scalar t1 = interval_s, t0 = sensor.last_interval_s;
             const Scalar factor = 2 / (t1 * t1) + 2 / (t0 * t0) + 2 / (t1 * t0);
             const Scalar sample =
                 std::min(((rate - sensor.last_rate).array().square() / config.plus_unit_measurement_variance.array()).mean() /
                              factor,
-                         16 * sensor.noise_var_px2);
+                         4 * sensor.noise_var_px2);
             // The mean of the samples so far (the model's r counting as one), then low-passed over T_σ.
             ++sensor.samples;
             const Scalar weight = std::max(Scalar(1) / Scalar(sensor.samples + 1), interval_s / config.plus_noise_filter_s);
@@ -300,17 +301,25 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
         sensor.last_epsilon = out.epsilon;
         sensor.last_moved = moved_at_capture;
       }
-      const Twist r = (estimate_noise ? sensor.noise_var_px2 : Scalar(1)) *
+      // The noise the filters and the trust's units assume: σ̂², never below the model's σ₀² (at the
+      // noise it was trained at or below, the law is the model's; above it, it follows σ̂).
+      const Scalar assumed_var_px2 = std::max(sensor.noise_var_px2, config.plus_model_noise_var_px2);
+      const Twist r = (estimate_noise ? assumed_var_px2 : Scalar(1)) *
                       (estimate_noise ? config.plus_unit_measurement_variance
                                                   : Eigen::Map<const Twist>(tables.measurement_variance).eval());
       // q with r: q σ̂²/σ₀² (σ₀² the model's r over r₁) keeps the filters' gains, and so their time
       // constants and the spread of Δ over √p_dd, what they were trained at, at any noise level; their
       // estimates' errors then grow with σ̂ as the feedback's own share of the noise does.
       const Scalar q_scale = estimate_noise
-                                 ? sensor.noise_var_px2 / config.plus_model_noise_var_px2
+                                 ? assumed_var_px2 / config.plus_model_noise_var_px2
                                  : Scalar(1);
+      Scalar surprise = 0;
       stepKalman(config.plus_fast, q_scale * config.plus_fast.process_noise, r, state.kalman, out.epsilon, camera_motion,
-                 dt, fresh_features, delay);
+                 dt, fresh_features, delay, &surprise);
+      // The surprise test: a set the fast filter did not expect (ν² > g² S on a translation axis: a
+      // speed step shows within a frame or two, where the trust's x and the lag test take longer)
+      // does not trust the slow filter, which then restarts from the fast one.
+      if (fresh_features) cache.surprised = config.plus_surprise_gate > 0 && surprise > config.plus_surprise_gate * config.plus_surprise_gate;
       // The slow filter's q after a restart: q_s (q_f / q_s)^h, h = the share of T_u left since it
       // (1 in the step after it, 0 from T_u on): its memory starts once the fast filter it restarted
       // from has settled. Computed as q_s / exp(−h ln(q_f / q_s)): the exponent is in [−60, 0] (the
@@ -334,7 +343,7 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
         // and Δ/√p_dd,f (the fast filter's own spread of d̂), so that the trust learned at some
         // noise levels, rates and latencies sees the same x at others.
         if (tables.input_normalized != Scalar(0)) {
-          const Scalar inverse_noise = Scalar(1) / std::sqrt(sensor.noise_var_px2);
+          const Scalar inverse_noise = Scalar(1) / std::sqrt(estimate_noise ? assumed_var_px2 : config.plus_model_noise_var_px2);
           cache.input.head<kTwistDim>() =
               out.epsilon.cwiseProduct(config.plus_unit_inverse_std) * inverse_noise;
           cache.input.tail<kTwistDim>() = delta.array() / state.kalman.p_dd.array().sqrt();
@@ -355,7 +364,7 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
       out.latency_s = sensor.latency_s;
       out.period_s = sensor.period_s;
       out.sensor_outside = sensor.outside;
-      out.slow_settling = cache.slow_restart_left_s > 0;
+      out.slow_settling = cache.slow_restart_left_s > config.plus_untrusted_hold_s - Scalar(0.2);
       const bool evaluate = cache.pending;  // the held set's trust, in the step after it arrived
       cache.pending = fresh_features && !evaluate;
       if (evaluate) {
@@ -379,7 +388,7 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
       //   ρ̂ = −((1 − t) d̂_f + t d̂_s) − κ sat(ε) − u κ_u sat_u(ε),  |ρ̂ᵢ| ≤ limit,
       // sat(ε) ε bounded to plus_error_bound, sat_u(ε) to plus_untrusted_bound; u = 1 within T_u
       // (plus_untrusted_hold_s) of the last step with t < 1, else 1 − t (0 once trusted).
-      const Scalar t = out.fade * (out.trust >= Scalar(0.5) && !cache.lagging ? Scalar(1) : Scalar(0));
+      const Scalar t = out.fade * (out.trust >= Scalar(0.5) && !cache.lagging && !cache.surprised ? Scalar(1) : Scalar(0));
       out.slow_weight = t;
       cache.untrusted_left_s =
           t < Scalar(1) ? config.plus_untrusted_hold_s : std::max(cache.untrusted_left_s - dt, Scalar(0));

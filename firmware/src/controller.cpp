@@ -21,7 +21,7 @@ bool configValid(const ControllerConfig& c) {
   return c.rate_hz > 0 && std::isfinite(c.rate_hz) && c.integral_gain > 0 && (c.integral_limit.array() > 0).all() &&
          limits_positive && c.limits.max_velocity.allFinite() && c.limits.max_acceleration.allFinite() &&
          c.limits.max_jerk.allFinite() && c.feature_timeout_us > 0 && kalmanConfigValid(c.kalman) &&
-         static_cast<std::uint8_t>(c.mode) < kCompensationModeCount;
+         static_cast<std::uint8_t>(c.mode) < kCompensationModeCount && c.assumed_set_age_s >= 0 && c.assumed_set_age_s <= 1;
 }
 }  // namespace
 
@@ -40,6 +40,7 @@ __attribute__((cold, noinline)) ModelCheck Controller::init(const ModelView& mod
   law_config_.integral_gain = config.integral_gain;
   law_config_.integral_limit = config.integral_limit;
   law_config_.kalman = config.kalman;
+  law_config_.plus_assumed_latency_s = config.assumed_set_age_s;
   if (model_ok_ && model.hasIlvsPlus()) setIlvsPlusFilters(*model.geometry, *model.plus, law_config_);
   enabled_ = config.start_enabled;
   supervisor_ = SupervisorState{};

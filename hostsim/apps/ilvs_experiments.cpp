@@ -77,8 +77,9 @@ int main(int argc, char** argv) {
   app.add_option("--plus-fixed-sensor-model", options.plus_fixed_sensor_model,
                  "experiment 7's ablation: ILVS+'s oracle round trained at one sensor (--plan-fixed-sensor)")
       ->check(CLI::ExistingFile);
-  app.add_option("--plus-first-round", options.plus_first_round_model,
-                 "experiment 7's ablation: ILVS+ trained on the oracle's round only (a model file)")->check(CLI::ExistingFile);
+  app.add_option("--plus-dagger-model", options.plus_dagger_model,
+                 "experiment 7's ablation: ILVS+ trained with DAgger rounds after the oracle's (a model file)")
+      ->check(CLI::ExistingFile);
   app.add_option("--envelope-ilvs", options.envelope_ilvs_model,
                  "experiment 7's ablation: the paper's ILVS with this model file's GMM, trained on envelope runs")
       ->check(CLI::ExistingFile);

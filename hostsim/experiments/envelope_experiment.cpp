@@ -33,9 +33,9 @@ constexpr const char* kVispRow = "ViSP (vpServo, adaptive gain)";
 constexpr const char* kTrustPinnedRow = "ILVS+, trust pinned to 1 (the lag test alone)";
 constexpr const char* kNoiseOffRow = "ILVS+, no noise estimate";
 constexpr const char* kDelayOffRow = "ILVS+, sets taken as if now";
-constexpr const char* kFirstRoundRow = "ILVS+, oracle round only";
-constexpr const char* kRawInputRow = "ILVS+ oracle round, raw trust input";
-constexpr const char* kFixedSensorRow = "ILVS+ oracle round, one sensor";
+constexpr const char* kDaggerRow = "ILVS+ with 2 DAgger rounds";
+constexpr const char* kRawInputRow = "ILVS+, raw trust input";
+constexpr const char* kFixedSensorRow = "ILVS+, trained at one sensor";
 
 // A controller of the table: a kind and the model it runs (ILVS+ variants differ in their tables).
 struct Row {
@@ -120,8 +120,9 @@ CaseRun runCase(const EnvelopeCase& c, const Row& row, const ExperimentOptions& 
   sc.stop_when_lost = true;
   ArmScene scene(sc, *row.model, options.urdf_path);
   const RunResult result = runOverLink(scene, sc, *row.model, options.link, sc.q0);
-  // Named cases with a logs folder: ILVS+'s law replayed, to see why it did what it did.
-  if (!options.envelope_case_ids.empty() && !options.logs_dir.empty() && row.kind == ControllerKind::kIlvsPlus &&
+  // Named cases (or the reduced check's) with a logs folder: ILVS+'s law replayed, to see why it did what it did.
+  if ((!options.envelope_case_ids.empty() || options.quick_envelope) && !options.logs_dir.empty() &&
+      row.kind == ControllerKind::kIlvsPlus &&
       row.name == "ILVS+") {
     writeIlvsPlusLawLog(options.logs_dir + "/envelope_" + std::to_string(c.id) + "_law.csv", result, *row.model, sc);
   }
@@ -254,8 +255,8 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
 
   // The ablation's models: the paper's GMM trained on the oracle's envelope runs, ILVS+ after its
   // first (oracle) round only, and ILVS+ with its fade pinned.
-  std::unique_ptr<LoadedModel> first_round, envelope_ilvs, raw_input, fixed_sensor;
-  if (!options.plus_first_round_model.empty()) first_round = LoadedModel::fromFile(options.plus_first_round_model);
+  std::unique_ptr<LoadedModel> dagger, envelope_ilvs, raw_input, fixed_sensor;
+  if (!options.plus_dagger_model.empty()) dagger = LoadedModel::fromFile(options.plus_dagger_model);
   if (!options.plus_raw_input_model.empty()) raw_input = LoadedModel::fromFile(options.plus_raw_input_model);
   if (!options.plus_fixed_sensor_model.empty()) fixed_sensor = LoadedModel::fromFile(options.plus_fixed_sensor_model);
   if (!options.envelope_ilvs_model.empty()) envelope_ilvs = LoadedModel::fromFile(options.envelope_ilvs_model);
@@ -292,16 +293,16 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
                     ControllerKind::kIlvsPlus, &noise_off.view});
     rows.push_back({kDelayOffRow, "every set taken as if now: the filters ignore its measured age (the same model)",
                     ControllerKind::kIlvsPlus, &delay_off.view});
-    if (first_round && first_round->view().hasIlvsPlus()) {
-      rows.push_back({kFirstRoundRow, "trained on the oracle's runs alone (no DAgger round)", ControllerKind::kIlvsPlus,
-                      &first_round->view()});
+    if (dagger && dagger->view().hasIlvsPlus()) {
+      rows.push_back({kDaggerRow, "two more rounds: ILVS+ drives, the oracle labels, trained on all three",
+                      ControllerKind::kIlvsPlus, &dagger->view()});
     }
     if (raw_input && raw_input->view().hasIlvsPlus()) {
-      rows.push_back({kRawInputRow, "the oracle round, its trust's input x = (ε, Δ) as measured, not in units of the noise",
+      rows.push_back({kRawInputRow, "its trust's input x = (ε, Δ) as measured, not in units of the noise (retrained)",
                       ControllerKind::kIlvsPlus, &raw_input->view()});
     }
     if (fixed_sensor && fixed_sensor->view().hasIlvsPlus()) {
-      rows.push_back({kFixedSensorRow, "the oracle round on demonstrations at 0.3 px, 30 Hz, no latency (one sensor)",
+      rows.push_back({kFixedSensorRow, "trained on demonstrations at 0.3 px, 30 Hz, no latency (one sensor)",
                       ControllerKind::kIlvsPlus, &fixed_sensor->view()});
     }
   }
@@ -493,12 +494,11 @@ void envelopeExperiment(Runner& runner, std::ostream& md, ExperimentReport& repo
     }
     line("the noise estimate (r and q from σ̂, against the model's throughout)", find(kNoiseOffRow));
     line("the sets' measured age (against every set taken as if now)", find(kDelayOffRow));
-    line("the DAgger rounds (against the oracle round only)", find(kFirstRoundRow));
-    if (const Summary* first = find(kFirstRoundRow)) {
-      md << "  ";
-      line("the trust's input in units of the noise (oracle rounds: against it raw)", find(kRawInputRow), first);
-      md << "  ";
-      line("demonstrations over the sensor envelope (oracle rounds: against one sensor)", find(kFixedSensorRow), first);
+    line("the trust's input in units of the noise (against it raw)", find(kRawInputRow));
+    line("demonstrations over the sensor envelope (against one sensor)", find(kFixedSensorRow));
+    if (const std::size_t d = indexOf(kDaggerRow); d < rows.size()) {
+      line("2 DAgger rounds (ILVS+ with them, against ILVS+ without: not in the default model, below)", &plus,
+           &summaries[d]);
     }
     line("all of it against the Kalman feedforward", &kalman);
   }

@@ -51,7 +51,7 @@ struct ExperimentOptions {
   // Experiment 7 (the model has an ILVS+ part): the envelope's cases, and the ablation's extra model.
   int envelope_cases = 200;
   std::uint64_t envelope_seed = 11;
-  std::string plus_first_round_model;  // ILVS+ trained on the oracle's round only (empty: row left out)
+  std::string plus_dagger_model;       // ILVS+ trained with DAgger rounds after the oracle's (empty: row left out)
   // ILVS+'s oracle round trained with its trust's input raw, and at one sensor (empty: rows left out)
   std::string plus_raw_input_model;
   std::string plus_fixed_sensor_model;

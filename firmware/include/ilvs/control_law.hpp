@@ -132,6 +132,10 @@ struct LawConfig {
   // g_lag = 0: no lag test. Measured (docs/ilvs_plus.md).
   Scalar plus_lag_filter_s = 1;
   Scalar plus_lag_gate = Scalar(0.25);
+  // kIlvsPlus: the surprise test, g_s: a set whose fast-filter innovation exceeds g_s σ of its
+  // prediction on a translation axis does not trust the slow filter (0: no test).
+  Scalar plus_surprise_gate = 4;
+
   // kIlvsPlus: the sensor (IlvsPlusSensor). r₁ and 1/√r₁ per axis: ε's variance for 1 px² of
   // corner noise (setIlvsPlusFilters()). The noise estimate's low-pass T_σ [s] and its range [px].
   Twist plus_unit_measurement_variance = Twist::Ones();
@@ -189,6 +193,7 @@ struct IlvsPlusTrustCache {
   Scalar slow_restart_left_s = 0;  // the slow filter's q schedule: T_u left after its last restart
   Twist lag = Twist::Zero();  // Δ low-passed over LawConfig::plus_lag_filter_s, from 0 at each restart
   bool lagging = false;       // the held set's lag test failed
+  bool surprised = false;     // the held set failed the surprise test (LawConfig::plus_surprise_gate)
   Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1> input = Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1>::Zero();  // x of the held set
 };
 
@@ -225,7 +230,8 @@ struct IlvsPlusMotionHistory {
 // is the target's motion d plus the noise's difference over the period, so w_k − w_{k−1} has no d (at
 // a constant speed) and variance σ² r₁ (2/T_k² + 2/T_{k−1}² + 2/(T_k T_{k−1})) per axis (independent
 // noise n_k: n_k/T_k − n_{k−1}(1/T_k + 1/T_{k−1}) + n_{k−2}/T_{k−1}). Its squares over r₁ and that
-// factor, averaged over the six axes, each at most 16 σ̂², averaged (the model's r as the first
+// factor, averaged over the six axes, each at most 4 σ̂² (a speed step's acceleration shows in a
+// second difference too: capped, a few such sets do not double σ̂), averaged (the model's r as the first
 // sample) until T_σ's share of a period is the larger weight, then low-passed over T_σ, while the loop tracks
 // (every |εᵢ| within LawConfig::plus_error_bound + 4 σ̂ √r₁ᵢ: a start's transient moves ε in ways
 // M v does not model). Model-free: the filters' own innovations depend on their q and on the age. The filters' r
@@ -270,6 +276,7 @@ struct LawState {
     trust.slow_restart_left_s = 0;
     trust.lag.setZero();
     trust.lagging = false;
+    trust.surprised = false;
     motion.total.setZero();
     motion.filled = 0;
   }
@@ -325,10 +332,12 @@ void stepKalman(const KalmanConfig& config, const Twist& process_noise, KalmanSt
                 const Twist& camera_motion, Scalar dt, bool fresh);
 // The same with q and r given here and a measurement taken `delay.age_s` before this step (ILVS+:
 // the sets' latency). With age 0 it is the update above. Model: ε measured at t − a is
-// ε(t) − moved − a d(t) (d constant over a), so H = [1, −a] on (ε̂, d̂).
+// ε(t) − moved − a d(t) (d constant over a), so H = [1, −a] on (ε̂, d̂). `surprise`, if given and
+// the set updated the filter: the largest ν²/S over the translation axes (ν the innovation, S its
+// predicted variance), else left as it was.
 void stepKalman(const KalmanConfig& config, const Twist& process_noise, const Twist& measurement_variance,
                 KalmanState& state, const Twist& epsilon, const Twist& camera_motion, Scalar dt, bool fresh,
-                const MeasurementDelay& delay);
+                const MeasurementDelay& delay, Scalar* surprise = nullptr);
 
 // One evaluation of the law for features s, updating the PI or Kalman state over dt [s].
 // `output_limited` says whether the output stage limited the previous command (anti-windup).

@@ -38,6 +38,7 @@ struct ControllerConfig {
   // the host's Sync time is the step's time): a set's age at arrival is measured and ILVS+ uses it.
   // Otherwise ILVS+ takes every set as LawConfig::plus_assumed_latency_s old.
   bool camera_time_on_controller_clock = false;
+  Scalar assumed_set_age_s = 0;  // ILVS+: the sets' age when the clocks differ (the camera's known latency) [s]
 };
 
 inline constexpr int kMaxCommandsPerStep = 4;
