@@ -24,9 +24,9 @@ bool allFinite(const Axes& a, const Axes& b, const Axes& c, const Axes& d) {
 // a core without vector units.
 Scalar tagAreaPx(const Scalar* s_px);
 
-void computeCameraModel(const GeometryTables& geometry, const FeatureVector& s_px, IlvsPlusCameraModel& model) {
+void computeCameraModel(const GeometryTables& geometry, Scalar desired_area, const FeatureVector& s_px,
+                        IlvsPlusCameraModel& model) {
   // k = Z*/Ẑ = √(A / A*); a degenerate set (A* or A zero: not a tag) keeps Z*.
-  const Scalar desired_area = tagAreaPx(geometry.desired_px);
   const Scalar area = tagAreaPx(s_px.data());
   model.depth_ratio = desired_area > 0 && area > 0 ? std::sqrt(area / desired_area) : Scalar(1);
   for (auto& column : model.columns) {
@@ -149,6 +149,7 @@ void stepKalman(const KalmanConfig& config, const Twist& process_noise, const Tw
 void setIlvsPlusFilters(const GeometryTables& geometry, const IlvsPlusTables& tables, LawConfig& config) {
   config.plus_unit_measurement_variance = kalmanMeasurementVariance(geometry, 1);
   config.plus_unit_inverse_std = config.plus_unit_measurement_variance.cwiseSqrt().cwiseInverse();
+  config.plus_desired_area_px = tagAreaPx(geometry.desired_px);
   config.plus_model_noise_var_px2 =
       (Eigen::Map<const Twist>(tables.measurement_variance).array() / config.plus_unit_measurement_variance.array()).mean();
   config.plus_fast = KalmanConfig{};
@@ -228,7 +229,8 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
       // The filters' model of the camera's own motion: ε̇ = M v + d, M = L̂⁺ L(s, Z*) (ε = L̂⁺ e and
       // ė = L(s, Z) v + ∂e/∂t, eq. 2, with Z ≈ Z*). With ε̇ = v + d (M taken as I) the fast filter
       // took L̂⁺'s error far from s* (a start) for target motion and fed it forward.
-      if (fresh_features || !state.kalman.started) computeCameraModel(geometry, s_px, state.camera);
+      if (fresh_features || !state.kalman.started)
+        computeCameraModel(geometry, config.plus_desired_area_px, s_px, state.camera);
       const Twist camera_motion = cameraMotion(state.camera, previous_command);
       IlvsPlusSensor& sensor = state.sensor;
       IlvsPlusTrustCache& cache = state.trust;
@@ -339,35 +341,40 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
         cache.lag += std::min(dt / config.plus_lag_filter_s, Scalar(1)) * (delta - cache.lag);
       }
       if (fresh_features) {
+        // What the trust's x needs of this set's step (x is formed in the step that evaluates it,
+        // with the GMR: the set's own step carries the filters): the noise the filters assumed and
+        // the fast filter's p_dd. ε and Δ do not change until the next set.
+        cache.input_noise_var_px2 = estimate_noise ? assumed_var_px2 : config.plus_model_noise_var_px2;
+        cache.input_p_dd = state.kalman.p_dd;
+        sensor.noise_px = std::sqrt(sensor.noise_var_px2);
+      }
+      out.noise_px = sensor.noise_px;
+      out.latency_s = sensor.latency_s;
+      out.period_s = sensor.period_s;
+      out.slow_settling = cache.slow_restart_left_s > config.plus_untrusted_hold_s - Scalar(0.2);
+      const bool evaluate = cache.pending;  // the held set's trust, in the step after it arrived
+      cache.pending = fresh_features && !evaluate;
+      out.trust_evaluated = evaluate;
+      if (evaluate) {
         // x = (ε, Δ), in units of the sensor's noise when the model was trained so: ε/√r̂ (r̂ = σ̂² r₁)
         // and Δ/√p_dd,f (the fast filter's own spread of d̂), so that the trust learned at some
         // noise levels, rates and latencies sees the same x at others.
         if (tables.input_normalized != Scalar(0)) {
-          const Scalar inverse_noise = Scalar(1) / std::sqrt(estimate_noise ? assumed_var_px2 : config.plus_model_noise_var_px2);
-          cache.input.head<kTwistDim>() =
-              out.epsilon.cwiseProduct(config.plus_unit_inverse_std) * inverse_noise;
-          cache.input.tail<kTwistDim>() = delta.array() / state.kalman.p_dd.array().sqrt();
+          const Scalar inverse_noise = Scalar(1) / std::sqrt(cache.input_noise_var_px2);
+          cache.input.head<kTwistDim>() = out.epsilon.cwiseProduct(config.plus_unit_inverse_std) * inverse_noise;
+          cache.input.tail<kTwistDim>() = delta.array() / cache.input_p_dd.array().sqrt();
         } else {
           cache.input << out.epsilon, delta;
         }
+        out.trust_input = cache.input;
         // The sensor against the one the trust was trained on (the age only when measured).
-        const Scalar noise_px = std::sqrt(sensor.noise_var_px2);
+        const Scalar noise_px = sensor.noise_px;
         sensor.outside = noise_px < tables.sensor_noise_px[0] / Scalar(1.25) ||
                          noise_px > tables.sensor_noise_px[1] * Scalar(1.25) ||
                          (timing.age_known && (sensor.latency_s < tables.sensor_latency_s[0] - Scalar(0.01) ||
                                                sensor.latency_s > tables.sensor_latency_s[1] + Scalar(0.01))) ||
                          (sensor.period_s > 0 && (sensor.period_s < tables.sensor_period_s[0] / Scalar(1.2) ||
                                                   sensor.period_s > tables.sensor_period_s[1] * Scalar(1.2)));
-      }
-      out.trust_input = cache.input;
-      out.noise_px = std::sqrt(sensor.noise_var_px2);
-      out.latency_s = sensor.latency_s;
-      out.period_s = sensor.period_s;
-      out.sensor_outside = sensor.outside;
-      out.slow_settling = cache.slow_restart_left_s > config.plus_untrusted_hold_s - Scalar(0.2);
-      const bool evaluate = cache.pending;  // the held set's trust, in the step after it arrived
-      cache.pending = fresh_features && !evaluate;
-      if (evaluate) {
         Eigen::Matrix<Scalar, kIlvsPlusOutputDim, 1> trust;
         Scalar log_density = 0;
         cache.status = evaluateGmr(model.plus_gmr, cache.input, trust, &log_density);  // τ(x)
@@ -380,6 +387,7 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
                           (config.plus_lag_gate * config.plus_lag_gate) * state.kalman.p_dd.head<3>().array()) > Scalar(0))
                             .any();
       }
+      out.sensor_outside = sensor.outside;
       out.gmr_status = cache.status;
       out.trust = cache.trust;
       out.fade = cache.fade;

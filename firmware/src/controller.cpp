@@ -44,7 +44,10 @@ __attribute__((cold, noinline)) ModelCheck Controller::init(const ModelView& mod
   if (model_ok_ && model.hasIlvsPlus()) setIlvsPlusFilters(*model.geometry, *model.plus, law_config_);
   enabled_ = config.start_enabled;
   supervisor_ = SupervisorState{};
-  law_state_ = LawState{};
+  // In place (a LawState{} temporary would put its motion history on the stack): what restart()
+  // leaves is set when the filters start; the sensor estimate starts afresh.
+  law_state_.restart();
+  law_state_.sensor = IlvsPlusSensor{};
   output_ = OutputState{};
   output_limited_ = false;
   have_features_ = false;

@@ -56,7 +56,11 @@ void appendIlvsPlusSamples(const RunResult& run, const ModelView& model, double 
     s.epsilon = steps[k].law.epsilon.cast<double>();
     s.fast = steps[k].law.fast_motion.cast<double>();
     s.slow = steps[k].law.slow_motion.cast<double>();
-    s.input = steps[k].law.trust_input.cast<double>();
+    // x is formed where the trust is evaluated: this set's own step, or the next one.
+    std::size_t evaluated = k;
+    while (evaluated < steps.size() && !(steps[evaluated].law_evaluated && steps[evaluated].law.trust_evaluated)) ++evaluated;
+    if (evaluated >= steps.size() || evaluated > k + 1) continue;
+    s.input = steps[evaluated].law.trust_input.cast<double>();
     s.noise_px = steps[k].law.noise_px;
     s.latency_s = steps[k].law.latency_s;
     s.period_s = steps[k].law.period_s;

@@ -253,7 +253,7 @@ TEST(CanNodeIlvsPlus, ABusSynchronousNodeMeasuresTheSetsAgeAndReportsItOverCan) 
     std::vector<can::CanFrame> rx;
     ControllerStatus status{};
     bool status_seen = false;
-    for (int k = 0; k < 2; ++k) {  // boot, then the set
+    for (int k = 0; k < 3; ++k) {  // boot, the set, and the step after it (where it is judged, with its trust)
       rx.clear();
       if (k == 1) {
         const auto frames = can::encodeFeatureSet(set, host_tx);

@@ -617,7 +617,9 @@ TEST(ControllerIlvsPlus, AnAgeOrAPeriodOutsideTheTrainedSensorSetsFaultBit7) {
     FeatureSet set = centredSet(1, 3);
     set.camera_time_ms = static_cast<std::uint16_t>(1000 - 80);
     in.features = &set;
-    const ControllerOutputs out = controller.step(1000000, in);
+    controller.step(1000000, in);
+    // The set is judged with its trust, in the step after it (control_law.hpp).
+    const ControllerOutputs out = controller.step(1002000, ControllerInputs{});
     ASSERT_TRUE(out.law_evaluated);
     EXPECT_EQ(out.law.sensor_outside, on_clock);
     EXPECT_EQ((out.status.fault_bits & fault_bits::kSensorOutsideModel) != 0, on_clock)

@@ -192,8 +192,8 @@ TEST(IlvsPlus, TheUntrustedGainsHoldIsReArmedByEveryUntrustedStep) {
 // ends T_u with under a quarter of the error of a filter on q_s alone (which still carries the
 // transient the fast one handed it); with ln(q_f / q_s) = 0 it is that filter. The filter stepped
 // here uses the law's own r and q: with a model trained before the sensor estimate
-// (estimate_noise = delay_update = 0) the model's; with them, r = σ̂² r₁ and the schedule's q times
-// σ̂²/σ₀², σ̂ the law's estimate at that set (the sets' camera times are given, so it runs).
+// (estimate_noise = delay_update = 0) the model's; with them, r = max(σ̂², σ₀²) r₁ and the schedule's
+// q times max(σ̂², σ₀²)/σ₀², σ̂ the law's estimate at that set (the sets' camera times are given).
 TEST(IlvsPlus, TheSlowFiltersMemoryLengthensAfterARestart) {
   for (const bool sensor_handling : {false, true}) {
     SCOPED_TRACE(sensor_handling ? "the law's noise estimate" : "the model's r and q");
@@ -228,8 +228,9 @@ TEST(IlvsPlus, TheSlowFiltersMemoryLengthensAfterARestart) {
         }
         continue;
       }
-      // The law's r and q scale in this step (σ̂² is updated at a set before the filters step).
-      const Scalar noise_var = state.sensor.noise_var_px2;
+      // The law's r and q scale in this step (σ̂² is updated at a set before the filters step; the
+      // filters assume it, never below the model's σ₀²).
+      const Scalar noise_var = std::max(state.sensor.noise_var_px2, law.plus_model_noise_var_px2);
       const Twist r = sensor_handling ? Twist(noise_var * law.plus_unit_measurement_variance)
                                       : Twist(Eigen::Map<const Twist>(m.tables.measurement_variance));
       const Scalar q_scale = sensor_handling ? noise_var / law.plus_model_noise_var_px2 : Scalar(1);
@@ -431,15 +432,19 @@ TEST(IlvsPlus, TheTrustIsEvaluatedOncePerSetInTheStepAfterIt) {
       if (fresh) s = offset(2 * std::sin(0.004 * k), 1.5 * std::cos(0.003 * k));  // held between sets, as the controller does
       const LawOutput out = computeLaw(s, model, law, state, kDt, false, fresh, command);
       ASSERT_EQ(out.gmr_status, GmrStatus::kOk);
-      if (fresh) {  // the set's x, as the law should have formed it in this step
+      if (fresh) {  // the set's x from this step's quantities (the noise the filters assumed, p_dd)
         const Twist delta = out.fast_motion - out.slow_motion;
         if (normalized) {
-          const Scalar inverse_noise = Scalar(1) / std::sqrt(state.sensor.noise_var_px2);
-          x.head<kTwistDim>() = out.epsilon.cwiseProduct(law.plus_unit_inverse_std) * inverse_noise;
+          const Scalar assumed = model.plus->estimate_noise != 0
+                                     ? std::max(state.sensor.noise_var_px2, law.plus_model_noise_var_px2)
+                                     : law.plus_model_noise_var_px2;
+          x.head<kTwistDim>() = out.epsilon.cwiseProduct(law.plus_unit_inverse_std) / std::sqrt(assumed);
           x.tail<kTwistDim>() = delta.array() / state.kalman.p_dd.array().sqrt();
         } else {
           x << out.epsilon, delta;
         }
+      }
+      if (out.trust_evaluated) {  // formed, with the GMR, in the step that evaluates the set
         ASSERT_TRUE(out.trust_input.isApprox(x, Scalar(1e-6))) << "step " << k << ": " << out.trust_input.transpose();
       }
       if (k % 17 == 1) {

@@ -56,8 +56,8 @@ TEST(RecordedReplay, ThisBuildSendsTheRecordedIlvsPlusCommands) {
   // The run goes through both of the law's branches: the fast filter fed forward (the start, the
   // step) and the slow one (trusted).
   EXPECT_GT(r.plus_fast_steps, 50u);
-  EXPECT_GT(r.plus_slow_steps, 300u);
-  EXPECT_NEAR(r.twist_abs_sum, 333.2271, 1000 * kTolerance) << "digest of the replayed twists";
+  EXPECT_GT(r.plus_slow_steps, 200u);
+  EXPECT_NEAR(r.twist_abs_sum, 332.9131, 1000 * kTolerance) << "digest of the replayed twists";
   std::printf("ILVS+ replay: %u steps (%u fed the slow filter forward, %u the fast one), max twist difference %.3g, "
               "digest %.4f\n",
               r.steps, r.plus_slow_steps, r.plus_fast_steps, r.max_twist_diff, r.twist_abs_sum);

@@ -41,6 +41,12 @@
 // the trust's x, Δ per set, cannot tell from the fast filter's noise): it restarts too.
 // |ρ̂ᵢ| ≤ the Kalman limit. The filters' q and r and κ are the model's; κ_u, its hold and the
 // bounds are LawConfig's (the regression learned the states all of them produce).
+// The sensor (a model trained with them, IlvsPlusTables' flags): a set updates the filters at its
+// age (MeasurementDelay: latency no longer shows the camera's own motion as target motion); the
+// corner noise σ̂ is estimated (IlvsPlusSensor) and sets r and q (never below the model's) and the
+// units of the trust's input x = (ε/√r, Δ/√p_dd,f), so that the trust learned at some noise levels
+// holds at others; a set the fast filter did not expect (the surprise test) is not trusted;
+// outside the sensor the model was trained on, Status fault bit 7 says so. docs/ilvs_plus.md.
 //
 // PI anti-windup: each axis of k_i ∫ε is clamped to ±integral_limit, and integration is
 // frozen while the output stage is limiting the command and integrating would grow |∫ε|.
@@ -141,6 +147,7 @@ struct LawConfig {
   Twist plus_unit_measurement_variance = Twist::Ones();
   Twist plus_unit_inverse_std = Twist::Ones();
   Scalar plus_model_noise_var_px2 = Scalar(0.25);  // σ₀²: the model's r over r₁, averaged over the axes
+  Scalar plus_desired_area_px = 0;                  // A*: the tag's image area at s* (IlvsPlusCameraModel)
   Scalar plus_noise_filter_s = 2;
   Scalar plus_noise_min_px = Scalar(0.05);
   Scalar plus_noise_max_px = 5;
@@ -195,6 +202,8 @@ struct IlvsPlusTrustCache {
   bool lagging = false;       // the held set's lag test failed
   bool surprised = false;     // the held set failed the surprise test (LawConfig::plus_surprise_gate)
   Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1> input = Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1>::Zero();  // x of the held set
+  Scalar input_noise_var_px2 = 0;  // the held set's step: the noise its filters assumed [px²]
+  Twist input_p_dd = Twist::Ones();  // and the fast filter's p_dd (x's units)
 };
 
 // ILVS+'s filters predict ε̇ = M v + d, M = L̂⁺ L(s, Z*): how the camera's twist v moves ε at the
@@ -215,8 +224,9 @@ struct IlvsPlusCameraModel {
 
 // ILVS+'s camera motion in ε, summed: U(t) = ∫ M v dt from the filters' start, one entry per control
 // step for the last kIlvsPlusMotionSteps steps, so that U(t) − U(t − age) is how far the camera's own
-// motion moved ε since a set was taken (its age: MeasurementDelay). 128 steps: 256 ms at 500 Hz.
-inline constexpr int kIlvsPlusMotionSteps = 128;
+// motion moved ε since a set was taken (its age: MeasurementDelay). 64 steps: 128 ms at 500 Hz (the
+// envelope's 100 ms of latency and half an exposure); an older set's age is clamped to it.
+inline constexpr int kIlvsPlusMotionSteps = 64;
 struct IlvsPlusMotionHistory {
   Twist total = Twist::Zero();          // U(now)
   Twist sums[kIlvsPlusMotionSteps] = {};  // U at the last steps, a ring; sums[newest] = U(now)
@@ -239,6 +249,7 @@ struct IlvsPlusMotionHistory {
 struct IlvsPlusSensor {
   bool started = false;         // false: σ̂² starts at the model's r (over r₁)
   Scalar noise_var_px2 = 0;     // σ̂² [px²]
+  Scalar noise_px = 0;          // σ̂ [px], at the last set
   int history = 0;              // consecutive sets in the difference history (0..2)
   std::uint32_t samples = 0;    // σ̂² samples so far
   Twist last_epsilon = Twist::Zero();   // ε_{k−1}
@@ -296,8 +307,10 @@ struct LawOutput {
   Scalar trust = 0;
   Scalar fade = 0;
   Scalar slow_weight = 0;  // kIlvsPlus: t, the weight of the slow filter's estimate fed forward
-  // kIlvsPlus: the trust's input x of the held set (as the GMR sees it: raw or normalized) and the
-  // sensor estimate (IlvsPlusSensor): σ̂ [px], the held set's age at arrival and the camera's period [s].
+  // kIlvsPlus: the trust's input x of the held set (as the GMR sees it: raw or normalized; written
+  // in the step that evaluates it, `trust_evaluated`) and the sensor estimate (IlvsPlusSensor): σ̂
+  // [px], the held set's age at arrival and the camera's period [s].
+  bool trust_evaluated = false;
   Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1> trust_input = Eigen::Matrix<Scalar, kIlvsPlusInputDim, 1>::Zero();
   Scalar noise_px = 0;
   Scalar latency_s = 0;

@@ -340,7 +340,7 @@ void testReplayIlvsPlus() {
   CHECK(r.status_frames_compared == 40);
   CHECK(r.twist_mismatches == 0);
   CHECK(r.status_mismatches == 0);
-  CHECK(r.plus_fast_steps > 50 && r.plus_slow_steps > 300);
+  CHECK(r.plus_fast_steps > 50 && r.plus_slow_steps > 200);
   const port::ReplayResult exact = port::replayRecordedRun(
       replay::kIlvsPlusSpeedStepFrames, replay::kIlvsPlusSpeedStepFramesCount, defaultModel(), config, 0.0f);
   std::printf("ILVS+ replay: %lu steps (%lu fed the slow filter forward, %lu the fast one), %lu twist frames "

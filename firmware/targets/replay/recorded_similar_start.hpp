@@ -2,10 +2,10 @@
 // A recorded lockstep run: every frame the firmware received and sent, in log order.
 // Made with:
 //   build/host/bin/ilvs-sim run hostsim/scenarios/similar_start.toml --source ideal --duration 1 --loopback --no-auth --can-log /tmp/similar_start.log
-//   firmware/targets/replay/candump_to_header.py /tmp/similar_start.log -o firmware/targets/replay/recorded_similar_start.hpp --name kSimilarStartFrames --model-crc 0x466E38BC --note 'Replay: port::replayRecordedRun(kSimilarStartFrames, kSimilarStartFramesCount, defaultModel(),' --note '  port::lockstepConfig(CompensationMode::kGmr, 2, 500), tolerance) (port/replay/frame_replay.hpp).' --note 'Recorded with the default model of CRC-32 0x466E38BC: bash firmware/targets/replay/record.sh when it changes.' --made-with 'build/host/bin/ilvs-sim run hostsim/scenarios/similar_start.toml --source ideal --duration 1 --loopback --no-auth --can-log /tmp/similar_start.log'
+//   firmware/targets/replay/candump_to_header.py /tmp/similar_start.log -o firmware/targets/replay/recorded_similar_start.hpp --name kSimilarStartFrames --model-crc 0x12CEF057 --note 'Replay: port::replayRecordedRun(kSimilarStartFrames, kSimilarStartFramesCount, defaultModel(),' --note '  port::lockstepConfig(CompensationMode::kGmr, 2, 500), tolerance) (port/replay/frame_replay.hpp).' --note 'Recorded with the default model of CRC-32 0x12CEF057: bash firmware/targets/replay/record.sh when it changes.' --made-with 'build/host/bin/ilvs-sim run hostsim/scenarios/similar_start.toml --source ideal --duration 1 --loopback --no-auth --can-log /tmp/similar_start.log'
 // Replay: port::replayRecordedRun(kSimilarStartFrames, kSimilarStartFramesCount, defaultModel(),
 //   port::lockstepConfig(CompensationMode::kGmr, 2, 500), tolerance) (port/replay/frame_replay.hpp).
-// Recorded with the default model of CRC-32 0x466E38BC: bash firmware/targets/replay/record.sh when it changes.
+// Recorded with the default model of CRC-32 0x12CEF057: bash firmware/targets/replay/record.sh when it changes.
 // Frames per ID: 0x060 x500, 0x080 x2, 0x0C0 x500, 0x0C1 x500, 0x101 x30, 0x102 x30, 0x103 x30, 0x104 x30, 0x200 x10, 0x201 x10
 #pragma once
 
@@ -16,7 +16,7 @@
 
 namespace ilvs::replay {
 
-inline constexpr std::uint32_t kSimilarStartFramesModelCrc = 0x466E38BCu;
+inline constexpr std::uint32_t kSimilarStartFramesModelCrc = 0x12CEF057u;
 
 inline constexpr can::CanFrame kSimilarStartFrames[] = {
     {0x080, 8, {0x42, 0x30, 0x01, 0x00, 0x00, 0x00, 0x00, 0x00}},
