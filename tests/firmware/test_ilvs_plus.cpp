@@ -609,7 +609,7 @@ TEST(IlvsPlus, TheCamerasMotionInEpsilonScalesWithTheDepthFromTheTagsArea) {
   auto motionAfterOneStep = [&](const FeatureVector& s) {
     LawState state;
     computeLaw(s, m.view, law, state, kDt, false, true, v);
-    return std::make_pair(state.motion.total / kDt, state.camera.depth_ratio);
+    return std::make_pair(Twist(state.motion.total / kDt), state.camera.depth_ratio);  // evaluated: state dies here
   };
   const auto [at_desired, k_desired] = motionAfterOneStep(offset(0, 0));
   const auto [at_half, k_half] = motionAfterOneStep(scaledTag(0.5));
