@@ -254,7 +254,7 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
         // The period from consecutive camera times (modulo 4096 ms), low-passed over 8 sets.
         Scalar interval_s = 0;
         if (sensor.have_camera_time) {
-          const int step_ms = (timing.camera_time_ms - sensor.last_camera_time_ms + 4096) % 4096;
+          const std::uint32_t step_ms = cameraTimeDifferenceMs(timing.camera_time_ms, sensor.last_camera_time_ms);
           if (step_ms > 0 && step_ms < 1000) {
             interval_s = Scalar(step_ms) * Scalar(1e-3);
             sensor.period_s = sensor.period_s > 0 ? sensor.period_s + (interval_s - sensor.period_s) / 8 : interval_s;
@@ -306,9 +306,8 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
       // The noise the filters and the trust's units assume: σ̂², never below the model's σ₀² (at the
       // noise it was trained at or below, the law is the model's; above it, it follows σ̂).
       const Scalar assumed_var_px2 = std::max(sensor.noise_var_px2, config.plus_model_noise_var_px2);
-      const Twist r = (estimate_noise ? assumed_var_px2 : Scalar(1)) *
-                      (estimate_noise ? config.plus_unit_measurement_variance
-                                                  : Eigen::Map<const Twist>(tables.measurement_variance).eval());
+      const Twist r = estimate_noise ? Twist(assumed_var_px2 * config.plus_unit_measurement_variance)
+                                     : config.plus_fast.measurement_variance;  // the model's r
       // q with r: q σ̂²/σ₀² (σ₀² the model's r over r₁) keeps the filters' gains, and so their time
       // constants and the spread of Δ over √p_dd, what they were trained at, at any noise level; their
       // estimates' errors then grow with σ̂ as the feedback's own share of the noise does.
@@ -344,7 +343,7 @@ void computeLawInto(const FeatureVector& s_px, const ModelView& model, const Law
         // What the trust's x needs of this set's step (x is formed in the step that evaluates it,
         // with the GMR: the set's own step carries the filters): the noise the filters assumed and
         // the fast filter's p_dd. ε and Δ do not change until the next set.
-        cache.input_noise_var_px2 = estimate_noise ? assumed_var_px2 : config.plus_model_noise_var_px2;
+        cache.input_noise_var_px2 = assumed_var_px2;  // σ₀² without the estimate (σ̂² stays at it)
         cache.input_p_dd = state.kalman.p_dd;
         sensor.noise_px = std::sqrt(sensor.noise_var_px2);
       }

@@ -117,10 +117,9 @@ void Controller::stepInto(std::uint64_t now_us, const ControllerInputs& inputs, 
       // second or more, a camera clock ahead of this one, is kept as it is: ILVS+ reports it in Status).
       last_features_timing_.camera_time_ms = inputs.features->camera_time_ms;
       last_features_timing_.age_known = config_.camera_time_on_controller_clock;
-      const auto now_ms = static_cast<std::uint32_t>((now_us / 1000u) % kCameraClockModulo_ms);
       last_features_timing_.age_s =
-          Scalar((now_ms + kCameraClockModulo_ms - inputs.features->camera_time_ms % kCameraClockModulo_ms) %
-                 kCameraClockModulo_ms) *
+          Scalar(cameraTimeDifferenceMs(static_cast<std::uint32_t>((now_us / 1000u) % kCameraClockModulo_ms),
+                                        inputs.features->camera_time_ms)) *
           Scalar(1e-3);
       have_features_ = true;
       seen.fresh_valid_features = true;

@@ -27,7 +27,7 @@ std::vector<ReplayedStep> replayIlvsPlus(const RunResult& run, const ModelView& 
       const auto now_ms = static_cast<std::uint32_t>(std::llround(sample.t_s * 1e6) / 1000 % kCameraClockModulo_ms);
       timing.camera_time_ms = sample.camera_time_ms;
       timing.age_known = true;
-      timing.age_s = Scalar((now_ms + kCameraClockModulo_ms - sample.camera_time_ms) % kCameraClockModulo_ms) * Scalar(1e-3);
+      timing.age_s = Scalar(cameraTimeDifferenceMs(now_ms, sample.camera_time_ms)) * Scalar(1e-3);
     }
     if (seen) {
       computeLawInto(s_px, model, config, state, dt, false, sample.frame, previous, steps[k].law, timing);

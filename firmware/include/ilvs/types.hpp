@@ -48,6 +48,11 @@ template <typename T> struct CameraIntrinsicsT {
 using CameraIntrinsics = CameraIntrinsicsT<Scalar>;
 
 inline constexpr std::uint32_t kCameraClockModulo_ms = 4096;  // camera times wrap at 4096 ms (12 bits on the bus)
+// later − earlier on the camera's clock, both taken modulo 4096 ms: in [0, 4096) [ms].
+constexpr std::uint32_t cameraTimeDifferenceMs(std::uint32_t later_ms, std::uint32_t earlier_ms) {
+  return (later_ms % kCameraClockModulo_ms + kCameraClockModulo_ms - earlier_ms % kCameraClockModulo_ms) %
+         kCameraClockModulo_ms;
+}
 
 // One complete set of tag corners, as measured at camera time `camera_time_ms`
 // (the camera's clock, modulo 4096 ms on the bus) and tagged with the camera's frame sequence.
